@@ -1,0 +1,104 @@
+"""`swarm` command line: sim, check (run, view and controller come with the MAVLink engine)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from swarm import metrics, mission, results, sim
+
+EXIT_OK = 0
+EXIT_FAILED = 1  # the mission flew but fell short (collision, coverage)
+EXIT_BAD_INPUT = 2
+
+
+def _default_out(name: str) -> Path:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{name}-{stamp}"
+
+
+def _summary(res: dict[str, object]) -> str:
+    cov_x = res["coverage_x"]
+    fx = res["final_x"]
+    assert isinstance(cov_x, list) and isinstance(fx, list)
+    lines = [
+        f"mission         {res['mission']} ({res['uavs']} UAVs, {res['steps']} steps, {res['engine']} engine)",
+        f"ended           {res['ended']}",
+        f"min separation  {res['min_separation']:.3f} m   (min over time of min(d_ij/2, d_if))",
+        f"collisions      {res['collisions']}",
+        f"coverage        {100 * float(res['coverage']):.3f} %  of the valley for x in [{cov_x[0]:.1f}, {cov_x[1]:.1f}]",
+        f"final x         {fx[0]:.1f} .. {fx[1]:.1f} m",
+        f"Lemma 5 (8)     holds in {100 * float(res['lemma5_fraction']):.1f} % of the steps",
+        f"wall time       {float(res['wall_time_s']):.3f} s for the simulation loop",
+    ]
+    return "\n".join(lines)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    m = mission.load(args.mission)
+    out = Path(args.out) if args.out else _default_out(m.name)
+    out.mkdir(parents=True, exist_ok=True)
+    flight = sim.run(m)
+    res: dict[str, object] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
+    res |= metrics.evaluate(flight.trajectory, m)
+    res["mission_file"] = str(args.mission)
+    results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
+    results.write_json(out / "result.json", res)
+    if not args.no_figure:
+        from swarm import figure
+
+        uncovered = [(float(a), float(b)) for a, b in res["uncovered_x"]]  # type: ignore[attr-defined]
+        figure.draw(flight.trajectory, m.valley, m.coverage_radius_m, out / "figure.png", m.name, uncovered)
+    print(_summary(res))
+    print(f"results in      {out}/")
+    return EXIT_OK if flight.ended == "completed" else EXIT_FAILED
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    m = mission.load(args.mission)
+    print(f"{args.mission}: valid mission {m.name!r}: {m.n} UAVs, {m.duration_s:g} s ({m.steps} periods of {m.period_s:g} s)")
+    print(f"  upper border: {m.valley.upper.describe()}")
+    print(f"  lower border: {m.valley.lower.describe()}")
+    failed = 0
+    for chk in mission.check_assumptions(m):
+        verdict = {True: "holds", False: "FAILS", None: "not checked"}[chk.holds]
+        failed += chk.holds is False
+        print(f"  Assumption {chk.name:>2}: {verdict:11} {chk.detail}")
+    if failed:
+        print(f"warning: {failed} of the paper's assumptions fail for this mission; the paper's guarantees "
+              "do not apply (its own regular valley breaks Assumption 2)")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarm", description="Sweep-cover an unknown valley with a UAV swarm.")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("sim", help="fly a mission in the in-process engine (ideal sensors, no processes)")
+    s.add_argument("mission", help="mission YAML file")
+    s.add_argument("--out", help="output directory (default: runs/<mission>-<time>/)")
+    s.add_argument("--no-figure", action="store_true", help="skip figure.png")
+    s.set_defaults(func=cmd_sim)
+    c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
+    c.add_argument("mission", help="mission YAML file")
+    c.set_defaults(func=cmd_check)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except mission.MissionError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,303 @@
+"""The valley: its borders, nearest points on them, and neighbour search.
+
+Everything here is in the *valley frame*: x along the valley (the swarm's main heading), y across it,
+metres, headings counter-clockwise from +x. All functions are pure and vectorised over UAVs.
+
+A border is one of
+- :class:`FunctionBorder`: y = f(x) from a safely parsed expression (:mod:`swarm.expr`);
+- :class:`PolylineBorder`: a list of sampled [x, y] points (the paper's Remark 13), any shape;
+- :class:`OffsetBorder`: another border shifted by a constant in y (a virtual border, special case 2).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from swarm.expr import Expression
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+# Samples of the coarse search that brackets the nearest point before Newton refines it. A border
+# would need a feature narrower than (2 * range / this) for the bracket to pick the wrong basin.
+_GRID_SAMPLES = 33
+_NEWTON_ITERATIONS = 8
+
+
+@dataclass(frozen=True)
+class Nearest:
+    """Nearest border points of a batch of query points; NaN where none lies within range."""
+
+    x_m: FloatArray
+    y_m: FloatArray
+    distance_m: FloatArray
+
+
+class Border(Protocol):
+    def nearest(self, x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> Nearest:
+        """Nearest point on the border to each (x, y), if it lies within ``max_range_m`` (may be inf)."""
+        ...
+
+    def y_at(self, x_m: FloatArray) -> FloatArray:
+        """The border's y at each x (NaN where the border has no single y there)."""
+        ...
+
+    def slope_bound(self, x_lo_m: float, x_hi_m: float) -> float:
+        """The largest |dy/dx| over [x_lo, x_hi]: the paper's M for this border."""
+        ...
+
+    def describe(self) -> str: ...
+
+
+def _masked(nx: FloatArray, ny: FloatArray, d: FloatArray, max_range_m: float) -> Nearest:
+    out = d > max_range_m
+    if out.any():
+        nx, ny, d = nx.copy(), ny.copy(), d.copy()
+        nx[out] = ny[out] = d[out] = np.nan
+    return Nearest(nx, ny, d)
+
+
+@dataclass(frozen=True)
+class FunctionBorder:
+    expression: Expression
+
+    def y_at(self, x_m: FloatArray) -> FloatArray:
+        return self.expression(np.asarray(x_m, dtype=float))
+
+    def describe(self) -> str:
+        return f"y = {self.expression.text}"
+
+    def slope_bound(self, x_lo_m: float, x_hi_m: float) -> float:
+        xs = np.linspace(x_lo_m, x_hi_m, max(2, int((x_hi_m - x_lo_m) / 0.05) + 1))
+        return float(np.nanmax(np.abs(self.expression.jet(xs)[1])))
+
+    def nearest(self, x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> Nearest:
+        px = np.asarray(x_m, dtype=float)
+        py = np.asarray(y_m, dtype=float)
+        if px.size == 0:
+            return Nearest(px.copy(), px.copy(), px.copy())
+        # The point straight above/below is at the vertical distance, so the nearest point lies
+        # within that many metres in x; so does any point within range.
+        vertical = np.abs(self.expression(px) - py)
+        half = np.minimum(vertical, max_range_m)
+        half = np.where(np.isfinite(half), half, 0.0)
+        steps = np.linspace(-1.0, 1.0, _GRID_SAMPLES)
+        grid = px[:, None] + half[:, None] * steps[None, :]
+        gy = self.expression(grid)
+        d2 = (grid - px[:, None]) ** 2 + (gy - py[:, None]) ** 2
+        best = np.nanargmin(np.where(np.isfinite(d2), d2, np.inf), axis=1)
+        rows = np.arange(px.size)
+        t = grid[rows, best]
+        h = half * (2.0 / (_GRID_SAMPLES - 1))
+        lo, hi = t - h, t + h
+        # Newton on the stationarity condition g(t) = (t - px) + (f(t) - py) f'(t) = 0, kept
+        # inside the bracket around the best sample.
+        for _ in range(_NEWTON_ITERATIONS):
+            f0, f1, f2 = self.expression.jet(t)
+            g = (t - px) + (f0 - py) * f1
+            dg = 1.0 + f1 * f1 + (f0 - py) * f2
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = np.where(dg > 0.0, g / dg, 0.0)
+            t_new = np.clip(t - step, lo, hi)
+            moved = np.nanmax(np.abs(t_new - t))
+            t = t_new
+            if not moved > 1e-13 * (1.0 + float(np.nanmax(np.abs(t)))):
+                break
+        qy = self.expression(t)
+        d = np.hypot(t - px, qy - py)
+        # Newton can only improve on the best sample; keep the sample where it did not.
+        gd = np.sqrt(d2[rows, best])
+        worse = ~(d <= gd)
+        if worse.any():
+            t = np.where(worse, grid[rows, best], t)
+            qy = np.where(worse, gy[rows, best], qy)
+            d = np.where(worse, gd, d)
+        return _masked(t, qy, d, max_range_m)
+
+
+@dataclass(frozen=True)
+class PolylineBorder:
+    points: tuple[tuple[float, float], ...]
+    _ax: FloatArray = field(init=False, repr=False, compare=False)
+    _ay: FloatArray = field(init=False, repr=False, compare=False)
+    _dx: FloatArray = field(init=False, repr=False, compare=False)
+    _dy: FloatArray = field(init=False, repr=False, compare=False)
+    _len2: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=float)
+        object.__setattr__(self, "_ax", pts[:-1, 0])
+        object.__setattr__(self, "_ay", pts[:-1, 1])
+        object.__setattr__(self, "_dx", np.diff(pts[:, 0]))
+        object.__setattr__(self, "_dy", np.diff(pts[:, 1]))
+        object.__setattr__(self, "_len2", np.maximum(self._dx**2 + self._dy**2, 1e-300))
+
+    @property
+    def is_function_of_x(self) -> bool:
+        return bool(np.all(self._dx > 0.0))
+
+    def describe(self) -> str:
+        return f"{len(self.points)} sampled points"
+
+    def y_at(self, x_m: FloatArray) -> FloatArray:
+        x = np.asarray(x_m, dtype=float)
+        if not self.is_function_of_x:
+            return np.full_like(x, np.nan)
+        pts = np.asarray(self.points)
+        y = np.interp(x, pts[:, 0], pts[:, 1])
+        return np.where((x < pts[0, 0]) | (x > pts[-1, 0]), np.nan, y)
+
+    def slope_bound(self, x_lo_m: float, x_hi_m: float) -> float:
+        mid = self._ax + 0.5 * self._dx
+        keep = (mid >= x_lo_m) & (mid <= x_hi_m) & (self._dx > 0)
+        if not keep.any():
+            return math.inf
+        return float(np.max(np.abs(self._dy[keep] / self._dx[keep])))
+
+    def nearest(self, x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> Nearest:
+        px = np.asarray(x_m, dtype=float)[:, None]
+        py = np.asarray(y_m, dtype=float)[:, None]
+        u = np.clip(((px - self._ax) * self._dx + (py - self._ay) * self._dy) / self._len2, 0.0, 1.0)
+        qx = self._ax + u * self._dx
+        qy = self._ay + u * self._dy
+        d2 = (qx - px) ** 2 + (qy - py) ** 2
+        if d2.shape[0] == 0:
+            empty = np.zeros(0)
+            return Nearest(empty, empty.copy(), empty.copy())
+        best = np.argmin(d2, axis=1)
+        rows = np.arange(d2.shape[0])
+        return _masked(qx[rows, best], qy[rows, best], np.sqrt(d2[rows, best]), max_range_m)
+
+
+@dataclass(frozen=True)
+class OffsetBorder:
+    """``base`` shifted by ``offset_m`` in y: the virtual border f_n + q of special case 2."""
+
+    base: Border
+    offset_m: float
+
+    def describe(self) -> str:
+        return f"({self.base.describe()}) {'+' if self.offset_m >= 0 else '-'} {abs(self.offset_m)}"
+
+    def y_at(self, x_m: FloatArray) -> FloatArray:
+        return self.base.y_at(x_m) + self.offset_m
+
+    def slope_bound(self, x_lo_m: float, x_hi_m: float) -> float:
+        return self.base.slope_bound(x_lo_m, x_hi_m)
+
+    def nearest(self, x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> Nearest:
+        n = self.base.nearest(x_m, np.asarray(y_m, dtype=float) - self.offset_m, max_range_m)
+        return Nearest(n.x_m, n.y_m + self.offset_m, n.distance_m)
+
+
+@dataclass(frozen=True)
+class Valley:
+    """The area between ``upper`` (f_1) and ``lower`` (f_n)."""
+
+    upper: Border
+    lower: Border
+
+    @property
+    def is_function_of_x(self) -> bool:
+        return _is_function_of_x(self.upper) and _is_function_of_x(self.lower)
+
+    def width_at(self, x_m: FloatArray) -> FloatArray:
+        return self.upper.y_at(x_m) - self.lower.y_at(x_m)
+
+    def contains(self, x_m: FloatArray, y_m: FloatArray) -> npt.NDArray[np.bool_]:
+        """Strictly between the borders (a point on a border is outside)."""
+        x = np.asarray(x_m, dtype=float)
+        y = np.asarray(y_m, dtype=float)
+        if self.is_function_of_x:
+            with np.errstate(invalid="ignore"):
+                return (y < self.upper.y_at(x)) & (y > self.lower.y_at(x))
+        return _inside_polygon(x, y, self.outline())
+
+    def outline(self) -> FloatArray:
+        """Closed outline: the upper border forward, the lower one back (polyline valleys)."""
+        up = _points(self.upper)
+        low = _points(self.lower)
+        return np.vstack([up, low[::-1]])
+
+
+def _root(b: Border) -> Border:
+    while isinstance(b, OffsetBorder):
+        b = b.base
+    return b
+
+
+def _is_function_of_x(b: Border) -> bool:
+    root = _root(b)
+    return not isinstance(root, PolylineBorder) or root.is_function_of_x
+
+
+def _points(b: Border) -> FloatArray:
+    if isinstance(b, PolylineBorder):
+        return np.asarray(b.points, dtype=float)
+    if isinstance(b, OffsetBorder):
+        pts = _points(b.base).copy()
+        pts[:, 1] += b.offset_m
+        return pts
+    raise ValueError("only sampled borders have an outline")
+
+
+def _inside_polygon(x: FloatArray, y: FloatArray, poly: FloatArray) -> npt.NDArray[np.bool_]:
+    """Even-odd rule, vectorised over points."""
+    x1, y1 = poly[:, 0], poly[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    px, py = x[..., None], y[..., None]
+    crosses = (y1 > py) != (y2 > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xi = x1 + (py - y1) * (x2 - x1) / (y2 - y1)
+    inside: npt.NDArray[np.bool_] = (np.count_nonzero(crosses & (px < xi), axis=-1) % 2) == 1
+    return inside
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Ordered pairs (i, j), i != j, closer than a radius: both (i, j) and (j, i) appear."""
+
+    i: IntArray
+    j: IntArray
+    distance_m: FloatArray
+
+
+def pairs_within(x_m: FloatArray, y_m: FloatArray, radius_m: float) -> Pairs:
+    """All ordered pairs within ``radius_m``; sort-and-sweep along the longer axis, so the cost grows
+    with the number of close pairs, not with n^2, for a swarm strung out along a line."""
+    x = np.asarray(x_m, dtype=float)
+    y = np.asarray(y_m, dtype=float)
+    n = x.size
+    if n < 2:
+        empty = np.zeros(0, dtype=np.intp)
+        return Pairs(empty, empty.copy(), np.zeros(0))
+    key = x if np.ptp(x) >= np.ptp(y) else y
+    order = np.argsort(key, kind="stable")
+    s = key[order]
+    hi = np.searchsorted(s, s + radius_m, side="right")
+    counts = hi - np.arange(n) - 1
+    total = int(counts.sum())
+    a = np.repeat(np.arange(n), counts)
+    starts = np.cumsum(counts) - counts
+    b = a + 1 + (np.arange(total) - np.repeat(starts, counts))
+    ia, ib = order[a], order[b]
+    d = np.hypot(x[ia] - x[ib], y[ia] - y[ib])
+    keep = d <= radius_m
+    ia, ib, d = ia[keep], ib[keep], d[keep]
+    return Pairs(np.concatenate([ia, ib]), np.concatenate([ib, ia]), np.concatenate([d, d]))
+
+
+def wrap(a: FloatArray) -> FloatArray:
+    """An angle in (-pi, pi]."""
+    w = np.remainder(np.asarray(a, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(w == -math.pi, math.pi, w)
+
+
+def polyline_from(points: Sequence[Sequence[float]]) -> PolylineBorder:
+    return PolylineBorder(tuple((float(p[0]), float(p[1])) for p in points))

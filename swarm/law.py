@@ -1,0 +1,327 @@
+"""The control law of Shi & Qin (2016), eqs. (11)-(15), as one pure, vectorised step.
+
+``step(observation, params) -> Command`` computes, for every UAV of a batch at once, the heading and
+speed of the next control period from what that UAV senses and hears. It has no clock, no sockets,
+no logging and no randomness: the in-process engine calls it with a batch of n UAVs, a controller
+process with a batch of one.
+
+Frame: the valley frame (x along the valley, y across it, metres), headings in radians counter-
+clockwise from +x. Relative angles (bearings) are measured from the UAV's own heading, counter-
+clockwise. The readings of the garbled equations follow ``shared/paper/NOTES.md``; every alternative
+reading there is a named option of :class:`LawParams`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum, StrEnum
+
+import numpy as np
+import numpy.typing as npt
+
+from swarm.geometry import wrap
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+RoleArray = npt.NDArray[np.int8]
+
+HALF_PI = 0.5 * math.pi
+
+
+class Role(IntEnum):
+    """A UAV's place in the chain; the value is the paper's sign function s(i)."""
+
+    UPPER = 1  # UAV 1, follows the upper border f_1
+    MIDDLE = 0  # UAVs 2..n-1
+    LOWER = -1  # UAV n, follows the lower border f_n
+
+
+class Timing(StrEnum):
+    """When the heading and speed computed at step k are flown.
+
+    ``immediate`` (default): during step k, x(k+1) uses them. ``delayed``: during step k+1, the
+    literal reading of eq. (3), and the honest model of a real autopilot's latency; with it the
+    middle UAVs of the regular mission oscillate and crash.
+    """
+
+    IMMEDIATE = "immediate"
+    DELAYED = "delayed"
+
+
+class OwnBorderTerm(StrEnum):
+    """The extreme UAVs' own-border term of eq. (14).
+
+    ``spring`` (default): (pi + theta_if, r_m - d_if), a spring holding the UAV at r_m from its
+    border. ``literal``: (theta_if, r_m - d_if) as printed; it pushes every UAV out of the valley.
+    """
+
+    SPRING = "spring"
+    LITERAL = "literal"
+
+
+class CruiseDirection(StrEnum):
+    """The direction of the middle UAVs' (0, v0x) term of eq. (15).
+
+    ``heading`` (default): angle 0 relative to the UAV's heading (straight on). ``valley_x``: along
+    the valley's +x axis, i.e. at relative angle -heading.
+    """
+
+    HEADING = "heading"
+    VALLEY_X = "valley_x"
+
+
+@dataclass(frozen=True)
+class LawParams:
+    spacing_m: float  # R_m
+    repulsion_radius_m: float  # r_m
+    speed_min_m_s: float  # v_min
+    speed_max_m_s: float  # v_max
+    cruise_speed_x_m_s: float  # v0x
+    max_turn_rad: float  # dtheta_max
+    sync_gain_per_s: float = 0.0  # l: extreme UAVs' x-synchronisation gain while linked
+    spacing_factor: float = 1.0 / math.sqrt(2.0)  # the factor on R_m in eq. (15)
+    own_border_term: OwnBorderTerm = OwnBorderTerm.SPRING
+    cruise_direction: CruiseDirection = CruiseDirection.HEADING
+    timing: Timing = Timing.IMMEDIATE
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What each UAV of a batch knows at step k. NaN means "not sensed" / "not heard".
+
+    Per UAV, shape (n,): its own state and role, the nearest point of each border (distance and
+    bearing) when its barrier sensor sees it, the positions of its chain neighbours i-1 and i+1 as
+    heard over the network, and for an extreme UAV the x of the other extreme UAV while linked.
+    Per sensed UAV, shape (m,): the index of the UAV that senses it, distance and bearing.
+    """
+
+    x_m: FloatArray
+    y_m: FloatArray
+    heading_rad: FloatArray
+    speed_m_s: FloatArray
+    role: RoleArray
+    upper_distance_m: FloatArray
+    upper_bearing_rad: FloatArray
+    lower_distance_m: FloatArray
+    lower_bearing_rad: FloatArray
+    prev_x_m: FloatArray
+    prev_y_m: FloatArray
+    next_x_m: FloatArray
+    next_y_m: FloatArray
+    partner_x_m: FloatArray
+    uav_owner: IntArray
+    uav_distance_m: FloatArray
+    uav_bearing_rad: FloatArray
+
+    @property
+    def size(self) -> int:
+        return int(self.heading_rad.size)
+
+
+@dataclass(frozen=True)
+class Command:
+    """Heading (valley frame) and speed to fly in the next control period, per UAV."""
+
+    heading_rad: FloatArray
+    speed_m_s: FloatArray
+
+
+def _nan(n: int) -> FloatArray:
+    return np.full(n, np.nan)
+
+
+def _as_f(a: npt.ArrayLike) -> FloatArray:
+    return np.asarray(a, dtype=np.float64)
+
+
+def _bearing(from_x: FloatArray, from_y: FloatArray, heading: FloatArray, to_x: FloatArray, to_y: FloatArray) -> FloatArray:
+    with np.errstate(invalid="ignore"):
+        return wrap(np.arctan2(to_y - from_y, to_x - from_x) - heading)
+
+
+def observe(
+    *,
+    x_m: npt.ArrayLike,
+    y_m: npt.ArrayLike,
+    heading_rad: npt.ArrayLike,
+    speed_m_s: npt.ArrayLike,
+    role: npt.ArrayLike,
+    upper_x_m: npt.ArrayLike | None = None,
+    upper_y_m: npt.ArrayLike | None = None,
+    lower_x_m: npt.ArrayLike | None = None,
+    lower_y_m: npt.ArrayLike | None = None,
+    prev_x_m: npt.ArrayLike | None = None,
+    prev_y_m: npt.ArrayLike | None = None,
+    next_x_m: npt.ArrayLike | None = None,
+    next_y_m: npt.ArrayLike | None = None,
+    partner_x_m: npt.ArrayLike | None = None,
+    uav_owner: npt.ArrayLike | None = None,
+    uav_x_m: npt.ArrayLike | None = None,
+    uav_y_m: npt.ArrayLike | None = None,
+) -> Observation:
+    """Build an :class:`Observation` from absolute positions (valley frame): the sensed border points,
+    the sensed UAVs' positions and the neighbours' positions. Distances and bearings are computed here,
+    once, for the engine and the controller alike. Omitted inputs are "not sensed"."""
+    x, y, h = _as_f(x_m), _as_f(y_m), _as_f(heading_rad)
+    n = x.size
+
+    def opt(a: npt.ArrayLike | None) -> FloatArray:
+        return _nan(n) if a is None else _as_f(a)
+
+    ux, uy, lx, ly = opt(upper_x_m), opt(upper_y_m), opt(lower_x_m), opt(lower_y_m)
+    owner = np.zeros(0, dtype=np.intp) if uav_owner is None else np.asarray(uav_owner, dtype=np.intp)
+    ox = np.zeros(0) if uav_x_m is None else _as_f(uav_x_m)
+    oy = np.zeros(0) if uav_y_m is None else _as_f(uav_y_m)
+    sx, sy, sh = x[owner], y[owner], h[owner]
+    return Observation(
+        x_m=x,
+        y_m=y,
+        heading_rad=h,
+        speed_m_s=_as_f(speed_m_s),
+        role=np.asarray(role, dtype=np.int8),
+        upper_distance_m=np.hypot(ux - x, uy - y),
+        upper_bearing_rad=_bearing(x, y, h, ux, uy),
+        lower_distance_m=np.hypot(lx - x, ly - y),
+        lower_bearing_rad=_bearing(x, y, h, lx, ly),
+        prev_x_m=opt(prev_x_m),
+        prev_y_m=opt(prev_y_m),
+        next_x_m=opt(next_x_m),
+        next_y_m=opt(next_y_m),
+        partner_x_m=opt(partner_x_m),
+        uav_owner=owner,
+        uav_distance_m=np.hypot(ox - sx, oy - sy),
+        uav_bearing_rad=_bearing(sx, sy, sh, ox, oy),
+    )
+
+
+def delta(angle_rad: FloatArray, magnitude: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Operator Delta (eq. 11) for one pair per UAV: the polar form of a Cartesian sum ``(x, y)``
+    given as ``angle_rad, magnitude``. Exposed for the tests; :func:`step` sums first, then calls
+    :func:`polar`."""
+    return polar(magnitude * np.cos(angle_rad), magnitude * np.sin(angle_rad))
+
+
+def polar(sum_x: FloatArray, sum_y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Angle and magnitude of summed vectors. A zero (or non-finite) sum has angle 0: the UAV keeps
+    its heading. This also catches atan2(-0.0, -0.0) = -pi, which would turn it by a full step."""
+    mag = np.hypot(sum_x, sum_y)
+    ok = (mag > 0.0) & np.isfinite(mag)
+    with np.errstate(invalid="ignore"):
+        ang = np.where(ok, np.arctan2(sum_y, sum_x), 0.0)
+    return ang, np.where(ok, mag, 0.0)
+
+
+def clamp(a: FloatArray, lo: float, hi: float) -> FloatArray:
+    """Operator T (eq. 12)."""
+    return np.maximum(lo, np.minimum(hi, a))
+
+
+def _finite_or(a: FloatArray, default: float) -> FloatArray:
+    return np.where(np.isfinite(a), a, default)
+
+
+def _repulsion(distance: FloatArray, r_m: float) -> FloatArray:
+    """max(0, r_m - d); zero for what is not sensed (NaN)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(distance), np.maximum(0.0, r_m - distance), 0.0)
+
+
+def collision_factor(obs: Observation, params: LawParams) -> tuple[FloatArray, FloatArray]:
+    """Eq. (13) as a Cartesian sum per UAV (relative frame): away from every sensed UAV and from
+    every sensed border other than an extreme UAV's own."""
+    n = obs.size
+    r_m = params.repulsion_radius_m
+    owner = obs.uav_owner
+    valid = (owner >= 0) & (owner < n) & np.isfinite(obs.uav_bearing_rad)
+    mag = np.where(valid, _repulsion(obs.uav_distance_m, r_m), 0.0)
+    ang = math.pi + np.where(valid, obs.uav_bearing_rad, 0.0)
+    owner_ok = np.where(valid, owner, 0)
+    cx = np.bincount(owner_ok, weights=mag * np.cos(ang), minlength=n)[:n]
+    cy = np.bincount(owner_ok, weights=mag * np.sin(ang), minlength=n)[:n]
+    for distance, bearing, own_role in (
+        (obs.upper_distance_m, obs.upper_bearing_rad, Role.UPPER),
+        (obs.lower_distance_m, obs.lower_bearing_rad, Role.LOWER),
+    ):
+        seen = np.isfinite(bearing) & (obs.role != own_role)
+        m = np.where(seen, _repulsion(distance, r_m), 0.0)
+        a = math.pi + np.where(seen, bearing, 0.0)
+        cx = cx + m * np.cos(a)
+        cy = cy + m * np.sin(a)
+    return cx, cy
+
+
+def step(obs: Observation, params: LawParams) -> Command:
+    """One control period for every UAV of the batch: eqs. (14) for roles UPPER/LOWER, (15) for MIDDLE.
+
+    Any input is accepted: non-finite own state is replaced (heading 0, speed v_min) and non-finite
+    sensed values count as not sensed, so the command is always within the limits.
+    """
+    p = params
+    heading = _finite_or(obs.heading_rad, 0.0)
+    speed = _finite_or(obs.speed_m_s, p.speed_min_m_s)
+    role = obs.role
+    extreme = role != Role.MIDDLE
+    sign = np.sign(role).astype(np.float64)
+    v0x = p.cruise_speed_x_m_s
+    r_m = p.repulsion_radius_m
+
+    cx, cy = collision_factor(obs, p)
+
+    # Extreme UAVs: spring to the own border and the tangent along it (eq. 14).
+    own_d = np.where(role == Role.UPPER, obs.upper_distance_m, obs.lower_distance_m)
+    own_b = np.where(role == Role.UPPER, obs.upper_bearing_rad, obs.lower_bearing_rad)
+    has_own = extreme & np.isfinite(own_d) & np.isfinite(own_b)
+    own_b = np.where(has_own, own_b, 0.0)
+    spring_mag = np.where(has_own, r_m - np.where(has_own, own_d, 0.0), 0.0)
+    spring_ang = own_b + (math.pi if p.own_border_term is OwnBorderTerm.SPRING else 0.0)
+    tangent_mag = np.where(has_own, v0x, 0.0)
+    tangent_ang = own_b - sign * HALF_PI
+    ex = spring_mag * np.cos(spring_ang) + tangent_mag * np.cos(tangent_ang)
+    ey = spring_mag * np.sin(spring_ang) + tangent_mag * np.sin(tangent_ang)
+
+    # Middle UAVs: hold R_m * factor from the neighbours' midpoint, and cruise (eq. 15).
+    with np.errstate(invalid="ignore"):
+        pit_x = obs.x_m - 0.5 * (obs.prev_x_m + obs.next_x_m)
+        pit_y = obs.y_m - 0.5 * (obs.prev_y_m + obs.next_y_m)
+    has_chain = ~extreme & np.isfinite(pit_x) & np.isfinite(pit_y)
+    pit_x = np.where(has_chain, pit_x, 0.0)
+    pit_y = np.where(has_chain, pit_y, 0.0)
+    chain_mag = np.where(has_chain, p.spacing_factor * p.spacing_m - np.hypot(pit_x, pit_y), 0.0)
+    chain_ang = np.arctan2(pit_y, pit_x) - heading
+    cruise_ang = 0.0 if p.cruise_direction is CruiseDirection.HEADING else -heading
+    mx = chain_mag * np.cos(chain_ang) + v0x * np.cos(cruise_ang)
+    my = chain_mag * np.sin(chain_ang) + v0x * np.sin(cruise_ang)
+
+    sum_x = cx + np.where(extreme, ex, mx)
+    sum_y = cy + np.where(extreme, ey, my)
+    turn, magnitude = polar(sum_x, sum_y)
+
+    new_heading = clamp(heading + clamp(turn, -p.max_turn_rad, p.max_turn_rad), -HALF_PI, HALF_PI)
+
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        cos_new = np.cos(new_heading)
+        desired = np.where(cos_new > 1e-12, v0x / cos_new, p.speed_max_m_s)
+        sync = np.where(np.isfinite(obs.partner_x_m), obs.partner_x_m - obs.x_m, 0.0)
+        sync = np.where(np.isfinite(sync), sync, 0.0)
+        v_extreme = 0.5 * (speed + desired) + p.sync_gain_per_s * sync
+        cos_turn = np.cos(new_heading - heading)
+        v_middle = np.where(cos_turn > 1e-12, magnitude * np.cos(turn) / cos_turn, p.speed_min_m_s)
+    v = np.where(extreme, v_extreme, v_middle)
+    v = clamp(np.nan_to_num(v, nan=p.speed_min_m_s), p.speed_min_m_s, p.speed_max_m_s)
+    return Command(heading_rad=new_heading, speed_m_s=v)
+
+
+def flown(previous: Command, new: Command, params: LawParams) -> Command:
+    """The command flown during step k under ``params.timing`` (see :class:`Timing`)."""
+    return new if params.timing is Timing.IMMEDIATE else previous
+
+
+def roles(n: int) -> RoleArray:
+    """UAV 1 (index 0) follows the upper border, UAV n the lower one, the rest are middle UAVs."""
+    r = np.zeros(n, dtype=np.int8)
+    if n >= 1:
+        r[0] = Role.UPPER
+    if n >= 2:
+        r[-1] = Role.LOWER
+    return r

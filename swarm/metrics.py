@@ -1,0 +1,250 @@
+"""What a flight achieved, measured on trajectories alone (ground truth, never a controller's view).
+
+- the paper's separation figure: min over time of min({d_ij / 2} U {d_if});
+- collision episodes: a pair closer than 2 R_p, or a UAV within R_p of a border or outside the valley,
+  each maximal run of consecutive steps counted once;
+- coverage (Condition 3): the fraction of the valley between two x covered by the union of the R_a
+  disks over the whole flight, with the uncovered x intervals;
+- the fraction of steps at which Lemma 5's condition (8) holds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from swarm.geometry import Valley, pairs_within
+from swarm.mission import Mission
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """States at steps 0..K-1 of n UAVs; arrays of shape (K, n)."""
+
+    t_s: FloatArray
+    x_m: FloatArray
+    y_m: FloatArray
+    heading_rad: FloatArray
+    speed_m_s: FloatArray
+
+    @property
+    def steps(self) -> int:
+        return int(self.x_m.shape[0])
+
+    @property
+    def n(self) -> int:
+        return int(self.x_m.shape[1])
+
+
+@dataclass(frozen=True)
+class Episode:
+    kind: str  # "pair" or "border"
+    uavs: tuple[int, ...]  # 1-based UAV numbers, as in the paper
+    first_step: int
+    last_step: int
+    t_start_s: float
+    x_m: float  # where it started (mean x of the UAVs involved)
+    worst_m: float  # smallest pair distance, or smallest border clearance (negative: outside)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "kind": self.kind,
+            "uavs": list(self.uavs),
+            "first_step": self.first_step,
+            "last_step": self.last_step,
+            "t_start_s": self.t_start_s,
+            "x_m": self.x_m,
+            "worst_m": self.worst_m,
+        }
+
+
+@dataclass(frozen=True)
+class Coverage:
+    fraction: float
+    x_from_m: float
+    x_to_m: float
+    uncovered_m: list[tuple[float, float]] = field(default_factory=list)
+
+
+def border_clearance(traj: Trajectory, valley: Valley) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    """Distance of every UAV at every step to the upper and lower border, and whether it is inside."""
+    x, y = traj.x_m.ravel(), traj.y_m.ravel()
+    du = valley.upper.nearest(x, y, math.inf).distance_m.reshape(traj.x_m.shape)
+    dl = valley.lower.nearest(x, y, math.inf).distance_m.reshape(traj.x_m.shape)
+    inside = valley.contains(x, y).reshape(traj.x_m.shape)
+    return du, dl, inside
+
+
+def _runs(flags: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """(first, last) index of each run of True."""
+    if not flags.any():
+        return []
+    padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+@dataclass(frozen=True)
+class SafetyReport:
+    min_separation_m: float  # the paper's figure
+    min_pair_distance_m: float
+    min_border_distance_m: float
+    episodes: list[Episode]
+
+
+def safety(traj: Trajectory, valley: Valley, safety_radius_m: float, sensing_radius_m: float) -> SafetyReport:
+    du, dl, inside = border_clearance(traj, valley)
+    border_d = np.minimum(du, dl)
+    # A UAV outside the valley has a negative clearance: it has crossed its border.
+    clearance = np.where(inside, border_d, -border_d)
+    radius = max(2.0 * sensing_radius_m, 4.0 * safety_radius_m)
+    pair_min = math.inf
+    close: dict[tuple[int, int], list[tuple[int, float]]] = {}
+    for k in range(traj.steps):
+        pr = pairs_within(traj.x_m[k], traj.y_m[k], radius)
+        if pr.distance_m.size:
+            pair_min = min(pair_min, float(pr.distance_m.min()))
+            hit = (pr.distance_m < 2.0 * safety_radius_m) & (pr.i < pr.j)
+            for i, j, d in zip(pr.i[hit], pr.j[hit], pr.distance_m[hit], strict=True):
+                close.setdefault((int(i), int(j)), []).append((k, float(d)))
+    episodes: list[Episode] = []
+    for (i, j), hits in close.items():
+        steps = np.zeros(traj.steps, dtype=bool)
+        steps[[h[0] for h in hits]] = True
+        dist = dict(hits)
+        for a, b in _runs(steps):
+            episodes.append(Episode(
+                "pair", (i + 1, j + 1), a, b, float(traj.t_s[a]),
+                float(0.5 * (traj.x_m[a, i] + traj.x_m[a, j])), min(dist[s] for s in range(a, b + 1)),
+            ))
+    bad = clearance < safety_radius_m
+    for i in np.flatnonzero(bad.any(axis=0)):
+        for a, b in _runs(bad[:, i]):
+            episodes.append(Episode(
+                "border", (int(i) + 1,), a, b, float(traj.t_s[a]), float(traj.x_m[a, i]),
+                float(clearance[a : b + 1, i].min()),
+            ))
+    episodes.sort(key=lambda e: (e.first_step, e.uavs))
+    border_min = float(np.min(clearance)) if clearance.size else math.inf
+    return SafetyReport(
+        min_separation_m=min(pair_min / 2.0, border_min),
+        min_pair_distance_m=pair_min,
+        min_border_distance_m=border_min,
+        episodes=episodes,
+    )
+
+
+def densify(traj: Trajectory, max_gap_m: float) -> tuple[FloatArray, FloatArray]:
+    """Every UAV position, with points added along each step's straight segment so that no two
+    consecutive points are more than ``max_gap_m`` apart: the union of disks over continuous time."""
+    x, y = traj.x_m, traj.y_m
+    if traj.steps < 2:
+        return x.ravel(), y.ravel()
+    dx, dy = np.diff(x, axis=0), np.diff(y, axis=0)
+    gap = float(np.nanmax(np.hypot(dx, dy)))
+    pieces = max(1, math.ceil(gap / max_gap_m)) if math.isfinite(gap) else 1
+    frac = np.arange(pieces) / pieces
+    xs = x[:-1, None, :] + frac[None, :, None] * dx[:, None, :]
+    ys = y[:-1, None, :] + frac[None, :, None] * dy[:, None, :]
+    return np.concatenate([xs.ravel(), x[-1]]), np.concatenate([ys.ravel(), y[-1]])
+
+
+def coverage(
+    traj: Trajectory,
+    valley: Valley,
+    coverage_radius_m: float,
+    x_from_m: float,
+    x_to_m: float,
+    column_m: float = 0.05,
+    tolerance_m: float = 1e-3,
+) -> Coverage:
+    """Condition 3 over [x_from, x_to]: the valley cut into columns ``column_m`` wide; in each column,
+    the exact length of its cross-section covered by the union of the disks."""
+    if not x_to_m > x_from_m:
+        return Coverage(1.0, x_from_m, x_to_m, [])
+    r = coverage_radius_m
+    cols = max(1, math.ceil((x_to_m - x_from_m) / column_m))
+    xc = x_from_m + (np.arange(cols) + 0.5) * (x_to_m - x_from_m) / cols
+    top, bottom = valley.upper.y_at(xc), valley.lower.y_at(xc)
+    width = np.maximum(top - bottom, 0.0)
+    px, py = densify(traj, 0.25 * r)
+    ok = np.isfinite(px) & np.isfinite(py)
+    px, py = px[ok], py[ok]
+    order = np.argsort(px)
+    px, py = px[order], py[order]
+    lo_i = np.searchsorted(px, xc - r, side="left")
+    hi_i = np.searchsorted(px, xc + r, side="right")
+    counts = hi_i - lo_i
+    col = np.repeat(np.arange(cols), counts)
+    starts = np.cumsum(counts) - counts
+    idx = np.repeat(lo_i, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
+    half = np.sqrt(np.maximum(r * r - (px[idx] - xc[col]) ** 2, 0.0))
+    lo = np.maximum(py[idx] - half, bottom[col])
+    hi = np.minimum(py[idx] + half, top[col])
+    keep = hi > lo
+    col, lo, hi = col[keep], lo[keep], hi[keep]
+    # Shift each column into its own band of y so one running maximum merges the intervals of all
+    # columns at once without mixing them.
+    base = float(np.nanmin(bottom)) if bottom.size else 0.0
+    band = float(np.nanmax(top)) - base + 1.0 if top.size else 1.0
+    shift = col * band - base
+    lo_s, hi_s = lo + shift, hi + shift
+    order = np.lexsort((lo_s, col))
+    col, lo_s, hi_s = col[order], lo_s[order], hi_s[order]
+    reach = np.maximum.accumulate(hi_s) if hi_s.size else hi_s
+    before = np.concatenate([[-np.inf], reach[:-1]])
+    gained = np.maximum(0.0, hi_s - np.maximum(lo_s, before))
+    covered = np.bincount(col, weights=gained, minlength=cols)
+    missing = width - covered
+    total = float(width.sum())
+    fraction = 1.0 if total <= 0.0 else float(np.clip(covered.sum() / total, 0.0, 1.0))
+    step = (x_to_m - x_from_m) / cols
+    uncovered = [
+        (float(x_from_m + a * step), float(x_from_m + (b + 1) * step)) for a, b in _runs(missing > tolerance_m)
+    ]
+    return Coverage(fraction, x_from_m, x_to_m, uncovered)
+
+
+def lemma5_fraction(traj: Trajectory, valley: Valley, coverage_radius_m: float) -> float:
+    """Fraction of steps at which (8) holds: neighbours within 2 R_a, and UAVs 1 and n within R_a
+    (in y) of their borders."""
+    if traj.steps == 0:
+        return 0.0
+    gaps = np.hypot(np.diff(traj.x_m, axis=1), np.diff(traj.y_m, axis=1))
+    chain = np.all(gaps < 2.0 * coverage_radius_m, axis=1)
+    up = np.abs(traj.y_m[:, 0] - valley.upper.y_at(traj.x_m[:, 0])) < coverage_radius_m
+    low = np.abs(traj.y_m[:, -1] - valley.lower.y_at(traj.x_m[:, -1])) < coverage_radius_m
+    return float(np.mean(chain & up & low))
+
+
+def final_x(traj: Trajectory) -> tuple[float, float]:
+    last = traj.x_m[-1]
+    return float(np.min(last)), float(np.max(last))
+
+
+def evaluate(traj: Trajectory, mission: Mission) -> dict[str, object]:
+    """Every figure of a flight, as the keys of ``result.json`` (without engine/timing keys)."""
+    rep = safety(traj, mission.valley, mission.safety_radius_m, mission.sensing_radius_m)
+    fx = final_x(traj)
+    cov = coverage(traj, mission.valley, mission.coverage_radius_m, mission.coverage_from_x_m, fx[0])
+    return {
+        "mission": mission.name,
+        "uavs": traj.n,
+        "min_separation": rep.min_separation_m,
+        "min_pair_distance": rep.min_pair_distance_m,
+        "min_border_distance": rep.min_border_distance_m,
+        "collisions": len(rep.episodes),
+        "collision_episodes": [e.as_dict() for e in rep.episodes],
+        "coverage": cov.fraction,
+        "coverage_x": [cov.x_from_m, cov.x_to_m],
+        "uncovered_x": [list(iv) for iv in cov.uncovered_m],
+        "final_x": list(fx),
+        "lemma5_fraction": lemma5_fraction(traj, mission.valley, mission.coverage_radius_m),
+        "steps": traj.steps - 1,
+        "duration_s": float(traj.t_s[-1]) if traj.steps else 0.0,
+    }

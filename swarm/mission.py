@@ -1,0 +1,416 @@
+"""Mission files: versioned YAML -> validated, frozen dataclasses; the paper's assumption checks.
+
+One loader for everyone (the CLI, the engines, the tests). Every error is a :class:`MissionError`
+whose message names the file, the key path and what was expected; unknown keys are rejected so a
+typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from swarm import expr
+from swarm.geometry import Border, FunctionBorder, OffsetBorder, Valley, polyline_from
+from swarm.law import CruiseDirection, LawParams, OwnBorderTerm, Timing
+
+MISSION_TYPE = "valley-sweep-mission"
+SUPPORTED_VERSIONS = (1,)
+MAX_FILE_BYTES = 8 * 1024 * 1024
+MAX_UAVS = 5000
+
+
+class MissionError(ValueError):
+    """A mission file that cannot be flown as written."""
+
+
+class BorderRange(StrEnum):
+    """How far an extreme UAV senses its own border: ``sensing`` (R_s, as the paper's sensor) or
+    ``unlimited`` (the paper's extreme simulation needs it, or UAV 1 never finds its border)."""
+
+    SENSING = "sensing"
+    UNLIMITED = "unlimited"
+
+
+@dataclass(frozen=True)
+class UavStart:
+    x_m: float
+    y_m: float
+    heading_rad: float
+    speed_m_s: float
+
+
+@dataclass(frozen=True)
+class Mission:
+    path: str
+    name: str
+    description: str
+    valley: Valley
+    law: LawParams
+    coverage_radius_m: float  # R_a
+    sensing_radius_m: float  # R_s
+    safety_radius_m: float  # R_p
+    period_s: float  # T
+    sync_range_m: float  # extreme UAVs are linked (l > 0) while this close; inf = always
+    extreme_border_range: BorderRange
+    uavs: tuple[UavStart, ...]
+    duration_s: float
+    coverage_from_x_m: float
+    x_range_m: tuple[float, float]  # where the valley is examined by `swarm check`
+
+    @property
+    def n(self) -> int:
+        return len(self.uavs)
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration_s / self.period_s))
+
+
+_MISSING = object()
+
+
+def _kind(value: object) -> str:
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, bool):
+        return f"a boolean ({value})"
+    if isinstance(value, int | float):
+        return f"the number {value}"
+    if isinstance(value, str):
+        text = value if len(value) <= 40 else value[:37] + "..."
+        return f"the string {text!r}"
+    if isinstance(value, list):
+        return f"a list of {len(value)} items"
+    if isinstance(value, dict):
+        return "a mapping"
+    return type(value).__name__
+
+
+class _Reader:
+    """Walks one mapping of the YAML tree, remembering which keys were read."""
+
+    def __init__(self, file: str, path: str, data: object) -> None:
+        self.file = file
+        self.path = path
+        if not isinstance(data, dict):
+            raise self.error(path, "a mapping of keys", data)
+        self.data: dict[object, object] = data
+        self.used: set[object] = set()
+
+    def error(self, key_path: str, expected: str, got: object = _MISSING) -> MissionError:
+        where = key_path or "(top level)"
+        tail = "" if got is _MISSING else f", got {_kind(got)}"
+        return MissionError(f"{self.file}: {where}: expected {expected}{tail}")
+
+    def sub(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def raw(self, key: str, default: object = _MISSING) -> object:
+        self.used.add(key)
+        if key not in self.data:
+            if default is _MISSING:
+                raise MissionError(f"{self.file}: {self.sub(key)}: missing (required)")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: object = _MISSING, *, check: Callable[[float], bool] | None = None,
+               expected: str = "a number") -> float:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise self.error(self.sub(key), f"{expected}", value)
+        if check is not None and not check(float(value)):
+            raise self.error(self.sub(key), expected, value)
+        return float(value)
+
+    def positive(self, key: str, default: object = _MISSING) -> float:
+        return self.number(key, default, check=lambda v: v > 0, expected="a positive number")
+
+    def string(self, key: str, default: object = _MISSING) -> str:
+        value = self.raw(key, default)
+        if not isinstance(value, str):
+            raise self.error(self.sub(key), "a string", value)
+        return value
+
+    def choice(self, key: str, enum: type[StrEnum], default: StrEnum) -> Any:
+        value = self.raw(key, default.value)
+        names = [e.value for e in enum]
+        if not isinstance(value, str) or value not in names:
+            raise self.error(self.sub(key), "one of " + ", ".join(repr(v) for v in names), value)
+        return enum(value)
+
+    def section(self, key: str, default: object = _MISSING) -> _Reader:
+        value = self.raw(key, default)
+        return _Reader(self.file, self.sub(key), value)
+
+    def done(self) -> None:
+        unknown = [k for k in self.data if k not in self.used]
+        if unknown:
+            raise MissionError(
+                f"{self.file}: {self.sub(str(unknown[0]))}: unknown key "
+                f"(known here: {', '.join(sorted(str(k) for k in self.used))})"
+            )
+
+
+def _border(reader: _Reader, key: str) -> object:
+    """A border spec: an expression string, a list of [x, y] points, or {offset_from, offset_m}."""
+    value = reader.raw(key)
+    path = reader.sub(key)
+    if isinstance(value, str):
+        try:
+            return FunctionBorder(expr.parse(value))
+        except expr.ExpressionError as exc:
+            raise reader.error(path, f"an expression in x ({exc})", value) from None
+    if isinstance(value, list):
+        if len(value) < 2:
+            raise reader.error(path, "at least 2 [x, y] points", value)
+        points: list[tuple[float, float]] = []
+        for k, p in enumerate(value):
+            ok = (
+                isinstance(p, list)
+                and len(p) == 2
+                and all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c) for c in p)
+            )
+            if not ok:
+                raise reader.error(f"{path}[{k}]", "a point [x, y] of two numbers", p)
+            points.append((float(p[0]), float(p[1])))
+        for k in range(1, len(points)):
+            if points[k] == points[k - 1]:
+                raise reader.error(f"{path}[{k}]", "a point different from the one before it", value[k])
+        return polyline_from(points)
+    if isinstance(value, dict):
+        sub = _Reader(reader.file, path, value)
+        other = sub.string("offset_from")
+        if other not in ("upper", "lower") or other == key:
+            raise sub.error(sub.sub("offset_from"), f"the other border ({'lower' if key == 'upper' else 'upper'!r})",
+                            other)
+        offset = sub.number("offset_m")
+        sub.done()
+        return ("offset", other, offset)
+    raise reader.error(path, "an expression string, a list of [x, y] points or {offset_from, offset_m}", value)
+
+
+def _valley(reader: _Reader) -> tuple[Valley, tuple[float, float] | None]:
+    v = reader.section("valley")
+    specs = {key: _border(v, key) for key in ("upper", "lower")}
+    x_range: tuple[float, float] | None = None
+    raw_range = v.raw("x_range", None)
+    if raw_range is not None:
+        ok = (
+            isinstance(raw_range, list)
+            and len(raw_range) == 2
+            and all(isinstance(c, int | float) and not isinstance(c, bool) for c in raw_range)
+            and raw_range[0] < raw_range[1]
+        )
+        if not ok:
+            raise v.error(v.sub("x_range"), "[x_from, x_to] with x_from < x_to", raw_range)
+        x_range = (float(raw_range[0]), float(raw_range[1]))
+    v.done()
+    if all(isinstance(s, tuple) for s in specs.values()):
+        raise v.error(v.sub("upper"), "at most one border given as an offset of the other")
+    borders: dict[str, Border] = {}
+    for key, spec in specs.items():
+        if not isinstance(spec, tuple):
+            borders[key] = spec  # type: ignore[assignment]
+    for key, spec in specs.items():
+        if isinstance(spec, tuple):
+            _, other, offset = spec
+            borders[key] = OffsetBorder(borders[other], float(offset))
+    return Valley(upper=borders["upper"], lower=borders["lower"]), x_range
+
+
+def _uavs(reader: _Reader) -> tuple[UavStart, ...]:
+    value = reader.raw("uavs")
+    path = reader.sub("uavs")
+    if not isinstance(value, list) or not 2 <= len(value) <= MAX_UAVS:
+        raise reader.error(path, f"a list of 2 to {MAX_UAVS} UAVs (UAV 1, on the upper border, first)", value)
+    out = []
+    for k, item in enumerate(value):
+        u = _Reader(reader.file, f"{path}[{k}]", item)
+        out.append(
+            UavStart(
+                x_m=u.number("x"),
+                y_m=u.number("y"),
+                heading_rad=u.number("heading_rad", 0.0),
+                speed_m_s=u.number("speed", check=lambda s: s >= 0, expected="a speed >= 0"),
+            )
+        )
+        u.done()
+    return tuple(out)
+
+
+def load(path: str | Path) -> Mission:
+    """Read and validate a mission file."""
+    file = str(path)
+    try:
+        p = Path(path)
+        if p.stat().st_size > MAX_FILE_BYTES:
+            raise MissionError(f"{file}: larger than {MAX_FILE_BYTES} bytes")
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MissionError(f"{file}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise MissionError(f"{file}: not UTF-8 text") from None
+    return loads(text, file)
+
+
+def loads(text: str, file: str = "<mission>") -> Mission:
+    """Validate a mission given as YAML text; ``file`` names it in errors."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise MissionError(f"{file}: not valid YAML{where}: {exc.problem}") from None
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise MissionError(f"{file}: not valid YAML: {exc}") from None
+    return from_dict(data, file)
+
+
+def from_dict(data: object, file: str = "<mission>") -> Mission:
+    top = _Reader(file, "", data)
+    kind = top.raw("type")
+    if kind != MISSION_TYPE:
+        raise top.error("type", repr(MISSION_TYPE), kind)
+    version = top.raw("version")
+    if isinstance(version, bool) or version not in SUPPORTED_VERSIONS:
+        raise top.error("version", " or ".join(str(v) for v in SUPPORTED_VERSIONS), version)
+    name = top.string("name")
+    description = top.string("description", "")
+    valley, x_range = _valley(top)
+
+    lw = top.section("law")
+    coverage = lw.positive("coverage_radius")
+    sensing = lw.positive("sensing_radius")
+    safety = lw.positive("safety_radius")
+    spacing = lw.positive("spacing")
+    repulsion = lw.positive("repulsion_radius")
+    period = lw.positive("period_s")
+    v_min = lw.number("speed_min", check=lambda v: v >= 0, expected="a speed >= 0")
+    v_max = lw.number("speed_max", check=lambda v: v > v_min, expected=f"a speed > speed_min ({v_min})")
+    v0x = lw.positive("cruise_speed_x")
+    turn = lw.number("max_turn_rad", check=lambda a: 0 < a < math.pi / 2,
+                     expected="an angle in (0, pi/2) radians")
+    sync = lw.number("sync_gain", check=lambda g: g >= 0, expected="a gain >= 0")
+    sync_range_raw = lw.raw("sync_range", None)
+    sync_range = math.inf if sync_range_raw is None else lw.positive("sync_range")
+    factor = lw.positive("spacing_factor", 1.0 / math.sqrt(2.0))
+    params = LawParams(
+        spacing_m=spacing,
+        repulsion_radius_m=repulsion,
+        speed_min_m_s=v_min,
+        speed_max_m_s=v_max,
+        cruise_speed_x_m_s=v0x,
+        max_turn_rad=turn,
+        sync_gain_per_s=sync,
+        spacing_factor=factor,
+        own_border_term=lw.choice("own_border_term", OwnBorderTerm, OwnBorderTerm.SPRING),
+        cruise_direction=lw.choice("cruise_direction", CruiseDirection, CruiseDirection.HEADING),
+        timing=lw.choice("timing", Timing, Timing.IMMEDIATE),
+    )
+    if repulsion >= sensing:
+        raise lw.error(lw.sub("repulsion_radius"), f"r_m below sensing_radius ({sensing})", repulsion)
+    lw.done()
+
+    sens = top.section("sensing", {})
+    border_range = sens.choice("extreme_border_range", BorderRange, BorderRange.SENSING)
+    sens.done()
+
+    uavs = _uavs(top)
+    duration = top.positive("duration_s")
+    if duration / period > 10_000_000:
+        raise top.error("duration_s", "at most 10,000,000 control periods", duration)
+    start_x = max(u.x_m for u in uavs)
+    cov_from = top.number("coverage_from_x", start_x)
+    top.done()
+    if x_range is None:
+        x_range = (min(cov_from, min(u.x_m for u in uavs)), start_x + v0x * duration)
+    return Mission(
+        path=file,
+        name=name,
+        description=description,
+        valley=valley,
+        law=params,
+        coverage_radius_m=coverage,
+        sensing_radius_m=sensing,
+        safety_radius_m=safety,
+        period_s=period,
+        sync_range_m=sync_range,
+        extreme_border_range=border_range,
+        uavs=uavs,
+        duration_s=duration,
+        coverage_from_x_m=cov_from,
+        x_range_m=x_range,
+    )
+
+
+@dataclass(frozen=True)
+class AssumptionCheck:
+    name: str
+    holds: bool | None  # None: cannot be checked for this mission
+    detail: str
+
+
+def valley_widths(mission: Mission) -> tuple[float, float, float, float] | None:
+    """(W_1, x of W_1, W_n, x of W_n) over the mission's x range, or None if the valley is not a
+    function of x there."""
+    lo, hi = mission.x_range_m
+    xs = np.linspace(lo, hi, max(2, int((hi - lo) / 0.01) + 1))
+    w = mission.valley.width_at(xs)
+    if not np.all(np.isfinite(w)):
+        return None
+    i_max, i_min = int(np.argmax(w)), int(np.argmin(w))
+    return float(w[i_max]), float(xs[i_max]), float(w[i_min]), float(xs[i_min])
+
+
+def check_assumptions(mission: Mission) -> list[AssumptionCheck]:
+    """Assumptions 2, 6, 9 and 10 of the paper, with the numbers behind each verdict."""
+    m = mission
+    p = m.law
+    lo, hi = m.x_range_m
+    out: list[AssumptionCheck] = []
+    slope = max(m.valley.upper.slope_bound(lo, hi), m.valley.lower.slope_bound(lo, hi))
+    widths = valley_widths(m)
+    span = f"over x in [{lo:g}, {hi:g}]"
+
+    rm_ok = 2 * m.safety_radius_m < p.spacing_m < 2 * m.coverage_radius_m
+    if widths is None:
+        out.append(AssumptionCheck("2", None, f"the valley is not a function of x {span}; widths not checked"))
+    else:
+        w1, x1, wn, xn = widths
+        need = (w1 - m.sensing_radius_m) / p.spacing_m + 1
+        holds = rm_ok and m.n > need and wn > 2 * m.safety_radius_m
+        out.append(AssumptionCheck(
+            "2", holds,
+            f"R_m = {p.spacing_m:g} {'in' if rm_ok else 'NOT in'} (2R_p, 2R_a) = "
+            f"({2 * m.safety_radius_m:g}, {2 * m.coverage_radius_m:g}); widest W_1 = {w1:.2f} at x = {x1:.1f} "
+            f"needs n > {need:.2f}, n = {m.n}; narrowest W_n = {wn:.2f} at x = {xn:.1f} "
+            f"{'>' if wn > 2 * m.safety_radius_m else '<='} 2R_p = {2 * m.safety_radius_m:g} ({span})",
+        ))
+    root = math.sqrt(1 + slope * slope)
+    bound = p.speed_max_m_s / root
+    out.append(AssumptionCheck(
+        "6", p.speed_min_m_s <= p.cruise_speed_x_m_s <= bound,
+        f"v_min = {p.speed_min_m_s:g} <= v0x = {p.cruise_speed_x_m_s:g} <= v_max / sqrt(1 + M^2) = {bound:.3f} "
+        f"with M = {slope:.3f} (largest border slope {span})",
+    ))
+    a9 = 3 * math.sqrt(2) * m.safety_radius_m
+    out.append(AssumptionCheck(
+        "9", math.isclose(m.coverage_radius_m, m.sensing_radius_m) and m.coverage_radius_m > a9,
+        f"R_a = {m.coverage_radius_m:g}, R_s = {m.sensing_radius_m:g}, 3 sqrt(2) R_p = {a9:.3f}: "
+        "needs R_a = R_s > 3 sqrt(2) R_p",
+    ))
+    a10 = p.spacing_m - (slope + 1) * p.speed_max_m_s * m.period_s / root
+    out.append(AssumptionCheck(
+        "10", a10 >= 2 * m.safety_radius_m,
+        f"R_m - (M + 1) v_max T / sqrt(1 + M^2) = {a10:.3f} {'>=' if a10 >= 2 * m.safety_radius_m else '<'} "
+        f"2R_p = {2 * m.safety_radius_m:g}",
+    ))
+    return out
