@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from swarm import metrics, mission, results, sim
 
@@ -20,16 +21,15 @@ def _default_out(name: str) -> Path:
     return Path("runs") / f"{name}-{stamp}"
 
 
-def _summary(res: dict[str, object]) -> str:
-    cov_x = res["coverage_x"]
-    fx = res["final_x"]
-    assert isinstance(cov_x, list) and isinstance(fx, list)
+def _summary(res: Mapping[str, Any]) -> str:
+    cov_x, fx = res["coverage_x"], res["final_x"]
     lines = [
         f"mission         {res['mission']} ({res['uavs']} UAVs, {res['steps']} steps, {res['engine']} engine)",
         f"ended           {res['ended']}",
         f"min separation  {res['min_separation']:.3f} m   (min over time of min(d_ij/2, d_if))",
         f"collisions      {res['collisions']}",
-        f"coverage        {100 * float(res['coverage']):.3f} %  of the valley for x in [{cov_x[0]:.1f}, {cov_x[1]:.1f}]",
+        f"coverage        {100 * float(res['coverage']):.3f} %  of the valley"
+        f" for x in [{cov_x[0]:.1f}, {cov_x[1]:.1f}]",
         f"final x         {fx[0]:.1f} .. {fx[1]:.1f} m",
         f"Lemma 5 (8)     holds in {100 * float(res['lemma5_fraction']):.1f} % of the steps",
         f"wall time       {float(res['wall_time_s']):.3f} s for the simulation loop",
@@ -42,7 +42,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else _default_out(m.name)
     out.mkdir(parents=True, exist_ok=True)
     flight = sim.run(m)
-    res: dict[str, object] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
+    res: dict[str, Any] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
     res |= metrics.evaluate(flight.trajectory, m)
     res["mission_file"] = str(args.mission)
     results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
@@ -50,7 +50,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if not args.no_figure:
         from swarm import figure
 
-        uncovered = [(float(a), float(b)) for a, b in res["uncovered_x"]]  # type: ignore[attr-defined]
+        uncovered = [(float(a), float(b)) for a, b in res["uncovered_x"]]
         figure.draw(flight.trajectory, m.valley, m.coverage_radius_m, out / "figure.png", m.name, uncovered)
     print(_summary(res))
     print(f"results in      {out}/")
@@ -59,7 +59,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     m = mission.load(args.mission)
-    print(f"{args.mission}: valid mission {m.name!r}: {m.n} UAVs, {m.duration_s:g} s ({m.steps} periods of {m.period_s:g} s)")
+    print(
+        f"{args.mission}: valid mission {m.name!r}: {m.n} UAVs, {m.duration_s:g} s"
+        f" ({m.steps} periods of {m.period_s:g} s)"
+    )
     print(f"  upper border: {m.valley.upper.describe()}")
     print(f"  lower border: {m.valley.lower.describe()}")
     failed = 0
@@ -68,8 +71,10 @@ def cmd_check(args: argparse.Namespace) -> int:
         failed += chk.holds is False
         print(f"  Assumption {chk.name:>2}: {verdict:11} {chk.detail}")
     if failed:
-        print(f"warning: {failed} of the paper's assumptions fail for this mission; the paper's guarantees "
-              "do not apply (its own regular valley breaks Assumption 2)")
+        print(
+            f"warning: {failed} of the paper's assumptions fail for this mission; the paper's guarantees "
+            "do not apply (its own regular valley breaks Assumption 2)"
+        )
     return EXIT_OK
 
 

@@ -19,8 +19,10 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
+# Derivatives that do not vary with x stay Python floats, so constant factors cost no array operation.
+Num = FloatArray | float
 # A jet: value, first and second derivative with respect to x.
-Jet = tuple[FloatArray, FloatArray, FloatArray]
+Jet = tuple[FloatArray, Num, Num]
 _JetFn = Callable[[FloatArray], Jet]
 
 FUNCTIONS = ("sin", "cos", "exp", "sqrt")
@@ -46,19 +48,15 @@ class _Var:
 _Node = _Const | _Var
 
 
-def _zero_like(x: FloatArray) -> FloatArray:
-    return np.zeros_like(x)
-
-
 def _x_jet(x: FloatArray) -> Jet:
-    return x, np.ones_like(x), _zero_like(x)
+    return x, 1.0, 0.0
 
 
 def _lift(node: _Node) -> _JetFn:
     if isinstance(node, _Var):
         return node.fn
     value = node.value
-    return lambda x: (np.full_like(x, value), _zero_like(x), _zero_like(x))
+    return lambda x: (np.full_like(x, value), 0.0, 0.0)
 
 
 def _add(a: _Node, b: _Node, sign: float) -> _Node:
@@ -105,9 +103,9 @@ def _mul(a: _Node, b: _Node) -> _Node:
 
 def _reciprocal(j: Jet) -> Jet:
     u, u1, u2 = j
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = 1.0 / u
-        return r, -u1 * r * r, (2.0 * u1 * u1 * r - u2) * r * r
+    r = 1.0 / u
+    r2 = r * r
+    return r, -u1 * r2, (2.0 * u1 * u1 * r - u2) * r2
 
 
 def _div(a: _Node, b: _Node) -> _Node:
@@ -132,10 +130,11 @@ def _pow(a: _Node, b: _Node) -> _Node:
 
     def power(x: FloatArray) -> Jet:
         u, u1, u2 = fa(x)
-        with np.errstate(all="ignore"):
-            d0 = np.power(u, p)
-            d1 = p * np.power(u, p - 1.0)
-            d2 = p * (p - 1.0) * np.power(u, p - 2.0)
+        if p == 2.0:
+            return u * u, 2.0 * u * u1, 2.0 * (u1 * u1 + u * u2)
+        d0 = np.power(u, p)
+        d1 = p * np.power(u, p - 1.0)
+        d2 = p * (p - 1.0) * np.power(u, p - 2.0)
         return d0, d1 * u1, d2 * u1 * u1 + d1 * u2
 
     return _Var(power)
@@ -144,7 +143,8 @@ def _pow(a: _Node, b: _Node) -> _Node:
 def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node:
     """Chain rule for f(u) given f, f', f'' computed from u by d0."""
     if isinstance(a, _Const):
-        value = float(d0(np.array([a.value]))[0])
+        with np.errstate(all="ignore"):
+            value = float(d0(np.array([a.value]))[0])
         if not math.isfinite(value):
             raise ExpressionError(f"{name}({a.value}) is not a real number")
         return _Const(value)
@@ -154,21 +154,22 @@ def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node
 
 def _chain(name: str, j: Jet) -> Jet:
     u, u1, u2 = j
-    with np.errstate(all="ignore"):
-        if name == "sin":
-            s, c = np.sin(u), np.cos(u)
-            f0, f1, f2 = s, c, -s
-        elif name == "cos":
-            s, c = np.sin(u), np.cos(u)
-            f0, f1, f2 = c, -s, -c
-        elif name == "exp":
-            f0 = np.exp(u)
-            f1 = f2 = f0
-        else:  # sqrt
-            f0 = np.sqrt(u)
-            f1 = 0.5 / f0
-            f2 = -0.5 * f1 / u
-    return f0, f1 * u1, f2 * u1 * u1 + f1 * u2
+    if name == "sin":
+        s, c = np.sin(u), np.cos(u)
+        f0, f1, f2 = s, c, -s
+    elif name == "cos":
+        s, c = np.sin(u), np.cos(u)
+        f0, f1, f2 = c, -s, -c
+    elif name == "exp":
+        f0 = np.exp(u)
+        f1 = f2 = f0
+    else:  # sqrt
+        f0 = np.sqrt(u)
+        f1 = 0.5 / f0
+        f2 = -0.5 * f1 / u
+    # u2 is 0.0 for every argument linear in x: skip its term then.
+    second = f2 * (u1 * u1) if isinstance(u2, float) and u2 == 0.0 else f2 * (u1 * u1) + f1 * u2
+    return f0, f1 * u1, second
 
 
 _SCALAR = {"sin": np.sin, "cos": np.cos, "exp": np.exp, "sqrt": np.sqrt}
@@ -225,11 +226,20 @@ class Expression:
     text: str
     _fn: _JetFn
 
-    def jet(self, x: FloatArray) -> Jet:
+    def jet(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Value, first and second derivative at each x (NaN/inf where undefined, never a warning)."""
+        with np.errstate(all="ignore"):
+            v, d1, d2 = self._fn(x)
+        return v, np.broadcast_to(d1, v.shape), np.broadcast_to(d2, v.shape)
+
+    def raw_jet(self, x: FloatArray) -> Jet:
+        """As :meth:`jet`, without the error-state guard or broadcasting (for hot loops that set
+        ``np.errstate`` once themselves); derivatives may be plain floats."""
         return self._fn(x)
 
     def __call__(self, x: FloatArray) -> FloatArray:
-        return self._fn(x)[0]
+        with np.errstate(all="ignore"):
+            return self._fn(x)[0]
 
 
 def parse(text: str) -> Expression:

@@ -9,13 +9,14 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import PatchCollection  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.collections import PatchCollection
+from matplotlib.patches import Circle
 
-from swarm.geometry import OffsetBorder, Valley  # noqa: E402
-from swarm.metrics import Trajectory, densify  # noqa: E402
+from swarm.geometry import OffsetBorder, Valley
+from swarm.metrics import Trajectory, densify
 
 SNAPSHOTS = 6
 
@@ -31,7 +32,7 @@ def _border_xy(valley: Valley, which: str, x_lo: float, x_hi: float) -> tuple[np
     return xs, ys
 
 
-def _draw_borders(ax: plt.Axes, valley: Valley, x_lo: float, x_hi: float) -> None:
+def _draw_borders(ax: Axes, valley: Valley, x_lo: float, x_hi: float) -> None:
     for which in ("upper", "lower"):
         border = valley.upper if which == "upper" else valley.lower
         xs, ys = _border_xy(valley, which, x_lo, x_hi)
@@ -64,8 +65,14 @@ def draw(
     for k in picks:
         ax_paths.plot(traj.x_m[k], traj.y_m[k], "-", color="tab:blue", linewidth=0.6, alpha=0.7)
         ax_paths.plot(traj.x_m[k], traj.y_m[k], "o", color="tab:blue", markersize=4)
-        ax_paths.annotate(f"t={traj.t_s[k]:.0f}s", (float(traj.x_m[k].mean()), float(np.nanmax(traj.y_m[k]))),
-                          textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
+        ax_paths.annotate(
+            f"t={traj.t_s[k]:.0f}s",
+            (float(traj.x_m[k].mean()), float(np.nanmax(traj.y_m[k]))),
+            textcoords="offset points",
+            xytext=(0, 6),
+            ha="center",
+            fontsize=7,
+        )
     ax_paths.set_title(f"{title}: paths of {n} UAVs, the chain at {SNAPSHOTS} times")
 
     px, py = densify(traj, 0.5 * coverage_radius_m)

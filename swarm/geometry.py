@@ -24,10 +24,14 @@ from swarm.expr import Expression
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-# Samples of the coarse search that brackets the nearest point before Newton refines it. A border
-# would need a feature narrower than (2 * range / this) for the bracket to pick the wrong basin.
+# The coarse search that brackets the nearest point before Newton refines it: at least this many
+# samples, and no more than _GRID_SPACING_M apart. A border feature narrower than the spacing can
+# hide a nearer point from it.
 _GRID_SAMPLES = 33
+_GRID_SPACING_M = 0.5
+_GRID_MAX_SAMPLES = 4097
 _NEWTON_ITERATIONS = 8
+_STEPS = np.linspace(-1.0, 1.0, _GRID_SAMPLES)[None, :]
 
 
 @dataclass(frozen=True)
@@ -82,42 +86,49 @@ class FunctionBorder:
         py = np.asarray(y_m, dtype=float)
         if px.size == 0:
             return Nearest(px.copy(), px.copy(), px.copy())
-        # The point straight above/below is at the vertical distance, so the nearest point lies
-        # within that many metres in x; so does any point within range.
-        vertical = np.abs(self.expression(px) - py)
-        half = np.minimum(vertical, max_range_m)
-        half = np.where(np.isfinite(half), half, 0.0)
-        steps = np.linspace(-1.0, 1.0, _GRID_SAMPLES)
-        grid = px[:, None] + half[:, None] * steps[None, :]
-        gy = self.expression(grid)
-        d2 = (grid - px[:, None]) ** 2 + (gy - py[:, None]) ** 2
-        best = np.nanargmin(np.where(np.isfinite(d2), d2, np.inf), axis=1)
-        rows = np.arange(px.size)
-        t = grid[rows, best]
-        h = half * (2.0 / (_GRID_SAMPLES - 1))
-        lo, hi = t - h, t + h
-        # Newton on the stationarity condition g(t) = (t - px) + (f(t) - py) f'(t) = 0, kept
-        # inside the bracket around the best sample.
-        for _ in range(_NEWTON_ITERATIONS):
-            f0, f1, f2 = self.expression.jet(t)
-            g = (t - px) + (f0 - py) * f1
-            dg = 1.0 + f1 * f1 + (f0 - py) * f2
-            with np.errstate(divide="ignore", invalid="ignore"):
-                step = np.where(dg > 0.0, g / dg, 0.0)
-            t_new = np.clip(t - step, lo, hi)
-            moved = np.nanmax(np.abs(t_new - t))
-            t = t_new
-            if not moved > 1e-13 * (1.0 + float(np.nanmax(np.abs(t)))):
-                break
-        qy = self.expression(t)
-        d = np.hypot(t - px, qy - py)
-        # Newton can only improve on the best sample; keep the sample where it did not.
-        gd = np.sqrt(d2[rows, best])
-        worse = ~(d <= gd)
-        if worse.any():
-            t = np.where(worse, grid[rows, best], t)
-            qy = np.where(worse, gy[rows, best], qy)
-            d = np.where(worse, gd, d)
+        f = self.expression.raw_jet
+        with np.errstate(all="ignore"):
+            # The point straight above/below is at the vertical distance, so the nearest point lies
+            # within that many metres in x; so does any point within range.
+            half = np.minimum(np.abs(f(px)[0] - py), max_range_m)
+            half = np.where(np.isfinite(half), half, 0.0)
+            widest = float(half.max())
+            samples = _GRID_SAMPLES
+            if widest > _GRID_SPACING_M * (_GRID_SAMPLES - 1) / 2:
+                samples = min(_GRID_MAX_SAMPLES, 2 * math.ceil(widest / _GRID_SPACING_M) + 1)
+            steps = _STEPS if samples == _GRID_SAMPLES else np.linspace(-1.0, 1.0, samples)[None, :]
+            grid = px[:, None] + half[:, None] * steps
+            gy = f(grid)[0]
+            d2 = (grid - px[:, None]) ** 2 + (gy - py[:, None]) ** 2
+            d2 = np.where(np.isnan(d2), np.inf, d2)
+            best = np.argmin(d2, axis=1)
+            rows = np.arange(px.size)
+            t0 = grid[rows, best]
+            h = half * (2.0 / (samples - 1))
+            lo, hi = t0 - h, t0 + h
+            t = t0
+            # Newton on the stationarity condition g(t) = (t - px) + (f(t) - py) f'(t) = 0, kept
+            # inside the bracket around the best sample; it converges in 2-4 steps from there.
+            for _ in range(_NEWTON_ITERATIONS):
+                f0, f1, f2 = f(t)
+                r = f0 - py
+                g = (t - px) + r * f1
+                dg = 1.0 + f1 * f1 + r * f2
+                # Where g' <= 0 (a maximum nearby) the huge step just lands on the bracket's edge.
+                t_new = np.minimum(np.maximum(t - g / np.maximum(dg, 1e-12), lo), hi)
+                moved = np.fmax.reduce(np.abs(t_new - t))
+                t = t_new
+                if not moved > 1e-12 * (1.0 + np.fmax.reduce(np.abs(t))):
+                    break
+            qy = f(t)[0]
+            d = np.hypot(t - px, qy - py)
+            # Newton can only improve on the best sample; keep the sample where it did not.
+            gd = np.sqrt(d2[rows, best])
+            worse = ~(d <= gd)
+            if worse.any():
+                t = np.where(worse, t0, t)
+                qy = np.where(worse, gy[rows, best], qy)
+                d = np.where(worse, gd, d)
         return _masked(t, qy, d, max_range_m)
 
 

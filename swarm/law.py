@@ -37,6 +37,10 @@ class Role(IntEnum):
     LOWER = -1  # UAV n, follows the lower border f_n
 
 
+# Plain ints: comparing a numpy array with an IntEnum member costs several microseconds.
+_UPPER, _LOWER = int(Role.UPPER), int(Role.LOWER)
+
+
 class Timing(StrEnum):
     """When the heading and speed computed at step k are flown.
 
@@ -135,9 +139,10 @@ def _as_f(a: npt.ArrayLike) -> FloatArray:
     return np.asarray(a, dtype=np.float64)
 
 
-def _bearing(from_x: FloatArray, from_y: FloatArray, heading: FloatArray, to_x: FloatArray, to_y: FloatArray) -> FloatArray:
-    with np.errstate(invalid="ignore"):
-        return wrap(np.arctan2(to_y - from_y, to_x - from_x) - heading)
+def _bearing(
+    from_x: FloatArray, from_y: FloatArray, heading: FloatArray, to_x: FloatArray, to_y: FloatArray
+) -> FloatArray:
+    return wrap(np.arctan2(to_y - from_y, to_x - from_x) - heading)
 
 
 def observe(
@@ -174,31 +179,34 @@ def observe(
     ox = np.zeros(0) if uav_x_m is None else _as_f(uav_x_m)
     oy = np.zeros(0) if uav_y_m is None else _as_f(uav_y_m)
     sx, sy, sh = x[owner], y[owner], h[owner]
+    with np.errstate(all="ignore"):  # NaN is "not sensed"; inf is nonsense the law discards
+        up_d, up_b = np.hypot(ux - x, uy - y), _bearing(x, y, h, ux, uy)
+        low_d, low_b = np.hypot(lx - x, ly - y), _bearing(x, y, h, lx, ly)
+        uav_d, uav_b = np.hypot(ox - sx, oy - sy), _bearing(sx, sy, sh, ox, oy)
     return Observation(
         x_m=x,
         y_m=y,
         heading_rad=h,
         speed_m_s=_as_f(speed_m_s),
         role=np.asarray(role, dtype=np.int8),
-        upper_distance_m=np.hypot(ux - x, uy - y),
-        upper_bearing_rad=_bearing(x, y, h, ux, uy),
-        lower_distance_m=np.hypot(lx - x, ly - y),
-        lower_bearing_rad=_bearing(x, y, h, lx, ly),
+        upper_distance_m=up_d,
+        upper_bearing_rad=up_b,
+        lower_distance_m=low_d,
+        lower_bearing_rad=low_b,
         prev_x_m=opt(prev_x_m),
         prev_y_m=opt(prev_y_m),
         next_x_m=opt(next_x_m),
         next_y_m=opt(next_y_m),
         partner_x_m=opt(partner_x_m),
         uav_owner=owner,
-        uav_distance_m=np.hypot(ox - sx, oy - sy),
-        uav_bearing_rad=_bearing(sx, sy, sh, ox, oy),
+        uav_distance_m=uav_d,
+        uav_bearing_rad=uav_b,
     )
 
 
 def delta(angle_rad: FloatArray, magnitude: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Operator Delta (eq. 11) for one pair per UAV: the polar form of a Cartesian sum ``(x, y)``
-    given as ``angle_rad, magnitude``. Exposed for the tests; :func:`step` sums first, then calls
-    :func:`polar`."""
+    """Operator Delta (eq. 11) for one polar pair per UAV; :func:`step` sums its pairs as Cartesian
+    vectors first and then calls :func:`polar` once."""
     return polar(magnitude * np.cos(angle_rad), magnitude * np.sin(angle_rad))
 
 
@@ -206,10 +214,8 @@ def polar(sum_x: FloatArray, sum_y: FloatArray) -> tuple[FloatArray, FloatArray]
     """Angle and magnitude of summed vectors. A zero (or non-finite) sum has angle 0: the UAV keeps
     its heading. This also catches atan2(-0.0, -0.0) = -pi, which would turn it by a full step."""
     mag = np.hypot(sum_x, sum_y)
-    ok = (mag > 0.0) & np.isfinite(mag)
-    with np.errstate(invalid="ignore"):
-        ang = np.where(ok, np.arctan2(sum_y, sum_x), 0.0)
-    return ang, np.where(ok, mag, 0.0)
+    ok = (mag > 0.0) & (mag < math.inf)
+    return np.where(ok, np.arctan2(sum_y, sum_x), 0.0), np.where(ok, mag, 0.0)
 
 
 def clamp(a: FloatArray, lo: float, hi: float) -> FloatArray:
@@ -221,10 +227,14 @@ def _finite_or(a: FloatArray, default: float) -> FloatArray:
     return np.where(np.isfinite(a), a, default)
 
 
-def _repulsion(distance: FloatArray, r_m: float) -> FloatArray:
-    """max(0, r_m - d); zero for what is not sensed (NaN)."""
-    with np.errstate(invalid="ignore"):
-        return np.where(np.isfinite(distance), np.maximum(0.0, r_m - distance), 0.0)
+def _push(distance: FloatArray, bearing: FloatArray, r_m: float) -> tuple[FloatArray, FloatArray]:
+    """The vectors (pi + bearing, max(0, r_m - d)) of eq. (13), Cartesian, in the UAV's frame; zero
+    for what is not sensed (NaN)."""
+    # fmax ignores NaN: an unsensed distance gives 0; a bearing that is not finite gives no push.
+    m = np.fmax(0.0, r_m - distance)
+    m = np.where(np.isfinite(bearing), m, 0.0)
+    b = np.where(m > 0.0, bearing, 0.0)
+    return -m * np.cos(b), -m * np.sin(b)
 
 
 def collision_factor(obs: Observation, params: LawParams) -> tuple[FloatArray, FloatArray]:
@@ -233,22 +243,20 @@ def collision_factor(obs: Observation, params: LawParams) -> tuple[FloatArray, F
     n = obs.size
     r_m = params.repulsion_radius_m
     owner = obs.uav_owner
-    valid = (owner >= 0) & (owner < n) & np.isfinite(obs.uav_bearing_rad)
-    mag = np.where(valid, _repulsion(obs.uav_distance_m, r_m), 0.0)
-    ang = math.pi + np.where(valid, obs.uav_bearing_rad, 0.0)
-    owner_ok = np.where(valid, owner, 0)
-    cx = np.bincount(owner_ok, weights=mag * np.cos(ang), minlength=n)[:n]
-    cy = np.bincount(owner_ok, weights=mag * np.sin(ang), minlength=n)[:n]
-    for distance, bearing, own_role in (
-        (obs.upper_distance_m, obs.upper_bearing_rad, Role.UPPER),
-        (obs.lower_distance_m, obs.lower_bearing_rad, Role.LOWER),
-    ):
-        seen = np.isfinite(bearing) & (obs.role != own_role)
-        m = np.where(seen, _repulsion(distance, r_m), 0.0)
-        a = math.pi + np.where(seen, bearing, 0.0)
-        cx = cx + m * np.cos(a)
-        cy = cy + m * np.sin(a)
-    return cx, cy
+    cx: FloatArray
+    cy: FloatArray
+    if owner.size:
+        ux, uy = _push(obs.uav_distance_m, obs.uav_bearing_rad, r_m)
+        ok = (owner >= 0) & (owner < n)
+        slot = np.where(ok, owner, 0)
+        cx = np.bincount(slot, weights=np.where(ok, ux, 0.0), minlength=n).astype(np.float64, copy=False)
+        cy = np.bincount(slot, weights=np.where(ok, uy, 0.0), minlength=n).astype(np.float64, copy=False)
+    else:
+        cx, cy = np.zeros(n), np.zeros(n)
+    up_x, up_y = _push(obs.upper_distance_m, obs.upper_bearing_rad, r_m)
+    lo_x, lo_y = _push(obs.lower_distance_m, obs.lower_bearing_rad, r_m)
+    not_upper, not_lower = obs.role != _UPPER, obs.role != _LOWER
+    return cx + up_x * not_upper + lo_x * not_lower, cy + up_y * not_upper + lo_y * not_lower
 
 
 def step(obs: Observation, params: LawParams) -> Command:
@@ -257,58 +265,64 @@ def step(obs: Observation, params: LawParams) -> Command:
     Any input is accepted: non-finite own state is replaced (heading 0, speed v_min) and non-finite
     sensed values count as not sensed, so the command is always within the limits.
     """
-    p = params
+    # Garbage in (inf, NaN) must not even warn: it is handled below, value by value.
+    with np.errstate(all="ignore"):
+        return _step(obs, params)
+
+
+def _step(obs: Observation, p: LawParams) -> Command:
     heading = _finite_or(obs.heading_rad, 0.0)
     speed = _finite_or(obs.speed_m_s, p.speed_min_m_s)
     role = obs.role
-    extreme = role != Role.MIDDLE
-    sign = np.sign(role).astype(np.float64)
+    upper = role == _UPPER
+    extreme = upper | (role == _LOWER)
     v0x = p.cruise_speed_x_m_s
-    r_m = p.repulsion_radius_m
 
     cx, cy = collision_factor(obs, p)
 
-    # Extreme UAVs: spring to the own border and the tangent along it (eq. 14).
-    own_d = np.where(role == Role.UPPER, obs.upper_distance_m, obs.lower_distance_m)
-    own_b = np.where(role == Role.UPPER, obs.upper_bearing_rad, obs.lower_bearing_rad)
+    # Extreme UAVs (eq. 14): a spring to the own border at r_m, and the tangent along it.
+    own_d = np.where(upper, obs.upper_distance_m, obs.lower_distance_m)
+    own_b = np.where(upper, obs.upper_bearing_rad, obs.lower_bearing_rad)
     has_own = extreme & np.isfinite(own_d) & np.isfinite(own_b)
     own_b = np.where(has_own, own_b, 0.0)
-    spring_mag = np.where(has_own, r_m - np.where(has_own, own_d, 0.0), 0.0)
-    spring_ang = own_b + (math.pi if p.own_border_term is OwnBorderTerm.SPRING else 0.0)
-    tangent_mag = np.where(has_own, v0x, 0.0)
-    tangent_ang = own_b - sign * HALF_PI
-    ex = spring_mag * np.cos(spring_ang) + tangent_mag * np.cos(tangent_ang)
-    ey = spring_mag * np.sin(spring_ang) + tangent_mag * np.sin(tangent_ang)
+    spring = np.where(has_own, p.repulsion_radius_m - np.where(has_own, own_d, 0.0), 0.0)
+    if p.own_border_term is OwnBorderTerm.SPRING:
+        spring = -spring  # (pi + b, m) is (b, -m)
+    cos_b, sin_b = np.cos(own_b), np.sin(own_b)
+    # (b - s pi/2, v0x) with s = +1 for UAV 1, -1 for UAV n: the border's normal turned by -s 90 deg.
+    tangent = v0x * has_own
+    turn_sign = np.where(upper, 1.0, -1.0)
+    ex = spring * cos_b + tangent * turn_sign * sin_b
+    ey = spring * sin_b - tangent * turn_sign * cos_b
 
-    # Middle UAVs: hold R_m * factor from the neighbours' midpoint, and cruise (eq. 15).
-    with np.errstate(invalid="ignore"):
-        pit_x = obs.x_m - 0.5 * (obs.prev_x_m + obs.next_x_m)
-        pit_y = obs.y_m - 0.5 * (obs.prev_y_m + obs.next_y_m)
+    # Middle UAVs (eq. 15): hold R_m * factor from the neighbours' midpoint, and cruise.
+    pit_x = obs.x_m - 0.5 * (obs.prev_x_m + obs.next_x_m)
+    pit_y = obs.y_m - 0.5 * (obs.prev_y_m + obs.next_y_m)
     has_chain = ~extreme & np.isfinite(pit_x) & np.isfinite(pit_y)
     pit_x = np.where(has_chain, pit_x, 0.0)
     pit_y = np.where(has_chain, pit_y, 0.0)
-    chain_mag = np.where(has_chain, p.spacing_factor * p.spacing_m - np.hypot(pit_x, pit_y), 0.0)
-    chain_ang = np.arctan2(pit_y, pit_x) - heading
-    cruise_ang = 0.0 if p.cruise_direction is CruiseDirection.HEADING else -heading
-    mx = chain_mag * np.cos(chain_ang) + v0x * np.cos(cruise_ang)
-    my = chain_mag * np.sin(chain_ang) + v0x * np.sin(cruise_ang)
+    pit = np.hypot(pit_x, pit_y)
+    # The pair (arg(p_it) - heading, m) in the UAV's frame: the unit vector of p_it rotated by -heading.
+    scale = np.where(has_chain, p.spacing_factor * p.spacing_m - pit, 0.0) / np.where(pit > 0.0, pit, 1.0)
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    mx = scale * (pit_x * cos_h + pit_y * sin_h)
+    my = scale * (pit_y * cos_h - pit_x * sin_h)
+    if p.cruise_direction is CruiseDirection.HEADING:
+        mx = mx + v0x
+    else:
+        mx = mx + v0x * cos_h
+        my = my - v0x * sin_h
 
-    sum_x = cx + np.where(extreme, ex, mx)
-    sum_y = cy + np.where(extreme, ey, my)
-    turn, magnitude = polar(sum_x, sum_y)
-
+    turn, magnitude = polar(cx + np.where(extreme, ex, mx), cy + np.where(extreme, ey, my))
     new_heading = clamp(heading + clamp(turn, -p.max_turn_rad, p.max_turn_rad), -HALF_PI, HALF_PI)
 
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        cos_new = np.cos(new_heading)
-        desired = np.where(cos_new > 1e-12, v0x / cos_new, p.speed_max_m_s)
-        sync = np.where(np.isfinite(obs.partner_x_m), obs.partner_x_m - obs.x_m, 0.0)
-        sync = np.where(np.isfinite(sync), sync, 0.0)
-        v_extreme = 0.5 * (speed + desired) + p.sync_gain_per_s * sync
-        cos_turn = np.cos(new_heading - heading)
-        v_middle = np.where(cos_turn > 1e-12, magnitude * np.cos(turn) / cos_turn, p.speed_min_m_s)
+    cos_new = np.cos(new_heading)
+    sync = obs.partner_x_m - obs.x_m
+    sync = np.where(np.isfinite(sync), sync, 0.0)
+    v_extreme = 0.5 * (speed + v0x / np.maximum(cos_new, 1e-12)) + p.sync_gain_per_s * sync
+    v_middle = magnitude * np.cos(turn) / np.maximum(np.cos(new_heading - heading), 1e-12)
     v = np.where(extreme, v_extreme, v_middle)
-    v = clamp(np.nan_to_num(v, nan=p.speed_min_m_s), p.speed_min_m_s, p.speed_max_m_s)
+    v = clamp(np.where(np.isnan(v), p.speed_min_m_s, v), p.speed_min_m_s, p.speed_max_m_s)
     return Command(heading_rad=new_heading, speed_m_s=v)
 
 

@@ -49,6 +49,7 @@ class Episode:
     last_step: int
     t_start_s: float
     x_m: float  # where it started (mean x of the UAVs involved)
+    x_end_m: float  # where it ended
     worst_m: float  # smallest pair distance, or smallest border clearance (negative: outside)
 
     def as_dict(self) -> dict[str, object]:
@@ -59,6 +60,7 @@ class Episode:
             "last_step": self.last_step,
             "t_start_s": self.t_start_s,
             "x_m": self.x_m,
+            "x_end_m": self.x_end_m,
             "worst_m": self.worst_m,
         }
 
@@ -118,17 +120,33 @@ def safety(traj: Trajectory, valley: Valley, safety_radius_m: float, sensing_rad
         steps[[h[0] for h in hits]] = True
         dist = dict(hits)
         for a, b in _runs(steps):
-            episodes.append(Episode(
-                "pair", (i + 1, j + 1), a, b, float(traj.t_s[a]),
-                float(0.5 * (traj.x_m[a, i] + traj.x_m[a, j])), min(dist[s] for s in range(a, b + 1)),
-            ))
+            episodes.append(
+                Episode(
+                    "pair",
+                    (i + 1, j + 1),
+                    a,
+                    b,
+                    float(traj.t_s[a]),
+                    float(0.5 * (traj.x_m[a, i] + traj.x_m[a, j])),
+                    float(0.5 * (traj.x_m[b, i] + traj.x_m[b, j])),
+                    min(dist[s] for s in range(a, b + 1)),
+                )
+            )
     bad = clearance < safety_radius_m
     for i in np.flatnonzero(bad.any(axis=0)):
         for a, b in _runs(bad[:, i]):
-            episodes.append(Episode(
-                "border", (int(i) + 1,), a, b, float(traj.t_s[a]), float(traj.x_m[a, i]),
-                float(clearance[a : b + 1, i].min()),
-            ))
+            episodes.append(
+                Episode(
+                    "border",
+                    (int(i) + 1,),
+                    a,
+                    b,
+                    float(traj.t_s[a]),
+                    float(traj.x_m[a, i]),
+                    float(traj.x_m[b, i]),
+                    float(clearance[a : b + 1, i].min()),
+                )
+            )
     episodes.sort(key=lambda e: (e.first_step, e.uavs))
     border_min = float(np.min(clearance)) if clearance.size else math.inf
     return SafetyReport(
@@ -154,6 +172,33 @@ def densify(traj: Trajectory, max_gap_m: float) -> tuple[FloatArray, FloatArray]
     return np.concatenate([xs.ravel(), x[-1]]), np.concatenate([ys.ravel(), y[-1]])
 
 
+def _capsule_spans(
+    xc: FloatArray, ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray, r: float
+) -> tuple[FloatArray, FloatArray]:
+    """Where the vertical line x = xc cuts the capsule of radius r around the segment a-b (the ground a
+    disk sweeps in one step): [low, high], NaN where it misses. The capsule is convex, so this is one
+    interval, bounded by the two end disks and the segment's two copies offset by r along its normal."""
+    lows, highs = [], []
+    for px, py in ((ax, ay), (bx, by)):
+        h = np.sqrt(r * r - (xc - px) ** 2)  # NaN outside the disk
+        lows.append(py - h)
+        highs.append(py + h)
+    dx, dy = bx - ax, by - ay
+    length = np.hypot(dx, dy)
+    moving = np.abs(dx) > 1e-12 * np.maximum(length, 1.0)
+    safe_len = np.where(length > 0.0, length, 1.0)
+    # Unit normal pointing up (+y); for a segment along +x or -x it is (0, 1).
+    nx, ny = -dy / safe_len, dx / safe_len
+    flip = ny < 0.0
+    nx, ny = np.where(flip, -nx, nx), np.where(flip, -ny, ny)
+    for sign, bucket in ((1.0, highs), (-1.0, lows)):
+        ox = ax + sign * r * nx
+        f = (xc - ox) / np.where(moving, dx, 1.0)
+        on = moving & (f >= 0.0) & (f <= 1.0)
+        bucket.append(np.where(on, ay + sign * r * ny + f * dy, np.nan))
+    return np.fmin.reduce(lows), np.fmax.reduce(highs)
+
+
 def coverage(
     traj: Trajectory,
     valley: Valley,
@@ -164,7 +209,7 @@ def coverage(
     tolerance_m: float = 1e-3,
 ) -> Coverage:
     """Condition 3 over [x_from, x_to]: the valley cut into columns ``column_m`` wide; in each column,
-    the exact length of its cross-section covered by the union of the disks."""
+    the exact length of its cross-section covered by the ground the R_a disks swept, step by step."""
     if not x_to_m > x_from_m:
         return Coverage(1.0, x_from_m, x_to_m, [])
     r = coverage_radius_m
@@ -172,21 +217,34 @@ def coverage(
     xc = x_from_m + (np.arange(cols) + 0.5) * (x_to_m - x_from_m) / cols
     top, bottom = valley.upper.y_at(xc), valley.lower.y_at(xc)
     width = np.maximum(top - bottom, 0.0)
-    px, py = densify(traj, 0.25 * r)
-    ok = np.isfinite(px) & np.isfinite(py)
-    px, py = px[ok], py[ok]
-    order = np.argsort(px)
-    px, py = px[order], py[order]
-    lo_i = np.searchsorted(px, xc - r, side="left")
-    hi_i = np.searchsorted(px, xc + r, side="right")
+    # Every step of every UAV is a segment; the last position also stands alone.
+    if traj.steps >= 2:
+        ax, ay = traj.x_m[:-1].ravel(), traj.y_m[:-1].ravel()
+        bx, by = traj.x_m[1:].ravel(), traj.y_m[1:].ravel()
+    else:
+        ax, ay = traj.x_m.ravel(), traj.y_m.ravel()
+        bx, by = ax, ay
+    ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(bx) & np.isfinite(by)
+    ax, ay, bx, by = ax[ok], ay[ok], bx[ok], by[ok]
+    seg_lo = np.minimum(ax, bx) - r
+    seg_hi = np.maximum(ax, bx) + r
+    order = np.argsort(seg_lo)
+    ax, ay, bx, by, seg_lo, seg_hi = ax[order], ay[order], bx[order], by[order], seg_lo[order], seg_hi[order]
+    reach = float((seg_hi - seg_lo).max()) if seg_lo.size else 0.0
+    # Candidates for column c: segments whose x-extent (+- r) starts within `reach` before it.
+    lo_i = np.searchsorted(seg_lo, xc - reach, side="left")
+    hi_i = np.searchsorted(seg_lo, xc, side="right")
     counts = hi_i - lo_i
     col = np.repeat(np.arange(cols), counts)
     starts = np.cumsum(counts) - counts
     idx = np.repeat(lo_i, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
-    half = np.sqrt(np.maximum(r * r - (px[idx] - xc[col]) ** 2, 0.0))
-    lo = np.maximum(py[idx] - half, bottom[col])
-    hi = np.minimum(py[idx] + half, top[col])
-    keep = hi > lo
+    near = seg_hi[idx] >= xc[col]
+    col, idx = col[near], idx[near]
+    with np.errstate(invalid="ignore"):
+        span_lo, span_hi = _capsule_spans(xc[col], ax[idx], ay[idx], bx[idx], by[idx], r)
+    lo = np.maximum(span_lo, bottom[col])
+    hi = np.minimum(span_hi, top[col])
+    keep = hi > lo  # False for NaN too
     col, lo, hi = col[keep], lo[keep], hi[keep]
     # Shift each column into its own band of y so one running maximum merges the intervals of all
     # columns at once without mixing them.
@@ -196,8 +254,8 @@ def coverage(
     lo_s, hi_s = lo + shift, hi + shift
     order = np.lexsort((lo_s, col))
     col, lo_s, hi_s = col[order], lo_s[order], hi_s[order]
-    reach = np.maximum.accumulate(hi_s) if hi_s.size else hi_s
-    before = np.concatenate([[-np.inf], reach[:-1]])
+    running = np.maximum.accumulate(hi_s) if hi_s.size else hi_s
+    before = np.concatenate([[-np.inf], running[:-1]])
     gained = np.maximum(0.0, hi_s - np.maximum(lo_s, before))
     covered = np.bincount(col, weights=gained, minlength=cols)
     missing = width - covered

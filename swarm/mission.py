@@ -71,7 +71,7 @@ class Mission:
 
     @property
     def steps(self) -> int:
-        return int(round(self.duration_s / self.period_s))
+        return round(self.duration_s / self.period_s)
 
 
 _MISSING = object()
@@ -121,8 +121,14 @@ class _Reader:
             return default
         return self.data[key]
 
-    def number(self, key: str, default: object = _MISSING, *, check: Callable[[float], bool] | None = None,
-               expected: str = "a number") -> float:
+    def number(
+        self,
+        key: str,
+        default: object = _MISSING,
+        *,
+        check: Callable[[float], bool] | None = None,
+        expected: str = "a number",
+    ) -> float:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
             raise self.error(self.sub(key), f"{expected}", value)
@@ -159,7 +165,13 @@ class _Reader:
             )
 
 
-def _border(reader: _Reader, key: str) -> object:
+@dataclass(frozen=True)
+class _OffsetSpec:
+    other: str
+    offset_m: float
+
+
+def _border(reader: _Reader, key: str) -> Border | _OffsetSpec:
     """A border spec: an expression string, a list of [x, y] points, or {offset_from, offset_m}."""
     value = reader.raw(key)
     path = reader.sub(key)
@@ -189,11 +201,14 @@ def _border(reader: _Reader, key: str) -> object:
         sub = _Reader(reader.file, path, value)
         other = sub.string("offset_from")
         if other not in ("upper", "lower") or other == key:
-            raise sub.error(sub.sub("offset_from"), f"the other border ({'lower' if key == 'upper' else 'upper'!r})",
-                            other)
+            raise sub.error(
+                sub.sub("offset_from"),
+                f"the other border ({'lower' if key == 'upper' else 'upper'!r})",
+                other,
+            )
         offset = sub.number("offset_m")
         sub.done()
-        return ("offset", other, offset)
+        return _OffsetSpec(other, offset)
     raise reader.error(path, "an expression string, a list of [x, y] points or {offset_from, offset_m}", value)
 
 
@@ -203,26 +218,21 @@ def _valley(reader: _Reader) -> tuple[Valley, tuple[float, float] | None]:
     x_range: tuple[float, float] | None = None
     raw_range = v.raw("x_range", None)
     if raw_range is not None:
-        ok = (
-            isinstance(raw_range, list)
-            and len(raw_range) == 2
-            and all(isinstance(c, int | float) and not isinstance(c, bool) for c in raw_range)
-            and raw_range[0] < raw_range[1]
+        numbers = (
+            [float(c) for c in raw_range if isinstance(c, int | float) and not isinstance(c, bool)]
+            if isinstance(raw_range, list)
+            else []
         )
-        if not ok:
+        if not (isinstance(raw_range, list) and len(raw_range) == 2 and len(numbers) == 2 and numbers[0] < numbers[1]):
             raise v.error(v.sub("x_range"), "[x_from, x_to] with x_from < x_to", raw_range)
-        x_range = (float(raw_range[0]), float(raw_range[1]))
+        x_range = (numbers[0], numbers[1])
     v.done()
-    if all(isinstance(s, tuple) for s in specs.values()):
+    if all(isinstance(s, _OffsetSpec) for s in specs.values()):
         raise v.error(v.sub("upper"), "at most one border given as an offset of the other")
-    borders: dict[str, Border] = {}
+    borders: dict[str, Border] = {k: s for k, s in specs.items() if not isinstance(s, _OffsetSpec)}
     for key, spec in specs.items():
-        if not isinstance(spec, tuple):
-            borders[key] = spec  # type: ignore[assignment]
-    for key, spec in specs.items():
-        if isinstance(spec, tuple):
-            _, other, offset = spec
-            borders[key] = OffsetBorder(borders[other], float(offset))
+        if isinstance(spec, _OffsetSpec):
+            borders[key] = OffsetBorder(borders[spec.other], spec.offset_m)
     return Valley(upper=borders["upper"], lower=borders["lower"]), x_range
 
 
@@ -296,8 +306,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
     v_min = lw.number("speed_min", check=lambda v: v >= 0, expected="a speed >= 0")
     v_max = lw.number("speed_max", check=lambda v: v > v_min, expected=f"a speed > speed_min ({v_min})")
     v0x = lw.positive("cruise_speed_x")
-    turn = lw.number("max_turn_rad", check=lambda a: 0 < a < math.pi / 2,
-                     expected="an angle in (0, pi/2) radians")
+    turn = lw.number("max_turn_rad", check=lambda a: 0 < a < math.pi / 2, expected="an angle in (0, pi/2) radians")
     sync = lw.number("sync_gain", check=lambda g: g >= 0, expected="a gain >= 0")
     sync_range_raw = lw.raw("sync_range", None)
     sync_range = math.inf if sync_range_raw is None else lw.positive("sync_range")
@@ -387,30 +396,42 @@ def check_assumptions(mission: Mission) -> list[AssumptionCheck]:
         w1, x1, wn, xn = widths
         need = (w1 - m.sensing_radius_m) / p.spacing_m + 1
         holds = rm_ok and m.n > need and wn > 2 * m.safety_radius_m
-        out.append(AssumptionCheck(
-            "2", holds,
-            f"R_m = {p.spacing_m:g} {'in' if rm_ok else 'NOT in'} (2R_p, 2R_a) = "
-            f"({2 * m.safety_radius_m:g}, {2 * m.coverage_radius_m:g}); widest W_1 = {w1:.2f} at x = {x1:.1f} "
-            f"needs n > {need:.2f}, n = {m.n}; narrowest W_n = {wn:.2f} at x = {xn:.1f} "
-            f"{'>' if wn > 2 * m.safety_radius_m else '<='} 2R_p = {2 * m.safety_radius_m:g} ({span})",
-        ))
+        out.append(
+            AssumptionCheck(
+                "2",
+                holds,
+                f"R_m = {p.spacing_m:g} {'in' if rm_ok else 'NOT in'} (2R_p, 2R_a) = "
+                f"({2 * m.safety_radius_m:g}, {2 * m.coverage_radius_m:g}); widest W_1 = {w1:.2f} at x = {x1:.1f} "
+                f"needs n > {need:.2f}, n = {m.n}; narrowest W_n = {wn:.2f} at x = {xn:.1f} "
+                f"{'>' if wn > 2 * m.safety_radius_m else '<='} 2R_p = {2 * m.safety_radius_m:g} ({span})",
+            )
+        )
     root = math.sqrt(1 + slope * slope)
     bound = p.speed_max_m_s / root
-    out.append(AssumptionCheck(
-        "6", p.speed_min_m_s <= p.cruise_speed_x_m_s <= bound,
-        f"v_min = {p.speed_min_m_s:g} <= v0x = {p.cruise_speed_x_m_s:g} <= v_max / sqrt(1 + M^2) = {bound:.3f} "
-        f"with M = {slope:.3f} (largest border slope {span})",
-    ))
+    out.append(
+        AssumptionCheck(
+            "6",
+            p.speed_min_m_s <= p.cruise_speed_x_m_s <= bound,
+            f"v_min = {p.speed_min_m_s:g} <= v0x = {p.cruise_speed_x_m_s:g} <= v_max / sqrt(1 + M^2) = {bound:.3f} "
+            f"with M = {slope:.3f} (largest border slope {span})",
+        )
+    )
     a9 = 3 * math.sqrt(2) * m.safety_radius_m
-    out.append(AssumptionCheck(
-        "9", math.isclose(m.coverage_radius_m, m.sensing_radius_m) and m.coverage_radius_m > a9,
-        f"R_a = {m.coverage_radius_m:g}, R_s = {m.sensing_radius_m:g}, 3 sqrt(2) R_p = {a9:.3f}: "
-        "needs R_a = R_s > 3 sqrt(2) R_p",
-    ))
+    out.append(
+        AssumptionCheck(
+            "9",
+            math.isclose(m.coverage_radius_m, m.sensing_radius_m) and m.coverage_radius_m > a9,
+            f"R_a = {m.coverage_radius_m:g}, R_s = {m.sensing_radius_m:g}, 3 sqrt(2) R_p = {a9:.3f}: "
+            "needs R_a = R_s > 3 sqrt(2) R_p",
+        )
+    )
     a10 = p.spacing_m - (slope + 1) * p.speed_max_m_s * m.period_s / root
-    out.append(AssumptionCheck(
-        "10", a10 >= 2 * m.safety_radius_m,
-        f"R_m - (M + 1) v_max T / sqrt(1 + M^2) = {a10:.3f} {'>=' if a10 >= 2 * m.safety_radius_m else '<'} "
-        f"2R_p = {2 * m.safety_radius_m:g}",
-    ))
+    out.append(
+        AssumptionCheck(
+            "10",
+            a10 >= 2 * m.safety_radius_m,
+            f"R_m - (M + 1) v_max T / sqrt(1 + M^2) = {a10:.3f} {'>=' if a10 >= 2 * m.safety_radius_m else '<'} "
+            f"2R_p = {2 * m.safety_radius_m:g}",
+        )
+    )
     return out

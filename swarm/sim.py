@@ -54,7 +54,10 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
     r_s = mission.sensing_radius_m
     unlimited = mission.extreme_border_range is BorderRange.UNLIMITED
     borders = {}
-    for name, border, own in (("upper", mission.valley.upper, Role.UPPER), ("lower", mission.valley.lower, Role.LOWER)):
+    for name, border, own in (
+        ("upper", mission.valley.upper, Role.UPPER),
+        ("lower", mission.valley.lower, Role.LOWER),
+    ):
         near = border.nearest(x, y, math.inf if unlimited else r_s)
         if unlimited:
             # Only the extreme UAV that follows this border sees it beyond R_s.
@@ -139,5 +142,5 @@ def run(
         ended = f"interrupted at step {done}"
     wall = clock() - start
     kept = hist[:, : done + 1]
-    t = np.arange(done + 1) * mission.period_s
+    t: FloatArray = np.arange(done + 1, dtype=np.float64) * mission.period_s
     return SimRun(Trajectory(t, kept[0], kept[1], kept[2], kept[3]), ended, wall)
