@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 from swarm import expr
+from swarm.frames import Site
 from swarm.geometry import Border, FunctionBorder, OffsetBorder, Valley, polyline_from
 from swarm.law import CruiseDirection, LawParams, OwnBorderTerm, Timing
 
@@ -29,6 +30,15 @@ MAX_UAVS = 5000
 
 class MissionError(ValueError):
     """A mission file that cannot be flown as written."""
+
+
+class BorderSource(StrEnum):
+    """Where a controller's barrier-sensor readings of the borders come from: ``distance_sensor``
+    (the autopilot's DISTANCE_SENSOR beams) or ``map`` (synthesised within R_s from the borders the
+    mission gives as a known operating area, for autopilots without a valley-facing rangefinder)."""
+
+    DISTANCE_SENSOR = "distance_sensor"
+    MAP = "map"
 
 
 class BorderRange(StrEnum):
@@ -60,6 +70,9 @@ class Mission:
     period_s: float  # T
     sync_range_m: float  # extreme UAVs are linked (l > 0) while this close; inf = always
     extreme_border_range: BorderRange
+    border_source: BorderSource
+    beams: int  # DISTANCE_SENSOR beams in the ring around each vehicle
+    site: Site
     uavs: tuple[UavStart, ...]
     duration_s: float
     coverage_from_x_m: float
@@ -330,7 +343,32 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
 
     sens = top.section("sensing", {})
     border_range = sens.choice("extreme_border_range", BorderRange, BorderRange.SENSING)
+    border_source = sens.choice("borders", BorderSource, BorderSource.DISTANCE_SENSOR)
+    beams = sens.number(
+        "beams", 36, check=lambda b: b == int(b) and 4 <= b <= 360, expected="a whole number of beams from 4 to 360"
+    )
     sens.done()
+
+    site = Site()
+    if top.raw("site", None) is not None:
+        st = top.section("site")
+        site = Site(
+            origin_lat_deg=st.number(
+                "origin_lat_deg",
+                site.origin_lat_deg,
+                check=lambda v: -90 < v < 90,
+                expected="a latitude in (-90, 90) degrees",
+            ),
+            origin_lon_deg=st.number(
+                "origin_lon_deg",
+                site.origin_lon_deg,
+                check=lambda v: -180 <= v <= 180,
+                expected="a longitude in [-180, 180] degrees",
+            ),
+            bearing_deg=st.number("bearing_deg", site.bearing_deg),
+            altitude_m=st.positive("altitude_m", site.altitude_m),
+        )
+        st.done()
 
     uavs = _uavs(top)
     duration = top.positive("duration_s")
@@ -353,6 +391,9 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         period_s=period,
         sync_range_m=sync_range,
         extreme_border_range=border_range,
+        border_source=border_source,
+        beams=int(beams),
+        site=site,
         uavs=uavs,
         duration_s=duration,
         coverage_from_x_m=cov_from,
