@@ -1,0 +1,86 @@
+"""The peer table: what one UAV knows of the others, as a state machine with time passed in.
+
+``ingest(msg, now_s)`` accepts or drops a decoded :class:`~swarm.protocol.PeerState` and says why;
+``fresh(sender, now_s)`` gives the newest state of a peer unless it is older than ``max_age_s``. No
+sockets, no clock of its own: the controller passes its clock's time, so tests run on a fake clock.
+
+Ordering: a message is newer than the last one accepted from its sender when the sender's own timestamp
+is later, or equal with a higher sequence number (a repeat within one step). The timestamp, not the
+sequence number, orders messages because a sender that restarts begins its sequence again while its clock
+(simulated time, or a monotonic wall clock in the field) goes on. A replayed or reordered message has an
+old timestamp (under the MAC when the swarm is keyed) and is dropped. Sequence gaps count lost messages.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import Counter
+from dataclasses import dataclass, field
+
+from swarm.protocol import PeerState
+
+
+class Verdict(enum.StrEnum):
+    ACCEPTED = "accepted"
+    DUPLICATE = "duplicate"
+    OLD = "old"  # an older sequence number: reordered or replayed
+    SELF = "self"  # our own message, looped back
+    UNKNOWN = "unknown"  # not a UAV of this swarm
+
+
+@dataclass
+class _Entry:
+    state: PeerState
+    received_s: float
+
+
+@dataclass
+class PeerTable:
+    own: int  # our UAV number
+    swarm_size: int
+    max_age_s: float  # states older than this (by our receive time) are stale
+    _peers: dict[int, _Entry] = field(default_factory=dict)
+    counts: Counter[str] = field(default_factory=Counter)
+
+    def ingest(self, msg: PeerState, now_s: float) -> Verdict:
+        verdict = self._judge(msg)
+        self.counts[verdict.value] += 1
+        if verdict is Verdict.ACCEPTED:
+            self._peers[msg.sender] = _Entry(msg, now_s)
+        return verdict
+
+    def _judge(self, msg: PeerState) -> Verdict:
+        if msg.sender == self.own:
+            return Verdict.SELF
+        if not 1 <= msg.sender <= self.swarm_size:
+            return Verdict.UNKNOWN
+        last = self._peers.get(msg.sender)
+        if last is None:
+            return Verdict.ACCEPTED
+        prev = last.state
+        if msg.seq == prev.seq and msg.time_s == prev.time_s:
+            return Verdict.DUPLICATE
+        if msg.time_s > prev.time_s or (msg.time_s == prev.time_s and msg.seq > prev.seq):
+            if msg.seq > prev.seq + 1:
+                self.counts["lost"] += msg.seq - prev.seq - 1
+            return Verdict.ACCEPTED
+        return Verdict.OLD
+
+    def fresh(self, sender: int, now_s: float) -> PeerState | None:
+        """The newest state of ``sender`` if received within ``max_age_s``."""
+        entry = self._peers.get(sender)
+        if entry is None or now_s - entry.received_s > self.max_age_s:
+            return None
+        return entry.state
+
+    def newest(self, sender: int) -> PeerState | None:
+        """The newest state of ``sender``, however old."""
+        entry = self._peers.get(sender)
+        return None if entry is None else entry.state
+
+    def stale(self, now_s: float) -> list[int]:
+        """Peers heard from once but not within ``max_age_s``."""
+        return sorted(s for s, e in self._peers.items() if now_s - e.received_s > self.max_age_s)
+
+    def heard(self) -> list[int]:
+        return sorted(self._peers)

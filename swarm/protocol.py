@@ -1,0 +1,147 @@
+"""The peer wire format: how UAVs tell each other where they are.
+
+One datagram is one message: a fixed header, a body whose layout the kind fixes, and an optional
+message authentication code (MAC). All integers little-endian.
+
+    offset size field
+    0      2    magic b"VS"
+    2      1    version (1)
+    3      1    kind (1 = STATE)
+    4      1    header flags (bit 0: a MAC follows the body)
+    5      1    reserved (0)
+    6      2    sender: the UAV number, 1-based as in the paper
+    8      4    sequence number (per sender, +1 per message)
+    12     ...  body
+    ...    16   MAC (HMAC-SHA256 of everything before it, truncated), when flag bit 0 is set
+
+STATE body (40 bytes): step u32, time_s f64 (the sender's clock: simulated time in lockstep, wall time
+in the field), x_m f64, y_m f64 (valley frame), heading_rad f32, speed_m_s f32, state flags u16,
+reserved u16 (0).
+
+Decoding never raises anything but :class:`DecodeError`, whose ``reason`` is a short stable word for
+counters. A receiver without a key accepts messages with or without a MAC; one with a key requires a
+valid MAC (see :func:`decode`).
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import hmac
+import math
+import struct
+from dataclasses import dataclass
+
+MAGIC = b"VS"
+VERSION = 1
+MAC_SIZE = 16
+MAX_DATAGRAM = 512
+
+_HEADER = struct.Struct("<2sBBBBHI")
+_STATE = struct.Struct("<IdddffHH")
+_FLAG_MAC = 0x01
+
+
+class Kind(enum.IntEnum):
+    STATE = 1
+
+
+class StateFlags(enum.IntFlag):
+    """What a UAV says about itself."""
+
+    NONE = 0
+    AIRBORNE = 0x01  # taken off and holding the mission altitude
+    FLYING_LAW = 0x02  # its controller is flying the law (not waiting, not braking)
+    AUTOPILOT_LOST = 0x04  # its controller has lost its autopilot's heartbeat
+    SENSES_OWN_BORDER = 0x08  # an extreme UAV that sees the border it follows
+
+
+class DecodeError(ValueError):
+    """A datagram we do not accept; ``reason`` is a short word for counters."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class PeerState:
+    sender: int  # UAV number, 1..65535
+    seq: int  # 0..2**32-1
+    step: int
+    time_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float
+    speed_m_s: float
+    flags: StateFlags = StateFlags.NONE
+
+    def to_bytes(self, key: bytes | None = None) -> bytes:
+        """The datagram; with ``key``, followed by its MAC."""
+        if not 1 <= self.sender <= 0xFFFF:
+            raise ValueError(f"sender {self.sender} out of 1..65535")
+        head = _HEADER.pack(MAGIC, VERSION, Kind.STATE, _FLAG_MAC if key else 0, 0, self.sender, self.seq & 0xFFFFFFFF)
+        body = _STATE.pack(
+            self.step & 0xFFFFFFFF,
+            self.time_s,
+            self.x_m,
+            self.y_m,
+            self.heading_rad,
+            self.speed_m_s,
+            int(self.flags) & 0xFFFF,
+            0,
+        )
+        data = head + body
+        return data + mac(key, data) if key else data
+
+    @classmethod
+    def from_bytes(cls, data: bytes, key: bytes | None = None) -> PeerState:
+        return decode(data, key)
+
+
+def mac(key: bytes, data: bytes) -> bytes:
+    return hmac.new(key, data, hashlib.sha256).digest()[:MAC_SIZE]
+
+
+def decode(data: bytes, key: bytes | None = None) -> PeerState:
+    """Parse and check one datagram. With ``key`` the MAC must be present and right."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise DecodeError("type", type(data).__name__)
+    data = bytes(data)
+    if len(data) > MAX_DATAGRAM:
+        raise DecodeError("size", f"{len(data)} bytes")
+    if len(data) < _HEADER.size:
+        raise DecodeError("short", f"{len(data)} bytes")
+    magic, version, kind, hflags, _reserved, sender, seq = _HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise DecodeError("magic")
+    if version != VERSION:
+        raise DecodeError("version", str(version))
+    if kind != Kind.STATE:
+        raise DecodeError("kind", str(kind))
+    if hflags & ~_FLAG_MAC:
+        raise DecodeError("flags", f"{hflags:#x}")
+    has_mac = bool(hflags & _FLAG_MAC)
+    body_end = _HEADER.size + _STATE.size
+    want = body_end + (MAC_SIZE if has_mac else 0)
+    if len(data) != want:
+        raise DecodeError("length", f"{len(data)} bytes, expected {want}")
+    if key is not None:
+        if not has_mac:
+            raise DecodeError("unsigned")
+        if not hmac.compare_digest(mac(key, data[:body_end]), data[body_end:]):
+            raise DecodeError("mac")
+    if sender == 0:
+        raise DecodeError("sender", "0")
+    step, time_s, x, y, heading, speed, flags, _r = _STATE.unpack_from(data, _HEADER.size)
+    values = (time_s, x, y, heading, speed)
+    if not all(math.isfinite(v) for v in values):
+        raise DecodeError("value", "not finite")
+    if abs(heading) > 4 * math.pi or speed < 0 or speed > 1000 or abs(x) > 1e9 or abs(y) > 1e9:
+        raise DecodeError("value", "out of range")
+    return PeerState(sender, seq, step, time_s, x, y, heading, speed, StateFlags(flags & _KNOWN_FLAGS))
+
+
+_KNOWN_FLAGS = int(
+    StateFlags.AIRBORNE | StateFlags.FLYING_LAW | StateFlags.AUTOPILOT_LOST | StateFlags.SENSES_OWN_BORDER
+)
