@@ -1,0 +1,96 @@
+"""From raw barrier-sensor readings to what the law needs: the nearest point of each border.
+
+A controller does not know the borders; it sees them through a ring of range beams (MAVLink
+DISTANCE_SENSOR). :func:`borders_from_beams` turns one ring into at most one point per border, in the
+valley frame:
+
+1. each beam that hits within range gives a hit point;
+2. the nearest point of a border lies where its distance function has a minimum along the ring; we take
+   the nearest hit and refine it by projecting the UAV onto the two segments joining that hit to its
+   neighbours' hits (exact for a straight border, off by curvature x spacing^2 otherwise);
+3. the refined point is the *upper* border's when it lies to the +y side of the UAV, the *lower* one's
+   otherwise. Only local minima of the range along the ring count, so one border seen by many beams
+   gives one point. Inside a valley whose borders are less steep than 45 degrees the normal from a UAV to
+   a border always points that way.
+
+Pure functions, valley frame, metres and radians.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Beam:
+    """One range beam: its direction in the valley frame and the distance it measured (None: no hit)."""
+
+    direction_rad: float
+    distance_m: float | None
+
+
+@dataclass(frozen=True)
+class BorderPoints:
+    upper: tuple[float, float] | None
+    lower: tuple[float, float] | None
+
+
+def _project(px: float, py: float, a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    den = dx * dx + dy * dy
+    if den <= 0.0:
+        return a
+    u = min(1.0, max(0.0, ((px - a[0]) * dx + (py - a[1]) * dy) / den))
+    return a[0] + u * dx, a[1] + u * dy
+
+
+def _refined(x: float, y: float, hits: list[tuple[float, float] | None], k: int) -> tuple[float, float]:
+    """The nearest point on the polyline hit[k-1] - hit[k] - hit[k+1] (ring order), where they hit."""
+    n = len(hits)
+    centre = hits[k]
+    assert centre is not None
+    best, best_d = centre, math.hypot(centre[0] - x, centre[1] - y)
+    for j in ((k - 1) % n, (k + 1) % n):
+        other = hits[j]
+        if other is None or j == k:
+            continue
+        q = _project(x, y, centre, other)
+        d = math.hypot(q[0] - x, q[1] - y)
+        if d < best_d:
+            best, best_d = q, d
+    return best
+
+
+def borders_from_beams(x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float) -> BorderPoints:
+    """The nearest point of each border that the ring of ``beams`` (in ring order) shows."""
+    hits: list[tuple[float, float] | None] = []
+    for beam in beams:
+        d = beam.distance_m
+        if d is None or not math.isfinite(d) or d < 0.0 or d > max_range_m or not math.isfinite(beam.direction_rad):
+            hits.append(None)
+        else:
+            hits.append((x_m + d * math.cos(beam.direction_rad), y_m + d * math.sin(beam.direction_rad)))
+    ranges = [math.inf if h is None else math.hypot(h[0] - x_m, h[1] - y_m) for h in hits]
+    n = len(hits)
+    up: tuple[float, float, float] | None = None  # (distance, x, y)
+    low: tuple[float, float, float] | None = None
+    for k, h in enumerate(hits):
+        d = ranges[k]
+        # Only a local minimum of the range along the ring is the foot of a normal to a border.
+        if h is None or d > ranges[(k - 1) % n] or d > ranges[(k + 1) % n]:
+            continue
+        q = _refined(x_m, y_m, hits, k)
+        dq = math.hypot(q[0] - x_m, q[1] - y_m)
+        side_up = q[1] > y_m if abs(q[1] - y_m) > 1e-9 else h[1] > y_m
+        cand = (min(d, dq), q[0], q[1])
+        if side_up:
+            if up is None or cand[0] < up[0]:
+                up = cand
+        elif low is None or cand[0] < low[0]:
+            low = cand
+    return BorderPoints(
+        upper=None if up is None else (up[1], up[2]),
+        lower=None if low is None else (low[1], low[2]),
+    )
