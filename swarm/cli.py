@@ -47,6 +47,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     res["mission_file"] = str(args.mission)
     results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
     results.write_json(out / "result.json", res)
+    if not args.no_recording:
+        from swarm import record
+
+        record.record_trajectory(m, flight.trajectory, out / "flight.rrd", live=args.live)
     if not args.no_figure:
         from swarm import figure
 
@@ -55,6 +59,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(_summary(res))
     print(f"results in      {out}/")
     return EXIT_OK if flight.ended == "completed" else EXIT_FAILED
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    import subprocess
+
+    path = Path(args.run)
+    rrd = path / "flight.rrd" if path.is_dir() else path
+    if not rrd.is_file():
+        print(f"error: {rrd}: no recording there", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    # The viewer ships with rerun-sdk; it needs a display (or use the web viewer: rerun --web-viewer FILE).
+    return subprocess.call([sys.executable, "-m", "rerun", str(rrd)])
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -85,7 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("mission", help="mission YAML file")
     s.add_argument("--out", help="output directory (default: runs/<mission>-<time>/)")
     s.add_argument("--no-figure", action="store_true", help="skip figure.png")
+    s.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
+    s.add_argument("--live", action="store_true", help="also stream the recording to a Rerun viewer")
     s.set_defaults(func=cmd_sim)
+    v = sub.add_parser("view", help="open the Rerun viewer on a run directory (or a .rrd file)")
+    v.add_argument("run", help="run directory (with flight.rrd) or .rrd file")
+    v.set_defaults(func=cmd_view)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")
     c.set_defaults(func=cmd_check)

@@ -73,6 +73,8 @@ class Mission:
     border_source: BorderSource
     beams: int  # DISTANCE_SENSOR beams in the ring around each vehicle
     site: Site
+    vehicles: tuple[str, ...]  # MAVLink URLs of real vehicles, UAV 1 first; empty: fly the stub
+    peers: tuple[str, ...]  # HOST:PORT of each UAV's peer socket, UAV 1 first; empty: the runner assigns
     uavs: tuple[UavStart, ...]
     duration_s: float
     coverage_from_x_m: float
@@ -269,6 +271,34 @@ def _uavs(reader: _Reader) -> tuple[UavStart, ...]:
     return tuple(out)
 
 
+def _strings(reader: _Reader, key: str, n: int, what: str) -> tuple[str, ...]:
+    """An optional list of exactly ``n`` non-empty strings, one per UAV."""
+    value = reader.raw(key, None)
+    if value is None:
+        return ()
+    if not isinstance(value, list) or len(value) != n:
+        raise reader.error(reader.sub(key), f"a list of {n} entries (one per UAV, UAV 1 first)", value)
+    for k, item in enumerate(value):
+        if not isinstance(item, str) or not item.strip():
+            raise reader.error(f"{reader.sub(key)}[{k}]", what, item)
+    return tuple(value)
+
+
+def _host_port(text: str) -> tuple[str, int] | None:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return None
+    return host.strip("[]"), int(port)
+
+
+def host_port(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` as a socket address; ValueError if it is not one."""
+    addr = _host_port(text)
+    if addr is None:
+        raise ValueError(f"{text!r} is not HOST:PORT")
+    return addr
+
+
 def load(path: str | Path) -> Mission:
     """Read and validate a mission file."""
     file = str(path)
@@ -371,6 +401,13 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         st.done()
 
     uavs = _uavs(top)
+    vehicles = _strings(top, "vehicles", len(uavs), "a MAVLink URL (udpin:, udpout:, tcp:, or a serial device)")
+    net = top.section("network", {})
+    peers = _strings(net, "peers", len(uavs), "a peer address HOST:PORT")
+    for k, addr in enumerate(peers):
+        if _host_port(addr) is None:
+            raise net.error(f"{net.sub('peers')}[{k}]", "a peer address HOST:PORT", addr)
+    net.done()
     duration = top.positive("duration_s")
     if duration / period > 10_000_000:
         raise top.error("duration_s", "at most 10,000,000 control periods", duration)
@@ -392,6 +429,8 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         sync_range_m=sync_range,
         extreme_border_range=border_range,
         border_source=border_source,
+        vehicles=vehicles,
+        peers=peers,
         beams=int(beams),
         site=site,
         uavs=uavs,

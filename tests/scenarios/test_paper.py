@@ -60,6 +60,7 @@ def test_regular_run_writes_its_files(regular_run: tuple[dict[str, object], Path
     fx = res["final_x"]
     assert isinstance(fx, list)
     assert traj.x_m[-1].min() == pytest.approx(fx[0], abs=1e-5)
+    assert (out / "flight.rrd").stat().st_size > 100_000
     png = (out / "figure.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
 

@@ -1,0 +1,513 @@
+"""One UAV's controller process: MAVLink link + peer table + the law, on a clock passed in.
+
+Every control period it builds the law's observation from its autopilot's telemetry (position, the
+DISTANCE_SENSOR ring, ADSB_VEHICLE traffic) and its peers' states, runs the same ``law.step`` as the
+in-process engine, and sends a SET_POSITION_TARGET_LOCAL_NED velocity + yaw setpoint.
+
+Before that it brings its vehicle up the way the autopilot wants it:
+- ArduPilot (the HEARTBEAT says so): ask for the messages it needs, wait until armable, GUIDED, arm
+  (retrying), take off to the mission altitude;
+- PX4: ask for the messages, stream setpoints for more than 1 s at 10 Hz, OFFBOARD, arm, climb.
+Then it hovers (zero-velocity setpoints) until every UAV of the swarm says it is airborne, and all
+start the law at the same step: the latest "airborne since" step of any UAV plus a small margin.
+
+Clocks: in lockstep the autopilot's ``time_boot_ms`` is the clock: a step is due when a new position
+(and, with distance sensors, the whole ring) of a new time arrives, and the setpoint echoes that time.
+On the wall clock a step is due every ``period_s / speedup`` seconds. Timeouts and retries always use
+the wall clock passed in.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import enum
+import json
+import math
+import select
+import socket
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from swarm import frames, law, protocol
+from swarm.law import Command, Role
+from swarm.link import COPTER_MODES, PX4_MAIN_MODE_OFFBOARD, WANTED, MavLink, Telemetry, mavlink
+from swarm.mission import BorderSource, Mission
+from swarm.peers import PeerTable
+from swarm.protocol import PeerState, StateFlags
+from swarm.sensing import Beam, BorderPoints, borders_from_beams
+
+START_MARGIN_STEPS = 4
+HEARTBEAT_PERIOD_S = 1.0
+RETRY_S = 1.0
+CONNECT_TIMEOUT_S = 60.0
+AUTOPILOT_LOST_S = 3.0
+
+
+class Phase(enum.StrEnum):
+    CONNECTING = "connecting"
+    CONFIGURING = "configuring"
+    WAIT_ARMABLE = "wait_armable"
+    MODE = "mode"
+    STREAMING = "streaming"  # PX4: setpoints before OFFBOARD
+    ARMING = "arming"
+    TAKEOFF = "takeoff"
+    CLIMBING = "climbing"
+    HOVER = "hover"
+    FLYING = "flying"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    mission: Mission
+    uav: int  # 1-based, as in the paper
+    mavlink_url: str
+    peer_bind: tuple[str, int]
+    peers: tuple[tuple[str, int], ...]  # every other UAV's peer address
+    lockstep: bool = False
+    speedup: float = 1.0
+    tlog: Path | None = None
+    peer_key: bytes | None = None
+    peer_wait_s: float = 0.25  # lockstep: how long to wait for the chain neighbours' state of a step
+    source_system: int = 255
+    start_step: int | None = None  # start the law at this step instead of agreeing on one
+
+    @property
+    def role(self) -> Role:
+        return Role(int(law.roles(self.mission.n)[self.uav - 1]))
+
+
+@dataclass(frozen=True)
+class View:
+    """One UAV's picture of the world at one step, in the valley frame."""
+
+    x_m: float
+    y_m: float
+    borders: BorderPoints
+    uavs: list[tuple[float, float]]  # other UAVs it senses
+    prev: tuple[float, float] | None  # chain neighbours, as heard
+    next: tuple[float, float] | None
+    partner_x_m: float | None  # the other extreme UAV, while linked
+
+
+def observation_for(view: View, role: Role, previous: Command) -> law.Observation:
+    """The law's observation of one UAV (a batch of one)."""
+    nan = math.nan
+    up = view.borders.upper or (nan, nan)
+    low = view.borders.lower or (nan, nan)
+    prev = view.prev or (nan, nan)
+    nxt = view.next or (nan, nan)
+    return law.observe(
+        x_m=[view.x_m],
+        y_m=[view.y_m],
+        heading_rad=previous.heading_rad,
+        speed_m_s=previous.speed_m_s,
+        role=[int(role)],
+        upper_x_m=[up[0]],
+        upper_y_m=[up[1]],
+        lower_x_m=[low[0]],
+        lower_y_m=[low[1]],
+        prev_x_m=[prev[0]],
+        prev_y_m=[prev[1]],
+        next_x_m=[nxt[0]],
+        next_y_m=[nxt[1]],
+        partner_x_m=[nan if view.partner_x_m is None else view.partner_x_m],
+        uav_owner=np.zeros(len(view.uavs), dtype=np.intp),
+        uav_x_m=[u[0] for u in view.uavs],
+        uav_y_m=[u[1] for u in view.uavs],
+    )
+
+
+def beams_in_valley_frame(tel: Telemetry, heading_rad: float) -> list[Beam]:
+    """The ring in beam-id order, each beam's direction turned into the valley frame."""
+    # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
+    return [Beam(heading_rad - b.yaw_offset_rad, b.distance_m) for _, b in sorted(tel.beams.items())]
+
+
+def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
+    """Barrier-sensor readings synthesised from borders known in advance (``sensing.borders: map``)."""
+    r = mission.sensing_radius_m
+    pts = []
+    for border in (mission.valley.upper, mission.valley.lower):
+        near = border.nearest(np.array([x_m]), np.array([y_m]), r)
+        ok = bool(np.isfinite(near.distance_m[0]))
+        pts.append((float(near.x_m[0]), float(near.y_m[0])) if ok else None)
+    return BorderPoints(pts[0], pts[1])
+
+
+class PeerSocket:
+    """The UDP adapter for peer states: a bound socket, send to every peer, decode what arrives."""
+
+    def __init__(self, bind: tuple[str, int], peers: Sequence[tuple[str, int]], key: bytes | None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.peers = list(peers)
+        self.key = key
+        self.bad: dict[str, int] = {}
+
+    def send(self, state: PeerState) -> None:
+        data = state.to_bytes(self.key)
+        for addr in self.peers:
+            try:
+                self.sock.sendto(data, addr)
+            except OSError:
+                self.bad["send"] = self.bad.get("send", 0) + 1
+
+    def receive(self) -> list[PeerState]:
+        out = []
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(protocol.MAX_DATAGRAM + 1)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self.bad["recv"] = self.bad.get("recv", 0) + 1
+                break
+            try:
+                out.append(protocol.decode(data, self.key))
+            except protocol.DecodeError as exc:
+                self.bad[exc.reason] = self.bad.get(exc.reason, 0) + 1
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@dataclass
+class Controller:
+    cfg: ControllerConfig
+    link: MavLink
+    peer_io: PeerSocket
+    clock: Callable[[], float] = time.monotonic
+    events: TextIO = sys.stdout
+    phase: Phase = Phase.CONNECTING
+    table: PeerTable = field(init=False)
+    command: Command = field(init=False)
+    seq: int = 0
+    last_step_ms: int | None = None
+    pending_ms: int | None = None  # a lockstep step waiting for the neighbours' states
+    pending_deadline_s: float = 0.0
+    next_tick_s: float = 0.0
+    next_heartbeat_s: float = 0.0
+    next_retry_s: float = 0.0
+    phase_since_s: float = 0.0
+    airborne_since: dict[int, int] = field(default_factory=dict)
+    start_step: int | None = None
+    steps_flown: int = 0
+    lost: bool = False
+
+    def __post_init__(self) -> None:
+        m = self.cfg.mission
+        self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=max(3 * m.period_s, 1.0))
+        start = m.uavs[self.cfg.uav - 1]
+        self.command = Command(np.array([start.heading_rad]), np.array([start.speed_m_s]))
+        self.start_step = self.cfg.start_step
+
+    # -- helpers --------------------------------------------------------------------------------
+
+    @property
+    def tel(self) -> Telemetry:
+        return self.link.telemetry
+
+    def emit(self, event: str, **data: Any) -> None:
+        self.events.write(json.dumps({"event": event, "uav": self.cfg.uav, **data}) + "\n")
+        self.events.flush()
+
+    def set_phase(self, phase: Phase, now_s: float) -> None:
+        if phase is not self.phase:
+            self.phase = phase
+            self.phase_since_s = now_s
+            self.next_retry_s = now_s
+            self.emit("phase", phase=phase.value)
+
+    def step_index(self, time_ms: int) -> int:
+        return round(time_ms / 1000.0 / self.cfg.mission.period_s)
+
+    def position(self) -> tuple[float, float]:
+        site = self.cfg.mission.site
+        n, e = frames.geodetic_to_ned(site, self.tel.lat_deg, self.tel.lon_deg)
+        x, y = frames.ned_to_valley(site, n, e)
+        return float(x), float(y)
+
+    def heading(self) -> float:
+        if math.isfinite(self.tel.yaw_rad):
+            return float(frames.yaw_to_heading(self.cfg.mission.site, self.tel.yaw_rad))
+        return float(self.command.heading_rad[0])
+
+    def airborne(self) -> bool:
+        target = self.cfg.mission.site.altitude_m
+        return self.tel.armed and self.tel.relative_alt_m >= 0.9 * target
+
+    # -- the loop -------------------------------------------------------------------------------
+
+    def run(self, stop: Callable[[], bool] = lambda: False) -> int:
+        start = self.clock()
+        self.phase_since_s = start
+        self.emit("phase", phase=self.phase.value)
+        while self.phase is not Phase.DONE and not stop():
+            now = self.clock()
+            if self.phase is Phase.CONNECTING and now - start > CONNECT_TIMEOUT_S:
+                self.emit(
+                    "error", reason=f"no autopilot heartbeat on {self.cfg.mavlink_url} in {CONNECT_TIMEOUT_S:g} s"
+                )
+                return 3
+            self.wait(now)
+            self.tick(self.clock())
+        self.link.flush_log()
+        return 0
+
+    def wait(self, now_s: float) -> None:
+        fds = [self.peer_io.sock.fileno()]
+        fd = self.link.fileno()
+        if fd is not None:
+            fds.append(fd)
+        deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.05]
+        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING, Phase.STREAMING, Phase.CLIMBING):
+            deadlines.append(self.next_tick_s)
+        if self.pending_ms is not None:
+            deadlines.append(self.pending_deadline_s)
+        timeout = max(0.0, min(deadlines) - now_s)
+        if fd is None:  # a serial port: poll
+            timeout = min(timeout, 0.005)
+        with contextlib.suppress(InterruptedError):
+            select.select(fds, [], [], timeout)
+
+    def tick(self, now_s: float) -> None:
+        self.link.poll(now_s)
+        for msg in self.peer_io.receive():
+            if self.table.ingest(msg, now_s).value == "accepted" and msg.flags & StateFlags.AIRBORNE:
+                self.airborne_since.setdefault(msg.sender, msg.step)
+        if now_s >= self.next_heartbeat_s:
+            self.link.heartbeat()
+            self.next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+        self.watch_autopilot(now_s)
+        self.bring_up(now_s)
+        if self.phase in (Phase.STREAMING, Phase.CLIMBING, Phase.HOVER, Phase.FLYING):
+            self.control(now_s)
+
+    def watch_autopilot(self, now_s: float) -> None:
+        hb = self.tel.heartbeat_s
+        lost = hb is not None and now_s - hb > AUTOPILOT_LOST_S
+        if lost != self.lost:
+            self.lost = lost
+            self.emit("autopilot_lost" if lost else "autopilot_back", after_s=round(now_s - (hb or now_s), 2))
+
+    # -- bring-up -------------------------------------------------------------------------------
+
+    def bring_up(self, now_s: float) -> None:
+        tel, link, m = self.tel, self.link, self.cfg.mission
+        retry = now_s >= self.next_retry_s
+        if retry:
+            self.next_retry_s = now_s + RETRY_S
+        if self.phase is Phase.CONNECTING:
+            if tel.heartbeat_s is not None:
+                self.emit("connected", system_id=tel.system_id, autopilot="px4" if tel.is_px4 else "ardupilot")
+                self.set_phase(Phase.CONFIGURING, now_s)
+        elif self.phase is Phase.CONFIGURING:
+            if retry:
+                for msg_id in WANTED:
+                    link.request_interval(msg_id, m.period_s)
+            if tel.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) is not None and tel.position_time_ms is not None:
+                self.set_phase(Phase.STREAMING if tel.is_px4 else Phase.WAIT_ARMABLE, now_s)
+        elif self.phase is Phase.WAIT_ARMABLE:
+            if tel.armable:
+                self.set_phase(Phase.MODE, now_s)
+        elif self.phase is Phase.MODE:
+            if tel.custom_mode == COPTER_MODES["GUIDED"]:
+                self.set_phase(Phase.ARMING, now_s)
+            elif retry:
+                link.set_mode(COPTER_MODES["GUIDED"])
+        elif self.phase is Phase.STREAMING:
+            # PX4 refuses OFFBOARD until setpoints have streamed for a while; control() streams them.
+            if now_s - self.phase_since_s > 1.2:
+                if (tel.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD:
+                    self.set_phase(Phase.ARMING, now_s)
+                elif retry:
+                    link.set_mode(PX4_MAIN_MODE_OFFBOARD)
+        elif self.phase is Phase.ARMING:
+            if tel.armed:
+                self.set_phase(Phase.CLIMBING if tel.is_px4 else Phase.TAKEOFF, now_s)
+            elif retry:
+                link.arm()
+        elif self.phase is Phase.TAKEOFF:
+            if tel.relative_alt_m > 0.2 or tel.acks.get(mavlink.MAV_CMD_NAV_TAKEOFF) == mavlink.MAV_RESULT_ACCEPTED:
+                self.set_phase(Phase.CLIMBING, now_s)
+            elif retry:
+                link.takeoff(m.site.altitude_m)
+        elif self.phase is Phase.CLIMBING and self.airborne():
+            self.set_phase(Phase.HOVER, now_s)
+
+    # -- control --------------------------------------------------------------------------------
+
+    def due(self, now_s: float) -> int | None:
+        """The telemetry time (ms) of a step to answer now, or None."""
+        t = self.tel.position_time_ms
+        if t is None:
+            return None
+        if self.cfg.lockstep:
+            if t == self.last_step_ms:
+                return None
+            if self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR and not self.tel.ring_complete(t):
+                return None
+            return t
+        if now_s < self.next_tick_s:
+            return None
+        period = self.cfg.mission.period_s / self.cfg.speedup
+        if self.phase is Phase.STREAMING:
+            period = min(period, 0.1)
+        self.next_tick_s = max(self.next_tick_s + period, now_s)
+        return t
+
+    def control(self, now_s: float) -> None:
+        if self.pending_ms is not None:
+            if self.neighbours_in(self.pending_ms) or now_s >= self.pending_deadline_s:
+                if not self.neighbours_in(self.pending_ms):
+                    self.table.counts["neighbour_wait_timeout"] += 1
+                waited, self.pending_ms = self.pending_ms, None
+                self.act(waited, now_s)
+            return
+        t = self.due(now_s)
+        if t is None:
+            return
+        self.last_step_ms = t
+        k = self.step_index(t)
+        self.broadcast(k, now_s)
+        if self.phase is Phase.HOVER and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
+            self.start_step = max(self.airborne_since.values()) + START_MARGIN_STEPS
+            self.emit("law_start_agreed", step=self.start_step)
+        if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step:
+            self.set_phase(Phase.FLYING, now_s)
+            self.emit("law_start", step=k, time_ms=t)
+        if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
+            self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
+            return
+        self.act(t, now_s)
+
+    def neighbours_in(self, time_ms: int) -> bool:
+        """Has every chain neighbour's state of this step arrived?"""
+        k = self.step_index(time_ms)
+        for j in self.chain_neighbours():
+            st = self.table.newest(j)
+            if st is None or st.step < k:
+                return False
+        return True
+
+    def chain_neighbours(self) -> list[int]:
+        if self.cfg.role is not Role.MIDDLE:
+            return []
+        return [self.cfg.uav - 1, self.cfg.uav + 1]
+
+    def broadcast(self, step: int, now_s: float) -> None:
+        x, y = self.position()
+        flags = StateFlags.NONE
+        if self.airborne() and self.phase in (Phase.HOVER, Phase.FLYING):
+            flags |= StateFlags.AIRBORNE
+            self.airborne_since.setdefault(self.cfg.uav, step)
+        if self.phase is Phase.FLYING:
+            flags |= StateFlags.FLYING_LAW
+        if self.lost:
+            flags |= StateFlags.AUTOPILOT_LOST
+        stamp = step * self.cfg.mission.period_s if self.cfg.lockstep else time.time()
+        self.peer_io.send(
+            PeerState(
+                self.cfg.uav,
+                self.seq,
+                step,
+                stamp,
+                x,
+                y,
+                float(self.command.heading_rad[0]),
+                float(self.command.speed_m_s[0]),
+                flags,
+            )
+        )
+        self.seq += 1
+
+    def view(self, now_s: float) -> View:
+        m = self.cfg.mission
+        x, y = self.position()
+        if m.border_source is BorderSource.MAP:
+            borders = map_borders(m, x, y)
+        else:
+            borders = borders_from_beams(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
+        site = m.site
+        sensed: list[tuple[float, float]] = []
+        for icao, tr in self.tel.traffic.items():
+            if icao == self.tel.system_id or now_s - tr.received_s > 3 * m.period_s / self.cfg.speedup + 1.0:
+                continue
+            n, e = frames.geodetic_to_ned(site, tr.lat_deg, tr.lon_deg)
+            tx, ty = frames.ned_to_valley(site, n, e)
+            if math.hypot(float(tx) - x, float(ty) - y) <= m.sensing_radius_m:
+                sensed.append((float(tx), float(ty)))
+        heard = {}
+        for j in range(1, m.n + 1):
+            st = self.table.fresh(j, now_s) if j != self.cfg.uav else None
+            if st is not None:
+                heard[j] = (st.x_m, st.y_m)
+        # Peers the sensor does not show (no ADS-B on board, say) but the network does, within R_s.
+        for pos in heard.values():
+            close = math.hypot(pos[0] - x, pos[1] - y) <= m.sensing_radius_m
+            if close and all(math.hypot(pos[0] - s[0], pos[1] - s[1]) > 1.0 for s in sensed):
+                sensed.append(pos)
+        partner = None
+        if self.cfg.role is not Role.MIDDLE:
+            other = m.n if self.cfg.uav == 1 else 1
+            if other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m:
+                partner = heard[other][0]
+        middle = self.cfg.role is Role.MIDDLE
+        return View(
+            x,
+            y,
+            borders,
+            sensed,
+            heard.get(self.cfg.uav - 1) if middle else None,
+            heard.get(self.cfg.uav + 1) if middle else None,
+            partner,
+        )
+
+    def act(self, time_ms: int, now_s: float) -> None:
+        m = self.cfg.mission
+        if self.phase is Phase.FLYING:
+            v = self.view(now_s)
+            self.command = law.step(observation_for(v, self.cfg.role, self.command), m.law)
+            heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+            vn, ve = frames.velocity_ned(m.site, heading, speed)
+            yaw = float(frames.heading_to_yaw(m.site, heading))
+            self.link.velocity((float(vn), float(ve), self.climb_rate()), yaw, time_ms)
+            self.steps_flown += 1
+            if self.steps_flown % 20 == 0 or self.steps_flown == 1:
+                self.emit(
+                    "progress",
+                    step=self.step_index(time_ms),
+                    flown=self.steps_flown,
+                    x=round(v.x_m, 2),
+                    y=round(v.y_m, 2),
+                )
+            if self.steps_flown >= m.steps:
+                self.link.flush_log()
+                self.emit(
+                    "done",
+                    flown=self.steps_flown,
+                    counts={**self.table.counts, **self.peer_io.bad},
+                    link=dict(self.tel.counts),
+                )
+                self.set_phase(Phase.DONE, now_s)
+            return
+        # Hold: zero horizontal velocity, the current yaw; PX4 climbs to the mission altitude this way.
+        yaw = self.tel.yaw_rad if math.isfinite(self.tel.yaw_rad) else 0.0
+        vd = self.climb_rate() if self.phase is not Phase.STREAMING else 0.0
+        self.link.velocity((0.0, 0.0, vd), yaw, time_ms)
+
+    def climb_rate(self) -> float:
+        """Down-velocity that holds the mission altitude (a gentle P loop; zero on the stub)."""
+        err = self.cfg.mission.site.altitude_m - self.tel.relative_alt_m
+        if not math.isfinite(err):
+            return 0.0
+        return float(-np.clip(0.8 * err, -1.5, 1.5)) if abs(err) > 0.05 else 0.0

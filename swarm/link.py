@@ -1,0 +1,280 @@
+"""The MAVLink side of a controller: a telemetry cache (pure) and a thin adapter over pymavlink.
+
+:class:`Telemetry` keeps the newest of each message a controller needs from its autopilot, with the
+receive time passed in; it never touches a socket. :class:`MavLink` owns the pymavlink connection (any
+URL pymavlink accepts: ``udpin:``, ``udpout:``, ``tcp:``, a serial device), filters messages to the one
+vehicle it flies, feeds them to the cache, writes a ``.tlog`` and sends what the controller asks.
+Nothing here assumes the autopilot stub: it speaks to ArduPilot Copter and PX4 as they are.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: it picks the protocol then
+
+from pymavlink import mavutil
+
+mavlink = mavutil.mavlink
+
+# type_mask for velocity + yaw in SET_POSITION_TARGET_LOCAL_NED: ignore position, acceleration, yaw rate.
+VELOCITY_YAW_MASK = 2503
+COPTER_MODES = {"STABILIZE": 0, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
+PX4_MAIN_MODE_OFFBOARD = 6
+
+# What the controller asks its autopilot to stream (message id -> why); real autopilots stream little unasked.
+WANTED = {
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "position in the shared (geodetic) frame",
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "velocity",
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: "yaw",
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: "prearm checks",
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "landed state",
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: "the barrier sensor's beams",
+    mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE: "nearby vehicles",
+}
+
+
+@dataclass(frozen=True)
+class BeamReading:
+    beam_id: int
+    yaw_offset_rad: float  # clockwise from the vehicle's nose, as MAVLink orientations are
+    distance_m: float | None  # None: nothing within range
+    max_m: float
+    time_boot_ms: int
+
+
+@dataclass(frozen=True)
+class Traffic:
+    icao: int
+    lat_deg: float
+    lon_deg: float
+    received_s: float
+
+
+def beam_yaw_offset(orientation: int, quaternion: Any) -> float | None:
+    """The beam's direction clockwise from the nose, from MAV_SENSOR_ROTATION (YAW_0..YAW_315 are
+    0..7, 45 degrees apart) or CUSTOM (100) with the quaternion extension (w, x, y, z)."""
+    if 0 <= orientation <= 7:
+        return orientation * math.pi / 4
+    if orientation == mavlink.MAV_SENSOR_ROTATION_CUSTOM and quaternion is not None and len(quaternion) == 4:
+        w, x, y, z = (float(q) for q in quaternion)
+        if not all(math.isfinite(v) for v in (w, x, y, z)) or (w, x, y, z) == (0.0, 0.0, 0.0, 0.0):
+            return None
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return None
+
+
+@dataclass
+class Telemetry:
+    """The newest state of one vehicle, as its autopilot reported it."""
+
+    system_id: int | None = None
+    autopilot: int | None = None
+    base_mode: int = 0
+    custom_mode: int = 0
+    heartbeat_s: float | None = None  # when the last autopilot HEARTBEAT arrived
+    armable: bool = False
+    landed_state: int = 0
+    position_time_ms: int | None = None
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    relative_alt_m: float = math.nan
+    vel_ned_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    yaw_rad: float = math.nan
+    beams: dict[int, BeamReading] = field(default_factory=dict)
+    traffic: dict[int, Traffic] = field(default_factory=dict)
+    acks: dict[int, int] = field(default_factory=dict)  # command id -> last MAV_RESULT
+    counts: Counter[str] = field(default_factory=Counter)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def is_px4(self) -> bool:
+        return self.autopilot is not None and self.autopilot == int(mavlink.MAV_AUTOPILOT_PX4)
+
+    def ingest(self, msg: Any, now_s: float) -> None:
+        """Take one decoded message (already filtered to our vehicle)."""
+        kind = msg.get_type()
+        self.counts[kind] += 1
+        if kind == "HEARTBEAT":
+            self.autopilot, self.base_mode, self.custom_mode = msg.autopilot, msg.base_mode, msg.custom_mode
+            self.heartbeat_s = now_s
+        elif kind == "GLOBAL_POSITION_INT":
+            self.position_time_ms = int(msg.time_boot_ms)
+            self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
+            self.relative_alt_m = msg.relative_alt * 1e-3
+        elif kind == "LOCAL_POSITION_NED":
+            self.vel_ned_m_s = (float(msg.vx), float(msg.vy), float(msg.vz))
+        elif kind == "ATTITUDE":
+            self.yaw_rad = float(msg.yaw)
+        elif kind == "SYS_STATUS":
+            prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            self.armable = bool(msg.onboard_control_sensors_health & prearm) or not (
+                msg.onboard_control_sensors_present & prearm
+            )
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+        elif kind == "DISTANCE_SENSOR":
+            offset = beam_yaw_offset(int(msg.orientation), getattr(msg, "quaternion", None))
+            if offset is None or msg.max_distance == 0:
+                self.counts["beam_unusable"] += 1
+                return
+            # A reading beyond max_distance (or below min_distance) means "nothing within range".
+            cm = int(msg.current_distance)
+            hit = None if cm > msg.max_distance or cm < msg.min_distance else cm / 100.0
+            self.beams[int(msg.id)] = BeamReading(
+                int(msg.id), offset, hit, msg.max_distance / 100.0, int(msg.time_boot_ms)
+            )
+        elif kind == "ADSB_VEHICLE":
+            if msg.flags & mavlink.ADSB_FLAGS_VALID_COORDS:
+                self.traffic[int(msg.ICAO_address)] = Traffic(
+                    int(msg.ICAO_address), msg.lat * 1e-7, msg.lon * 1e-7, now_s
+                )
+        elif kind == "COMMAND_ACK":
+            self.acks[int(msg.command)] = int(msg.result)
+
+    def ring_complete(self, time_ms: int) -> bool:
+        """Every beam seen so far has a reading of the same time as the position (lockstep)."""
+        return bool(self.beams) and all(b.time_boot_ms == time_ms for b in self.beams.values())
+
+
+class MavLink:
+    """One controller's link to its autopilot."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        baud: int = 57600,
+        source_system: int = 255,
+        source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER,
+        target_system: int | None = None,
+        tlog: Path | None = None,
+        signing_key: bytes | None = None,
+    ) -> None:
+        self.url = url
+        self.conn = mavutil.mavlink_connection(
+            url,
+            baud=baud,
+            source_system=source_system,
+            source_component=source_component,
+            dialect="ardupilotmega",
+            autoreconnect=True,
+        )
+        self.telemetry = Telemetry(system_id=target_system)
+        self._tlog = open(tlog, "ab") if tlog else None  # noqa: SIM115  # closed in close()
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
+
+    def fileno(self) -> int | None:
+        fd = getattr(self.conn, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def poll(self, now_s: float, limit: int = 10_000) -> int:
+        """Read every message waiting (non-blocking); return how many were ours."""
+        ours = 0
+        t = self.telemetry
+        for _ in range(limit):
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError, TypeError, IndexError) as exc:  # a broken frame must not stop us
+                t.counts["recv_error"] += 1
+                t.counts[f"recv_error:{type(exc).__name__}"] += 1
+                continue
+            if msg is None:
+                break
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                t.counts["bad_data"] += 1
+                continue
+            src = msg.get_srcSystem()
+            if t.system_id is None:
+                # Our vehicle is the first autopilot that sends a HEARTBEAT (not a GCS, not us).
+                if kind != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS or msg.get_srcComponent() != 1:
+                    continue
+                t.system_id = src
+            if src != t.system_id or msg.get_srcComponent() not in (1, mavlink.MAV_COMP_ID_AUTOPILOT1):
+                t.counts["other_system"] += 1
+                continue
+            if self._tlog is not None:
+                self._tlog.write(_tlog_record(msg))
+            t.ingest(msg, now_s)
+            ours += 1
+        return ours
+
+    # -- sending ---------------------------------------------------------------------------------
+
+    @property
+    def target(self) -> int:
+        return self.telemetry.system_id or 1
+
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+
+    def command(self, command: int, *params: float) -> None:
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.telemetry.acks.pop(command, None)
+        self.conn.mav.command_long_send(self.target, 1, command, 0, *p[:7])
+
+    def request_interval(self, message_id: int, interval_s: float) -> None:
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)
+
+    def set_mode(self, custom_mode: int, custom_sub_mode: int = 0) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        self.command(mavlink.MAV_CMD_DO_SET_MODE, base, custom_mode, custom_sub_mode)
+
+    def arm(self) -> None:
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def takeoff(self, altitude_m: float) -> None:
+        self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, altitude_m)
+
+    def velocity(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float, time_boot_ms: int) -> None:
+        """A velocity + yaw setpoint in LOCAL_NED (type_mask 2503); ``time_boot_ms`` echoes the telemetry
+        it answers, which a lockstepped simulator uses to know the step is answered."""
+        vn, ve, vd = vel_ned_m_s
+        self.conn.mav.set_position_target_local_ned_send(
+            int(time_boot_ms) & 0xFFFFFFFF,
+            self.target,
+            1,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            VELOCITY_YAW_MASK,
+            0,
+            0,
+            0,
+            vn,
+            ve,
+            vd,
+            0,
+            0,
+            0,
+            yaw_rad,
+            0,
+        )
+
+    def flush_log(self) -> None:
+        if self._tlog is not None:
+            self._tlog.flush()
+
+    def close(self) -> None:
+        if self._tlog is not None:
+            self._tlog.flush()
+            self._tlog.close()
+            self._tlog = None
+        self.conn.close()
+
+
+def _tlog_record(msg: Any) -> bytes:
+    """One .tlog record: a big-endian microsecond timestamp, then the raw frame (as mavlogdump reads)."""
+    return struct.pack(">Q", int(time.time() * 1e6)) + bytes(msg.get_msgbuf())

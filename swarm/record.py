@@ -1,0 +1,192 @@
+"""The Rerun recording of a flight (``flight.rrd``), from its ground-truth trajectory.
+
+Entities (valley frame, metres; timelines ``step`` and ``sim_time``):
+
+    valley/upper, valley/lower     the borders (static line strips; dashed borders are virtual)
+    uavs                           the UAVs, labelled 1..n
+    uavs/coverage                  each UAV's coverage disk (radius R_a)
+    uavs/trails                    the last TRAIL_STEPS positions of each UAV
+    sensed/borders                 the nearest border points each UAV's barrier sensor sees (within R_s)
+    chain                          the chain of neighbours 1-2-...-n
+    coverage/area                  the ground covered so far (disks along the flown paths)
+    metrics/speed/<i>, metrics/heading/<i>, metrics/separation, metrics/min_pair_half,
+    metrics/min_border, metrics/coverage          time series
+
+The recorder can write a file, stream to a viewer (``live=True``), or both. It is fed step by step
+(``log_step``) so a live run shows the flight as it happens, and flushed as it goes, so a run that
+stops half-way still leaves a readable file.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+
+from swarm.geometry import Valley
+from swarm.metrics import Trajectory, coverage
+from swarm.mission import Mission
+
+FloatArray = npt.NDArray[np.float64]
+TRAIL_STEPS = 60
+COVERAGE_EVERY = 50  # steps between coverage updates (the metric costs a few ms)
+APP_ID = "valley-swarm"
+
+
+def _border_strip(valley: Valley, which: str, x_lo: float, x_hi: float) -> FloatArray | None:
+    border = valley.upper if which == "upper" else valley.lower
+    xs = np.linspace(x_lo, x_hi, 1500)
+    ys = border.y_at(xs)
+    if np.all(np.isnan(ys)):
+        try:
+            pts = valley.outline()
+        except ValueError:
+            return None
+        return pts
+    keep = np.isfinite(ys)
+    return np.column_stack([xs[keep], ys[keep]])
+
+
+class Recorder:
+    def __init__(
+        self,
+        mission: Mission,
+        path: Path | None,
+        *,
+        live: bool = False,
+        recording_id: str | None = None,
+        x_range: tuple[float, float] | None = None,
+    ) -> None:
+        self.mission = mission
+        self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+        if live:
+            # A viewer of its own, fed while the flight goes on; the file is written all the same.
+            self.rec.spawn(connect=False)
+            sinks: list[rr.FileSink | rr.GrpcSink] = [rr.GrpcSink()]
+            if path is not None:
+                sinks.append(rr.FileSink(str(path)))
+            self.rec.set_sinks(*sinks)
+        elif path is not None:
+            self.rec.save(str(path))
+        self.n = mission.n
+        lo, hi = x_range or mission.x_range_m
+        for which in ("upper", "lower"):
+            strip = _border_strip(mission.valley, which, lo - 20.0, hi + 20.0)
+            if strip is not None:
+                self.rec.log(
+                    f"valley/{which}", rr.LineStrips2D([strip], colors=[[20, 20, 20]], radii=[0.25]), static=True
+                )
+        self.history: list[tuple[FloatArray, FloatArray]] = []
+        self.t: list[float] = []
+        self.colors = _palette(self.n)
+
+    def log_step(
+        self, k: int, t_s: float, x_m: FloatArray, y_m: FloatArray, heading_rad: FloatArray, speed_m_s: FloatArray
+    ) -> None:
+        rec, m = self.rec, self.mission
+        rec.set_time("step", sequence=k)
+        rec.set_time("sim_time", duration=t_s)
+        pos = np.column_stack([x_m, y_m])
+        self.history.append((np.array(x_m, dtype=float), np.array(y_m, dtype=float)))
+        self.t.append(t_s)
+        labels = [str(i + 1) for i in range(self.n)]
+        rec.log("uavs", rr.Points2D(pos, radii=[0.6], colors=self.colors, labels=labels))
+        rec.log("uavs/coverage", rr.Points2D(pos, radii=[m.coverage_radius_m], colors=[[60, 160, 60, 40]]))
+        hx = np.array([h[0] for h in self.history[-TRAIL_STEPS:]])
+        hy = np.array([h[1] for h in self.history[-TRAIL_STEPS:]])
+        rec.log(
+            "uavs/trails",
+            rr.LineStrips2D(
+                [np.column_stack([hx[:, i], hy[:, i]]) for i in range(self.n)], colors=self.colors, radii=[0.12]
+            ),
+        )
+        rec.log("chain", rr.LineStrips2D([pos], colors=[[40, 90, 200]], radii=[0.08]))
+        sensed = []
+        for border in (m.valley.upper, m.valley.lower):
+            near = border.nearest(np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float), m.sensing_radius_m)
+            ok = np.isfinite(near.distance_m)
+            sensed.append(np.column_stack([near.x_m[ok], near.y_m[ok]]))
+        rec.log("sensed/borders", rr.Points2D(np.vstack(sensed), radii=[0.35], colors=[[220, 120, 0]]))
+        if k % COVERAGE_EVERY == 0 and len(self.history) >= 2:
+            self._log_coverage()
+
+    def _log_coverage(self) -> None:
+        m, rec = self.mission, self.rec
+        xs = np.array([h[0] for h in self.history])
+        ys = np.array([h[1] for h in self.history])
+        step = max(1, len(self.history) // 400)
+        centres = np.column_stack([xs[::step].ravel(), ys[::step].ravel()])
+        rec.log("coverage/area", rr.Points2D(centres, radii=[m.coverage_radius_m], colors=[[60, 160, 60, 25]]))
+        traj = Trajectory(np.array(self.t), xs, ys, np.zeros_like(xs), np.zeros_like(xs))
+        x_to = float(xs[-1].min())
+        if x_to > m.coverage_from_x_m and m.valley.is_function_of_x:
+            cov = coverage(traj, m.valley, m.coverage_radius_m, m.coverage_from_x_m, x_to, column_m=0.25)
+            rec.log("metrics/coverage", rr.Scalars(cov.fraction))
+
+    def log_series(self, traj: Trajectory, first_step: int = 0) -> None:
+        """Per-step time series of a whole flight, in columns (cheap)."""
+        rec, m = self.rec, self.mission
+        steps = np.arange(first_step, first_step + traj.steps)
+        times = rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=traj.t_s)
+        for i in range(traj.n):
+            rec.send_columns(
+                f"metrics/speed/{i + 1}", indexes=times, columns=rr.Scalars.columns(scalars=traj.speed_m_s[:, i])
+            )
+            rec.send_columns(
+                f"metrics/heading/{i + 1}", indexes=times, columns=rr.Scalars.columns(scalars=traj.heading_rad[:, i])
+            )
+        half_pair = np.full(traj.steps, math.inf)
+        for k in range(traj.steps):
+            dx = traj.x_m[k][:, None] - traj.x_m[k][None, :]
+            dy = traj.y_m[k][:, None] - traj.y_m[k][None, :]
+            d = np.hypot(dx, dy)
+            np.fill_diagonal(d, np.inf)
+            half_pair[k] = d.min() / 2.0 if traj.n > 1 and traj.n <= 400 else math.nan
+        x, y = traj.x_m.ravel(), traj.y_m.ravel()
+        du = m.valley.upper.nearest(x, y, math.inf).distance_m.reshape(traj.x_m.shape)
+        dl = m.valley.lower.nearest(x, y, math.inf).distance_m.reshape(traj.x_m.shape)
+        inside = m.valley.contains(x, y).reshape(traj.x_m.shape)
+        border = np.where(inside, np.minimum(du, dl), -np.minimum(du, dl)).min(axis=1)
+        rec.send_columns("metrics/min_pair_half", indexes=times, columns=rr.Scalars.columns(scalars=half_pair))
+        rec.send_columns("metrics/min_border", indexes=times, columns=rr.Scalars.columns(scalars=border))
+        rec.send_columns(
+            "metrics/separation", indexes=times, columns=rr.Scalars.columns(scalars=np.fmin(half_pair, border))
+        )
+
+    def flush(self) -> None:
+        self.rec.flush()
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def _palette(n: int) -> list[list[int]]:
+    out = []
+    for i in range(n):
+        h = i / max(n, 1)
+        r = int(127 + 127 * math.cos(2 * math.pi * h))
+        g = int(127 + 127 * math.cos(2 * math.pi * (h - 1 / 3)))
+        b = int(127 + 127 * math.cos(2 * math.pi * (h - 2 / 3)))
+        out.append([r, g, b])
+    return out
+
+
+def record_trajectory(
+    mission: Mission, traj: Trajectory, path: Path, *, live: bool = False, first_step: int = 0
+) -> None:
+    """A whole flight at once (the in-process engine, or the ground truth after a run)."""
+    lo = float(np.nanmin(traj.x_m)) if traj.steps else mission.x_range_m[0]
+    hi = float(np.nanmax(traj.x_m)) if traj.steps else mission.x_range_m[1]
+    r = Recorder(mission, path, live=live, x_range=(lo, hi))
+    try:
+        for k in range(traj.steps):
+            r.log_step(
+                first_step + k, float(traj.t_s[k]), traj.x_m[k], traj.y_m[k], traj.heading_rad[k], traj.speed_m_s[k]
+            )
+        r.log_series(traj, first_step)
+    finally:
+        r.close()
