@@ -61,6 +61,29 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return EXIT_OK if flight.ended == "completed" else EXIT_FAILED
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from swarm import runner
+
+    m = mission.load(args.mission)
+    out = Path(args.out) if args.out else _default_out(m.name)
+    options = runner.RunOptions(
+        lockstep=args.speedup is None,
+        speedup=args.speedup or 1.0,
+        live=args.live,
+        min_coverage=args.min_coverage,
+        figure=not args.no_figure,
+        recording=not args.no_recording,
+        timeout_s=args.timeout,
+    )
+    res, code = runner.run(m, Path(args.mission), out, options)
+    if "min_separation" in res:
+        print(_summary(res))
+    else:
+        print(f"ended           {res['ended']}")
+    print(f"results in      {out}/")
+    return code
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     import subprocess
 
@@ -71,6 +94,66 @@ def cmd_view(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     # The viewer ships with rerun-sdk; it needs a display (or use the web viewer: rerun --web-viewer FILE).
     return subprocess.call([sys.executable, "-m", "rerun", str(rrd)])
+
+
+def cmd_controller(args: argparse.Namespace) -> int:
+    import signal
+
+    from swarm import controller, link
+
+    m = mission.load(args.mission)
+    if not 1 <= args.uav <= m.n:
+        print(f"error: --uav {args.uav}: the mission has UAVs 1..{m.n}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        if args.peers:
+            peers = [mission.host_port(p) for p in args.peers.split(",") if p]
+        else:
+            peers = [mission.host_port(p) for k, p in enumerate(m.peers) if k != args.uav - 1]
+        if args.peer_bind:
+            bind = mission.host_port(args.peer_bind)
+        elif m.peers:
+            bind = mission.host_port(m.peers[args.uav - 1])
+        else:
+            bind = ("127.0.0.1", 0)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    url = args.mavlink or (m.vehicles[args.uav - 1] if m.vehicles else None)
+    if not url:
+        print("error: --mavlink URL is required (or a vehicles: list in the mission)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    key = Path(args.peer_key_file).read_bytes().strip() if args.peer_key_file else None
+    cfg = controller.ControllerConfig(
+        mission=m,
+        uav=args.uav,
+        mavlink_url=url,
+        peer_bind=bind,
+        peers=tuple(peers),
+        lockstep=args.lockstep,
+        speedup=args.speedup,
+        tlog=Path(args.tlog) if args.tlog else None,
+        peer_key=key,
+        start_step=args.start_step,
+    )
+    stopping = {"now": False}
+
+    def stop(signum: int, frame: object) -> None:
+        stopping["now"] = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    peer_io = controller.PeerSocket(bind, peers, key)
+    mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud)
+    try:
+        ctl = controller.Controller(cfg, mav, peer_io)
+        code = ctl.run(stop=lambda: stopping["now"])
+        if stopping["now"]:
+            ctl.emit("stopped", phase=ctl.phase.value)
+        return code
+    finally:
+        mav.close()
+        peer_io.close()
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -104,9 +187,34 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
     s.add_argument("--live", action="store_true", help="also stream the recording to a Rerun viewer")
     s.set_defaults(func=cmd_sim)
+    r = sub.add_parser("run", help="fly a mission as a distributed system: autopilot stub + one controller per UAV")
+    r.add_argument("mission", help="mission YAML file")
+    r.add_argument("--out", help="output directory (default: runs/<mission>-<time>/)")
+    clock = r.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", help="the stub waits for every controller (default)")
+    clock.add_argument("--speedup", type=float, help="run the stub on the wall clock, this many times real time")
+    r.add_argument("--live", action="store_true", help="also stream the recording to a Rerun viewer")
+    r.add_argument("--min-coverage", type=float, default=0.999, help="exit 1 below this coverage (default 0.999)")
+    r.add_argument("--timeout", type=float, help="give up after this many wall-clock seconds")
+    r.add_argument("--no-figure", action="store_true", help="skip figure.png")
+    r.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
+    r.set_defaults(func=cmd_run)
     v = sub.add_parser("view", help="open the Rerun viewer on a run directory (or a .rrd file)")
     v.add_argument("run", help="run directory (with flight.rrd) or .rrd file")
     v.set_defaults(func=cmd_view)
+    k = sub.add_parser("controller", help="one UAV's controller: fly the law over MAVLink, share state over UDP")
+    k.add_argument("mission", help="mission YAML file")
+    k.add_argument("--uav", type=int, required=True, help="which UAV (1 follows the upper border, n the lower)")
+    k.add_argument("--mavlink", help="autopilot URL for pymavlink: udpin:H:P, udpout:H:P, tcp:H:P or a serial device")
+    k.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+    k.add_argument("--peer-bind", help="HOST:PORT of this UAV's peer socket (default: the mission's, or any)")
+    k.add_argument("--peers", help="comma-separated HOST:PORT of the other UAVs (default: the mission's)")
+    k.add_argument("--peer-key-file", help="swarm key for peer message authentication")
+    k.add_argument("--lockstep", action="store_true", help="the autopilot is a lockstepped simulator")
+    k.add_argument("--speedup", type=float, default=1.0, help="the simulator's speed-up on the wall clock")
+    k.add_argument("--tlog", help="write the MAVLink telemetry received to this .tlog")
+    k.add_argument("--start-step", type=int, help="start the law at this step instead of agreeing on one")
+    k.set_defaults(func=cmd_controller)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")
     c.set_defaults(func=cmd_check)

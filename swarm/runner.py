@@ -1,0 +1,443 @@
+"""`swarm run`: start, supervise and stop the autopilot stub and one controller process per UAV, then
+judge the flight on ground truth and write its results.
+
+Without a ``vehicles:`` list the runner starts ``autopilot-stub`` (lockstep by default) and N
+controllers on free loopback ports; with one it starts only the controllers, pointed at those MAVLink
+URLs, on the wall clock, and judges the flight on the vehicles' own telemetry (their .tlog files).
+
+The run directory holds, as the run goes: ``result.json`` (written at the start with ``ended:
+"running"`` and rewritten at the end, so a crash still says so), ``truth.csv`` (the stub's record),
+``uav-<i>.tlog``, ``controller-<i>.log`` (stderr) and ``controller-<i>.jsonl`` (its events),
+``stub.log``; at the end ``trajectory.csv`` (the flight from the law's start), ``figure.png`` and
+``flight.rrd``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, TextIO
+
+import numpy as np
+
+from swarm import metrics, results
+from swarm.metrics import Trajectory
+from swarm.mission import Mission
+
+STUB_START_TIMEOUT_S = 30.0
+CONTROLLER_GRACE_S = 5.0
+
+
+@dataclass
+class RunOptions:
+    lockstep: bool = True
+    speedup: float = 1.0
+    live: bool = False
+    min_coverage: float = 0.999
+    figure: bool = True
+    recording: bool = True
+    timeout_s: float | None = None  # wall-clock limit for the whole flight
+    python: str = sys.executable
+
+
+def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
+    """Ports nobody listens on now (UDP and TCP), optionally a run of consecutive ones."""
+    rng = np.random.default_rng()
+    for _ in range(200):
+        if contiguous:
+            base = int(rng.integers(20000, 60000 - count))
+            cand = list(range(base, base + count))
+        else:
+            cand = []
+            for _ in range(count):
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                    s.bind((host, 0))
+                    cand.append(s.getsockname()[1])
+        if len(set(cand)) == count and all(_port_free(host, p) for p in cand):
+            return cand
+    raise RuntimeError(f"no {count} free ports found on {host}")
+
+
+def _port_free(host: str, port: int) -> bool:
+    for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                return False
+    return True
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen[bytes]
+    events: IO[str] | None = None  # where its JSON event lines are copied
+    buffer: bytes = b""
+    done: bool = False
+    last: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Progress:
+    """What the progress line shows."""
+
+    steps: int
+    flown: dict[int, int] = field(default_factory=dict)
+    x: dict[int, float] = field(default_factory=dict)
+    min_sep: float = math.inf
+    phases: dict[int, str] = field(default_factory=dict)
+
+    def line(self, period_s: float) -> str:
+        flown = min(self.flown.values()) if self.flown else 0
+        frac = flown / self.steps if self.steps else 0.0
+        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+        x = max(self.x.values()) if self.x else math.nan
+        sep = f"{self.min_sep:.2f}" if math.isfinite(self.min_sep) else "-"
+        waiting = sorted({p for p in self.phases.values() if p not in ("flying", "done")})
+        extra = f"  waiting: {','.join(waiting)}" if waiting and flown == 0 else ""
+        return f"[{bar}] t={flown * period_s:6.1f}s  x={x:7.1f}  min sep={sep}{extra}"
+
+
+class Runner:
+    def __init__(
+        self,
+        mission: Mission,
+        mission_path: Path,
+        out: Path,
+        options: RunOptions,
+        progress_out: TextIO = sys.stdout,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.m = mission
+        self.mission_path = mission_path
+        self.out = out
+        self.opt = options
+        self.tty = progress_out.isatty()
+        self.progress_out = progress_out
+        self.clock = clock
+        self.procs: list[Proc] = []
+        self.stub: Proc | None = None
+        self.progress = Progress(mission.steps)
+        self.law_start: dict[int, int] = {}
+        self.failures: list[str] = []
+        self.interrupted = False
+        self._truth_pos = 0
+        self._truth_rows: dict[int, dict[int, tuple[float, float]]] = {}
+
+    # -- processes ------------------------------------------------------------------------------
+
+    def _spawn(self, name: str, argv: list[str], log: Path, events: Path | None) -> Proc:
+        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        with open(log, "ab") as err:
+            popen = subprocess.Popen(
+                argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, env=env, start_new_session=True
+            )
+        os.set_blocking(popen.stdout.fileno(), False)  # type: ignore[union-attr]
+        proc = Proc(name, popen, open(events, "a", encoding="utf-8") if events else None)  # noqa: SIM115
+        self.procs.append(proc)
+        return proc
+
+    def start_stub(self) -> list[str]:
+        """Start the autopilot stub; return each vehicle's MAVLink URL, UAV 1 first."""
+        n = self.m.n
+        base = free_udp_ports(n, contiguous=True)[0]
+        argv = [
+            self.opt.python,
+            "-m",
+            "autopilot_stub",
+            str(self.mission_path),
+            "--base-port",
+            str(base),
+            "--truth",
+            str(self.out / "truth.csv"),
+            "--events",
+            str(self.out / "stub-events.jsonl"),
+        ]
+        argv += ["--lockstep"] if self.opt.lockstep else ["--speedup", f"{self.opt.speedup:g}"]
+        self.stub = self._spawn("stub", argv, self.out / "stub.log", None)
+        urls: dict[int, str] = {}
+        deadline = self.clock() + STUB_START_TIMEOUT_S
+        while len(urls) < n:
+            if self.clock() > deadline or self.stub.popen.poll() is not None:
+                raise RuntimeError(f"the autopilot stub did not start (see {self.out / 'stub.log'})")
+            for line in self._lines(self.stub, timeout=0.1):
+                parts = line.split()
+                # "vehicle <i> sysid <s> url <URL>"
+                if len(parts) >= 6 and parts[0] == "vehicle" and parts[4] == "url":
+                    urls[int(parts[1])] = parts[5]
+        return [urls[i] for i in range(1, n + 1)]
+
+    def start_controllers(self, urls: list[str]) -> None:
+        n = self.m.n
+        peer_ports = free_udp_ports(n)
+        addrs = [f"127.0.0.1:{p}" for p in peer_ports]
+        for i in range(1, n + 1):
+            argv = [
+                self.opt.python,
+                "-m",
+                "swarm.cli",
+                "controller",
+                str(self.mission_path),
+                "--uav",
+                str(i),
+                "--mavlink",
+                urls[i - 1],
+                "--peer-bind",
+                addrs[i - 1],
+                "--peers",
+                ",".join(a for k, a in enumerate(addrs) if k != i - 1),
+                "--tlog",
+                str(self.out / f"uav-{i}.tlog"),
+            ]
+            if self.m.vehicles:
+                pass  # real vehicles: the wall clock, at real time
+            elif self.opt.lockstep:
+                argv.append("--lockstep")
+            else:
+                argv += ["--speedup", f"{self.opt.speedup:g}"]
+            self._spawn(f"controller-{i}", argv, self.out / f"controller-{i}.log", self.out / f"controller-{i}.jsonl")
+
+    def _lines(self, proc: Proc, timeout: float = 0.0) -> list[str]:
+        out = proc.popen.stdout
+        assert out is not None
+        if timeout:
+            sel = selectors.DefaultSelector()
+            sel.register(out, selectors.EVENT_READ)
+            sel.select(timeout)
+            sel.close()
+        try:
+            chunk = out.read()
+        except (BlockingIOError, ValueError):
+            chunk = None
+        if chunk:
+            proc.buffer += chunk
+        *lines, proc.buffer = proc.buffer.split(b"\n")
+        return [ln.decode("utf-8", "replace") for ln in lines]
+
+    # -- supervision ----------------------------------------------------------------------------
+
+    def handle_event(self, proc: Proc, line: str) -> None:
+        if proc.events is not None:
+            proc.events.write(line + "\n")
+            proc.events.flush()
+        try:
+            ev = json.loads(line)
+        except json.JSONDecodeError:
+            return
+        if not isinstance(ev, dict):
+            return
+        uav = int(ev.get("uav", 0))
+        kind = ev.get("event")
+        if kind == "phase":
+            self.progress.phases[uav] = str(ev.get("phase"))
+        elif kind == "law_start":
+            self.law_start[uav] = int(ev["step"])
+        elif kind == "progress":
+            self.progress.flown[uav] = int(ev.get("flown", 0))
+            self.progress.x[uav] = float(ev.get("x", math.nan))
+        elif kind == "done":
+            self.progress.flown[uav] = int(ev.get("flown", 0))
+            self.progress.phases[uav] = "done"
+        elif kind == "error":
+            self.failures.append(f"UAV {uav}: {ev.get('reason')}")
+
+    def supervise(self) -> None:
+        controllers = [p for p in self.procs if p.name.startswith("controller")]
+        sel = selectors.DefaultSelector()
+        for p in controllers:
+            assert p.popen.stdout is not None
+            sel.register(p.popen.stdout, selectors.EVENT_READ, p)
+        last_draw = 0.0
+        started = self.clock()
+        try:
+            while not all(p.done for p in controllers):
+                for key, _ in sel.select(0.2):
+                    proc: Proc = key.data
+                    for line in self._lines(proc):
+                        self.handle_event(proc, line)
+                for p in controllers:
+                    if not p.done and p.popen.poll() is not None:
+                        for line in self._lines(p):
+                            self.handle_event(p, line)
+                        p.done = True
+                        with contextlib.suppress(KeyError, ValueError):
+                            sel.unregister(p.popen.stdout)  # type: ignore[arg-type]
+                        if p.popen.returncode != 0:
+                            self.failures.append(f"{p.name} exited with {p.popen.returncode}")
+                if self.stub is not None and self.stub.popen.poll() is not None:
+                    self.failures.append(f"the autopilot stub exited with {self.stub.popen.returncode}")
+                    break
+                if self.failures:
+                    break
+                if self.opt.timeout_s is not None and self.clock() - started > self.opt.timeout_s:
+                    self.failures.append(f"the flight took longer than {self.opt.timeout_s:g} s")
+                    break
+                now = self.clock()
+                if now - last_draw > (0.2 if self.tty else 5.0):
+                    self._update_separation()
+                    self.draw()
+                    last_draw = now
+        except KeyboardInterrupt:
+            self.interrupted = True
+        finally:
+            sel.close()
+        self._update_separation()
+        self.draw(final=True)
+
+    def draw(self, final: bool = False) -> None:
+        text = self.progress.line(self.m.period_s)
+        if self.tty:
+            self.progress_out.write("\r" + text + ("\n" if final else ""))
+        else:
+            self.progress_out.write(text + "\n")
+        self.progress_out.flush()
+
+    def _update_separation(self) -> None:
+        """Min pair distance / 2 and border clearance so far, from the new rows of the stub's truth."""
+        path = self.out / "truth.csv"
+        if not path.exists():
+            return
+        with open(path, encoding="utf-8") as f:
+            f.seek(self._truth_pos)
+            data = f.read()
+        cut = data.rfind("\n")
+        if cut < 0:
+            return
+        self._truth_pos += len(data[: cut + 1].encode("utf-8"))
+        start = min(self.law_start.values()) if self.law_start else None
+        for row in data[: cut + 1].splitlines():
+            parts = row.split(",")
+            if len(parts) < 5 or not parts[0].isdigit():
+                continue
+            step, uav = int(parts[0]), int(parts[2])
+            self._truth_rows.setdefault(step, {})[uav] = (float(parts[3]), float(parts[4]))
+        for step in sorted(self._truth_rows):
+            rows = self._truth_rows[step]
+            if len(rows) < self.m.n:
+                continue
+            del self._truth_rows[step]
+            if start is None or step < start:
+                continue
+            xs = np.array([rows[i][0] for i in sorted(rows)])
+            ys = np.array([rows[i][1] for i in sorted(rows)])
+            d = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :])
+            np.fill_diagonal(d, np.inf)
+            du = self.m.valley.upper.nearest(xs, ys, math.inf).distance_m
+            dl = self.m.valley.lower.nearest(xs, ys, math.inf).distance_m
+            sep = min(float(d.min()) / 2.0, float(np.min(np.minimum(du, dl))))
+            self.progress.min_sep = min(self.progress.min_sep, sep)
+
+    def stop_all(self) -> None:
+        """SIGTERM every process still running, then SIGKILL what does not stop."""
+        for p in reversed(self.procs):
+            if p.popen.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.popen.pid, signal.SIGTERM)
+        deadline = self.clock() + CONTROLLER_GRACE_S
+        for p in self.procs:
+            remaining = max(0.1, deadline - self.clock())
+            try:
+                p.popen.wait(remaining)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.popen.pid, signal.SIGKILL)
+                p.popen.wait()
+            for line in self._lines(p):
+                self.handle_event(p, line)
+            if p.events is not None:
+                p.events.close()
+
+    # -- judging --------------------------------------------------------------------------------
+
+    def flight(self) -> tuple[Trajectory, int] | None:
+        """The ground truth from the law's first step, at most the mission's duration."""
+        path = self.out / "truth.csv"
+        if not path.exists() or path.stat().st_size == 0:
+            return None
+        truth = results.read_trajectory_csv(path)
+        start = min(self.law_start.values()) if self.law_start else None
+        if start is None:
+            return None
+        first = int(np.searchsorted(np.round(truth.t_s / self.m.period_s).astype(int), start))
+        last = min(truth.steps, first + self.m.steps + 1)
+        sl = slice(first, last)
+        keep = np.all(np.isfinite(truth.x_m[sl]), axis=1)
+        t = truth.t_s[sl][keep] - truth.t_s[first]
+        traj = Trajectory(
+            t, truth.x_m[sl][keep], truth.y_m[sl][keep], truth.heading_rad[sl][keep], truth.speed_m_s[sl][keep]
+        )
+        return traj, start
+
+
+def run(
+    mission: Mission, mission_path: Path, out: Path, options: RunOptions, progress_out: TextIO = sys.stdout
+) -> tuple[dict[str, Any], int]:
+    """Fly a mission end to end; return its result and the exit code (0 ok, 1 fell short or failed)."""
+    out.mkdir(parents=True, exist_ok=True)
+    res: dict[str, Any] = {
+        "engine": "mavlink",
+        "mission": mission.name,
+        "mission_file": str(mission_path),
+        "ended": "running",
+        "uavs": mission.n,
+    }
+    results.write_json(out / "result.json", res)
+    runner = Runner(mission, mission_path, out, options, progress_out)
+    start = time.perf_counter()
+    try:
+        urls = list(mission.vehicles) if mission.vehicles else runner.start_stub()
+        runner.start_controllers(urls)
+        runner.supervise()
+    except KeyboardInterrupt:
+        runner.interrupted = True
+    except RuntimeError as exc:
+        runner.failures.append(str(exc))
+    finally:
+        runner.stop_all()
+    wall = time.perf_counter() - start
+    if runner.interrupted:
+        ended = "interrupted"
+    elif runner.failures:
+        ended = "failed: " + "; ".join(runner.failures)
+    else:
+        ended = "completed"
+    res.update({"ended": ended, "wall_time_s": wall, "lockstep": options.lockstep and not mission.vehicles})
+    got = runner.flight()
+    if got is not None and got[0].steps >= 2:
+        traj, first_step = got
+        res |= metrics.evaluate(traj, mission)
+        res["engine"] = "mavlink"
+        res["law_start_step"] = first_step
+        if traj.steps - 1 < mission.steps and ended == "completed":
+            ended = res["ended"] = f"short: {traj.steps - 1} of {mission.steps} steps in the ground truth"
+        results.write_atomic(out / "trajectory.csv", results.trajectory_csv(traj))
+        if options.figure:
+            from swarm import figure
+
+            figure.draw(
+                traj,
+                mission.valley,
+                mission.coverage_radius_m,
+                out / "figure.png",
+                mission.name,
+                [(float(a), float(b)) for a, b in res["uncovered_x"]],
+            )
+        if options.recording:
+            from swarm import record
+
+            record.record_trajectory(mission, traj, out / "flight.rrd", live=options.live, first_step=first_step)
+    results.write_json(out / "result.json", res)
+    ok = ended == "completed" and res.get("collisions", 1) == 0 and res.get("coverage", 0.0) >= options.min_coverage
+    return res, 0 if ok else 1
