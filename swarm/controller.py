@@ -384,7 +384,7 @@ class Controller:
             self.emit("law_start_agreed", step=self.start_step)
         if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step:
             self.set_phase(Phase.FLYING, now_s)
-            self.emit("law_start", step=k, time_ms=t)
+            self.emit("law_start", step=k, time_ms=t, wall_time=time.time())
         if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
             self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
             return

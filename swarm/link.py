@@ -22,6 +22,8 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: it pick
 
 from pymavlink import mavutil
 
+__all__ = ["COPTER_MODES", "VELOCITY_YAW_MASK", "WANTED", "MavLink", "Telemetry", "mavlink", "mavutil"]
+
 mavlink = mavutil.mavlink
 
 # type_mask for velocity + yaw in SET_POSITION_TARGET_LOCAL_NED: ignore position, acceleration, yaw rate.

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import IO, Any, TextIO
 
 import numpy as np
+import numpy.typing as npt
 
 from swarm import metrics, results
 from swarm.metrics import Trajectory
@@ -131,6 +132,7 @@ class Runner:
         self.stub: Proc | None = None
         self.progress = Progress(mission.steps)
         self.law_start: dict[int, int] = {}
+        self.law_start_wall: dict[int, float] = {}
         self.failures: list[str] = []
         self.interrupted = False
         self._truth_pos = 0
@@ -244,6 +246,7 @@ class Runner:
             self.progress.phases[uav] = str(ev.get("phase"))
         elif kind == "law_start":
             self.law_start[uav] = int(ev["step"])
+            self.law_start_wall[uav] = float(ev.get("wall_time", math.nan))
         elif kind == "progress":
             self.progress.flown[uav] = int(ev.get("flown", 0))
             self.progress.x[uav] = float(ev.get("x", math.nan))
@@ -362,7 +365,14 @@ class Runner:
     # -- judging --------------------------------------------------------------------------------
 
     def flight(self) -> tuple[Trajectory, int] | None:
-        """The ground truth from the law's first step, at most the mission's duration."""
+        """The ground truth from the law's first step, at most the mission's duration: the stub's record,
+        or for real vehicles their own telemetry."""
+        if self.m.vehicles:
+            if not self.law_start_wall:
+                return None
+            tlogs = [self.out / f"uav-{i}.tlog" for i in range(1, self.m.n + 1)]
+            t0 = min(self.law_start_wall.values())
+            return trajectory_from_tlogs(self.m, tlogs, t0), min(self.law_start.values())
         path = self.out / "truth.csv"
         if not path.exists() or path.stat().st_size == 0:
             return None
@@ -379,6 +389,61 @@ class Runner:
             t, truth.x_m[sl][keep], truth.y_m[sl][keep], truth.heading_rad[sl][keep], truth.speed_m_s[sl][keep]
         )
         return traj, start
+
+
+def _sample_at(ts: list[float], values: list[float], times: npt.NDArray[np.float64]) -> tuple[Any, Any]:
+    """The newest value at or before each time: (which times have one, those values)."""
+    if not ts:
+        return np.zeros(times.size, dtype=bool), np.zeros(0)
+    idx = np.searchsorted(np.array(ts), times, side="right") - 1
+    ok = idx >= 0
+    return ok, np.array(values)[idx[ok]]
+
+
+def trajectory_from_tlogs(mission: Mission, tlogs: list[Path], t0_wall_s: float) -> Trajectory:
+    """Each vehicle's own telemetry (GLOBAL_POSITION_INT, ATTITUDE, LOCAL_POSITION_NED in its .tlog),
+    sampled every period from ``t0_wall_s``: the newest report at or before each step time."""
+    from swarm import (
+        frames,
+        link,  # sets MAVLINK20 before pymavlink loads
+    )
+
+    mavutil = link.mavutil
+
+    steps = mission.steps + 1
+    times = t0_wall_s + np.arange(steps, dtype=np.float64) * mission.period_s
+    shape = (steps, mission.n)
+    x, y, heading, speed = (np.full(shape, np.nan) for _ in range(4))
+    for i, path in enumerate(tlogs):
+        if not path.exists():
+            continue
+        log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+        pos: list[tuple[float, float, float]] = []
+        yaw: list[tuple[float, float]] = []
+        vel: list[tuple[float, float]] = []
+        while True:
+            msg = log.recv_match(type=["GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED"], blocking=False)
+            if msg is None:
+                break
+            ts = float(getattr(msg, "_timestamp", math.nan))
+            kind = msg.get_type()
+            if kind == "GLOBAL_POSITION_INT":
+                pos.append((ts, msg.lat * 1e-7, msg.lon * 1e-7))
+            elif kind == "ATTITUDE":
+                yaw.append((ts, float(msg.yaw)))
+            else:
+                vel.append((ts, math.hypot(msg.vx, msg.vy)))
+        log.close()
+        ok, lat = _sample_at([p[0] for p in pos], [p[1] for p in pos], times)
+        _, lon = _sample_at([p[0] for p in pos], [p[2] for p in pos], times)
+        n_m, e_m = frames.geodetic_to_ned(mission.site, lat, lon)
+        x[ok, i], y[ok, i] = frames.ned_to_valley(mission.site, n_m, e_m)
+        ok, yaw_rad = _sample_at([v[0] for v in yaw], [v[1] for v in yaw], times)
+        heading[ok, i] = frames.yaw_to_heading(mission.site, yaw_rad)
+        ok, v_m_s = _sample_at([v[0] for v in vel], [v[1] for v in vel], times)
+        speed[ok, i] = v_m_s
+    keep = np.all(np.isfinite(x) & np.isfinite(y), axis=1)
+    return Trajectory((times - t0_wall_s)[keep], x[keep], y[keep], heading[keep], speed[keep])
 
 
 def run(
