@@ -1,0 +1,141 @@
+"""The controller's telemetry cache and observation building, fed with real pymavlink messages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm import controller, frames, law
+from swarm.law import Command, Role
+from swarm.link import Telemetry, beam_yaw_offset, mavlink
+from swarm.sensing import BorderPoints
+from tests.conftest import MISSIONS
+
+MAV = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+
+
+def packed(msg: object) -> object:
+    """Encode and decode a message, as it crosses a real link."""
+    data = msg.pack(MAV)
+    parser = mavlink.MAVLink(None)
+    (got,) = parser.parse_buffer(data)
+    return got
+
+
+def test_telemetry_tracks_heartbeat_position_attitude_and_prearm() -> None:
+    t = Telemetry(system_id=3)
+    hb = mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_QUADROTOR,
+        mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        mavlink.MAV_MODE_FLAG_SAFETY_ARMED | 1,
+        4,
+        mavlink.MAV_STATE_ACTIVE,
+        3,
+    )
+    t.ingest(packed(hb), 10.0)
+    assert t.armed and t.custom_mode == 4 and not t.is_px4 and t.heartbeat_s == 10.0
+    t.ingest(
+        packed(mavlink.MAVLink_global_position_int_message(1500, -353632610, 1491652300, 10000, 10000, 0, 0, 0, 9000)),
+        10.1,
+    )
+    assert t.position_time_ms == 1500 and t.lat_deg == pytest.approx(-35.363261)
+    assert t.relative_alt_m == pytest.approx(10.0)
+    t.ingest(packed(mavlink.MAVLink_attitude_message(1500, 0, 0, 1.25, 0, 0, 0)), 10.1)
+    assert t.yaw_rad == pytest.approx(1.25)
+    pre = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    # present, enabled, health: the prearm bit in health means the checks pass
+    t.ingest(packed(mavlink.MAVLink_sys_status_message(pre, pre, 0, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0)), 10.2)
+    assert not t.armable
+    t.ingest(packed(mavlink.MAVLink_sys_status_message(pre, pre, pre, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0)), 10.3)
+    assert t.armable
+    t.ingest(packed(mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0)), 10.4)
+    assert t.armable  # an autopilot that does not report prearm checks at all
+
+
+def test_distance_sensor_beams_and_out_of_range() -> None:
+    t = Telemetry(system_id=3)
+    for beam, (orient, cm) in enumerate([(0, 350), (2, 701), (100, 200)]):
+        quat = [math.cos(-math.pi / 8), 0, 0, math.sin(-math.pi / 8)] if orient == 100 else [0, 0, 0, 0]
+        msg = mavlink.MAVLink_distance_sensor_message(2000, 10, 700, cm, 0, beam, orient, 255, 0, 0, quat, 0)
+        t.ingest(packed(msg), 1.0)
+    assert t.beams[0].distance_m == pytest.approx(3.5) and t.beams[0].yaw_offset_rad == 0.0
+    assert t.beams[1].distance_m is None and t.beams[1].yaw_offset_rad == pytest.approx(math.pi / 2)
+    assert t.beams[2].yaw_offset_rad == pytest.approx(-math.pi / 4)
+    assert t.ring_complete(2000) and not t.ring_complete(2500)
+
+
+def test_beam_orientations() -> None:
+    assert beam_yaw_offset(7, None) == pytest.approx(7 * math.pi / 4)
+    assert beam_yaw_offset(24, None) is None  # PITCH_90 etc.: not a horizontal beam
+    assert beam_yaw_offset(100, [math.nan, 0, 0, 0]) is None
+    assert beam_yaw_offset(100, [0, 0, 0, 0]) is None
+
+
+def test_adsb_traffic_needs_valid_coordinates() -> None:
+    t = Telemetry(system_id=3)
+    good = mavlink.MAVLink_adsb_vehicle_message(
+        5, -353632000, 1491652000, 0, 10000, 0, 0, 0, b"UAV5", 0, 1, mavlink.ADSB_FLAGS_VALID_COORDS, 0
+    )
+    bad = mavlink.MAVLink_adsb_vehicle_message(6, 0, 0, 0, 0, 0, 0, 0, b"UAV6", 0, 1, 0, 0)
+    t.ingest(packed(good), 2.0)
+    t.ingest(packed(bad), 2.0)
+    assert list(t.traffic) == [5] and t.traffic[5].received_s == 2.0
+
+
+def test_beams_turn_into_the_valley_frame() -> None:
+    t = Telemetry(system_id=3)
+    for beam, orient in enumerate([0, 2, 4, 6]):
+        t.ingest(packed(mavlink.MAVLink_distance_sensor_message(0, 10, 700, 300, 0, beam, orient, 255)), 0.0)
+    beams = controller.beams_in_valley_frame(t, heading_rad=0.3)
+    # clockwise yaw offsets 0, 90, 180, 270 degrees: valley directions 0.3, 0.3 - pi/2, ...
+    assert [b.direction_rad for b in beams] == pytest.approx(
+        [0.3, 0.3 - math.pi / 2, 0.3 - math.pi, 0.3 - 1.5 * math.pi]
+    )
+
+
+def test_observation_matches_what_the_engine_builds() -> None:
+    view = controller.View(
+        x_m=10.0,
+        y_m=2.0,
+        borders=BorderPoints((10.0, 6.0), None),
+        uavs=[(12.0, 3.0)],
+        prev=(8.0, 7.0),
+        next=(9.0, -3.0),
+        partner_x_m=None,
+    )
+    previous = Command(np.array([0.1]), np.array([1.0]))
+    obs = controller.observation_for(view, Role.MIDDLE, previous)
+    want = law.observe(
+        x_m=[10.0],
+        y_m=[2.0],
+        heading_rad=[0.1],
+        speed_m_s=[1.0],
+        role=[0],
+        upper_x_m=[10.0],
+        upper_y_m=[6.0],
+        prev_x_m=[8.0],
+        prev_y_m=[7.0],
+        next_x_m=[9.0],
+        next_y_m=[-3.0],
+        uav_owner=[0],
+        uav_x_m=[12.0],
+        uav_y_m=[3.0],
+    )
+    params = law.LawParams(5, 3.5, 0.5, 2.5, 1.2, math.pi / 4)
+    a, b = law.step(obs, params), law.step(want, params)
+    assert a.heading_rad[0] == b.heading_rad[0] and a.speed_m_s[0] == b.speed_m_s[0]
+    assert obs.upper_distance_m[0] == pytest.approx(4.0) and math.isnan(obs.lower_distance_m[0])
+
+
+def test_map_borders_are_the_ideal_sensor() -> None:
+    from swarm import mission
+
+    m = mission.load(MISSIONS / "regular.yaml")
+    got = controller.map_borders(m, 0.0, 23.5)
+    assert got.upper is not None and math.hypot(got.upper[0], got.upper[1] - 23.5) <= 3.5 + 1e-9
+    assert got.lower is None
+    site = m.site
+    n, e = frames.valley_to_ned(site, 5.0, 1.0)
+    assert frames.ned_to_valley(site, n, e)[0] == pytest.approx(5.0)
