@@ -362,6 +362,11 @@ class Controller:
         period = self.cfg.mission.period_s / self.cfg.speedup
         if self.phase is Phase.STREAMING:
             period = min(period, 0.1)
+        if self.phase is Phase.FLYING and self.next_tick_s > 0.0:
+            self.table.counts["ticks"] += 1
+            # Late by more than a tenth of a period: the autopilot flew the old setpoint that much longer.
+            if now_s - self.next_tick_s > 0.1 * period:
+                self.table.counts["late_ticks"] += 1
         self.next_tick_s = max(self.next_tick_s + period, now_s)
         return t
 
