@@ -14,6 +14,7 @@ import copy
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -23,7 +24,8 @@ ROOT = Path(__file__).resolve().parent.parent
 REGULAR = ROOT / "missions" / "regular.yaml"
 
 
-def widened(n: int) -> mission.Mission:
+def widened_spec(n: int) -> dict[str, Any]:
+    """The regular mission's YAML, with the valley widened for n UAVs lined up at its entrance."""
     base = yaml.safe_load(REGULAR.read_text())
     d = copy.deepcopy(base)
     spacing = float(base["law"]["spacing"])
@@ -41,7 +43,11 @@ def widened(n: int) -> mission.Mission:
         }
         for i in range(n)
     ]
-    return mission.from_dict(d, f"<widened {n}>")
+    return d
+
+
+def widened(n: int) -> mission.Mission:
+    return mission.from_dict(widened_spec(n), f"<widened {n}>")
 
 
 def time_per_step(m: mission.Mission, steps: int, repeats: int = 3) -> float:

@@ -1,0 +1,92 @@
+"""End-to-end speed of `swarm run`: real processes, real sockets, the autopilot stub.
+
+    python tools/bench_e2e.py [--sizes 25,50,100] [--duration 30] [--skip-realtime]
+
+1. The regular mission in lockstep: wall time (start-up included) and real-time factor.
+2. Real time (stub at 1x, T = 0.5 s): for each swarm size, the fraction of late setpoints (a control
+   tick more than T/10 behind its schedule); the largest swarm under 1 % is reported.
+Targets on a 2-core machine: the regular mission in under 10 s (aiming for 5 s), >= 100 UAVs in real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_sim import REGULAR
+
+from swarm import mission, runner
+
+
+def late_fraction(out: Path, n: int) -> tuple[float, int]:
+    late = ticks = 0
+    for i in range(1, n + 1):
+        path = out / f"controller-{i}.jsonl"
+        if not path.exists():
+            continue
+        for line in path.read_text().splitlines():
+            ev = json.loads(line)
+            if ev.get("event") == "done":
+                late += int(ev["counts"].get("late_ticks", 0))
+                ticks += int(ev["counts"].get("ticks", 0))
+    return (late / ticks if ticks else float("nan")), ticks
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", default="25,50,100", help="swarm sizes for the real-time test")
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds of each real-time flight")
+    ap.add_argument("--skip-realtime", action="store_true")
+    args = ap.parse_args()
+    quiet = open("/dev/null", "w")  # noqa: SIM115
+
+    with tempfile.TemporaryDirectory() as tmp:
+        m = mission.load(REGULAR)
+        start = time.perf_counter()
+        res, code = runner.run(
+            m, REGULAR, Path(tmp) / "regular", runner.RunOptions(figure=False, recording=False), progress_out=quiet
+        )
+        wall = time.perf_counter() - start
+        print(
+            f"regular mission, lockstep: {wall:.2f} s wall for {m.duration_s:g} s simulated "
+            f"(real-time factor {m.duration_s / wall:.1f}x), exit {code}, collisions {res.get('collisions')}, "
+            f"min separation {res.get('min_separation', float('nan')):.3f}"
+        )
+        if args.skip_realtime:
+            return
+        best = 0
+        for n in (int(s) for s in args.sizes.split(",")):
+            d = widened_spec(n)
+            d["duration_s"] = args.duration
+            path = Path(tmp) / f"widened-{n}.yaml"
+            path.write_text(yaml.safe_dump(d))
+            mm = mission.load(path)
+            out = Path(tmp) / f"rt-{n}"
+            start = time.perf_counter()
+            res, code = runner.run(
+                mm,
+                path,
+                out,
+                runner.RunOptions(lockstep=False, speedup=1.0, figure=False, recording=False, min_coverage=0.0),
+                progress_out=quiet,
+            )
+            frac, ticks = late_fraction(out, n)
+            ok = frac < 0.01
+            best = max(best, n) if ok else best
+            print(
+                f"real time, {n:4d} UAVs: {100 * frac:6.2f} % late of {ticks} ticks, "
+                f"{time.perf_counter() - start:.1f} s wall, ended {res['ended']!r}"
+            )
+        print(f"largest swarm held in real time with < 1 % late setpoints: {best} UAVs")
+
+
+if __name__ == "__main__":
+    main()
