@@ -21,7 +21,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_sim import REGULAR
+from bench_sim import REGULAR, widened_spec
 
 from swarm import mission, runner
 
