@@ -27,7 +27,7 @@ REGULAR = ROOT / "missions" / "regular.yaml"
 def widened_spec(n: int) -> dict[str, Any]:
     """The regular mission's YAML, with the valley widened for n UAVs lined up at its entrance."""
     base = yaml.safe_load(REGULAR.read_text())
-    d = copy.deepcopy(base)
+    d: dict[str, Any] = copy.deepcopy(base)
     spacing = float(base["law"]["spacing"])
     extra = max(0.0, (n - 6) * spacing / math.sqrt(2.0) / 2.0)
     d["name"] = f"widened-{n}"
