@@ -21,9 +21,9 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_sim import REGULAR, widened_spec  # noqa: E402
+from bench_sim import REGULAR, widened_spec
 
-from swarm import mission, runner  # noqa: E402
+from swarm import mission, runner
 
 
 def late_fraction(out: Path, n: int) -> tuple[float, int]:
