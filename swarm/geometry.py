@@ -109,17 +109,20 @@ class FunctionBorder:
             t = t0
             # Newton on the stationarity condition g(t) = (t - px) + (f(t) - py) f'(t) = 0, kept
             # inside the bracket around the best sample; it converges in 2-4 steps from there.
-            for _ in range(_NEWTON_ITERATIONS):
+            for k in range(_NEWTON_ITERATIONS):
                 f0, f1, f2 = f(t)
                 r = f0 - py
                 g = (t - px) + r * f1
                 dg = 1.0 + f1 * f1 + r * f2
                 # Where g' <= 0 (a maximum nearby) the huge step just lands on the bracket's edge.
                 t_new = np.minimum(np.maximum(t - g / np.maximum(dg, 1e-12), lo), hi)
-                moved = np.fmax.reduce(np.abs(t_new - t))
+                # From within half a grid step Newton needs about three steps: check only after those.
+                if k >= 2:
+                    moved = np.fmax.reduce(np.abs(t_new - t))
+                    if not moved > 1e-12 * (1.0 + np.fmax.reduce(np.abs(t_new))):
+                        t = t_new
+                        break
                 t = t_new
-                if not moved > 1e-12 * (1.0 + np.fmax.reduce(np.abs(t))):
-                    break
             qy = f(t)[0]
             d = np.hypot(t - px, qy - py)
             # Newton can only improve on the best sample; keep the sample where it did not.
