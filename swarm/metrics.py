@@ -82,6 +82,18 @@ def border_clearance(traj: Trajectory, valley: Valley) -> tuple[FloatArray, Floa
     return du, dl, inside
 
 
+def separation_at(x_m: FloatArray, y_m: FloatArray, valley: Valley) -> float:
+    """The paper's separation figure at one instant: min({d_ij / 2} U {d_if}), negative while a UAV is
+    outside the valley."""
+    x, y = np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float)
+    du = valley.upper.nearest(x, y, math.inf).distance_m
+    dl = valley.lower.nearest(x, y, math.inf).distance_m
+    clearance = np.where(valley.contains(x, y), np.minimum(du, dl), -np.minimum(du, dl))
+    d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
+    np.fill_diagonal(d, np.inf)
+    return float(min(d.min() / 2.0 if x.size > 1 else math.inf, clearance.min()))
+
+
 def _runs(flags: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
     """(first, last) index of each run of True."""
     if not flags.any():

@@ -136,7 +136,13 @@ class Runner:
         self.failures: list[str] = []
         self.interrupted = False
         self._truth_pos = 0
-        self._truth_rows: dict[int, dict[int, tuple[float, float]]] = {}
+        # step -> uav -> (t, uav, x, y, heading, speed), until every UAV of the step has arrived
+        self._truth_rows: dict[int, dict[int, tuple[float, ...]]] = {}
+        self.live: Any = None
+        if options.live:
+            from swarm import record
+
+            self.live = record.Recorder(mission, None, live=True)
 
     # -- processes ------------------------------------------------------------------------------
 
@@ -298,6 +304,8 @@ class Runner:
             sel.close()
         self._update_separation()
         self.draw(final=True)
+        if self.live is not None:
+            self.live.close()
 
     def draw(self, final: bool = False) -> None:
         text = self.progress.line(self.m.period_s)
@@ -325,7 +333,7 @@ class Runner:
             if len(parts) < 5 or not parts[0].isdigit():
                 continue
             step, uav = int(parts[0]), int(parts[2])
-            self._truth_rows.setdefault(step, {})[uav] = (float(parts[3]), float(parts[4]))
+            self._truth_rows.setdefault(step, {})[uav] = tuple(float(v) for v in parts[1:7] if v)
         for step in sorted(self._truth_rows):
             rows = self._truth_rows[step]
             if len(rows) < self.m.n:
@@ -333,14 +341,12 @@ class Runner:
             del self._truth_rows[step]
             if start is None or step < start:
                 continue
-            xs = np.array([rows[i][0] for i in sorted(rows)])
-            ys = np.array([rows[i][1] for i in sorted(rows)])
-            d = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :])
-            np.fill_diagonal(d, np.inf)
-            du = self.m.valley.upper.nearest(xs, ys, math.inf).distance_m
-            dl = self.m.valley.lower.nearest(xs, ys, math.inf).distance_m
-            sep = min(float(d.min()) / 2.0, float(np.min(np.minimum(du, dl))))
-            self.progress.min_sep = min(self.progress.min_sep, sep)
+            cols = np.array([rows[i] for i in sorted(rows)])
+            self.progress.min_sep = min(
+                self.progress.min_sep, metrics.separation_at(cols[:, 2], cols[:, 3], self.m.valley)
+            )
+            if self.live is not None:
+                self.live.log_step(step, float(cols[0, 0]), cols[:, 2], cols[:, 3], cols[:, 4], cols[:, 5])
 
     def stop_all(self) -> None:
         """SIGTERM every process still running, then SIGKILL what does not stop."""
@@ -502,7 +508,7 @@ def run(
         if options.recording:
             from swarm import record
 
-            record.record_trajectory(mission, traj, out / "flight.rrd", live=options.live, first_step=first_step)
+            record.record_trajectory(mission, traj, out / "flight.rrd", first_step=first_step)
     results.write_json(out / "result.json", res)
     ok = ended == "completed" and res.get("collisions", 1) == 0 and res.get("coverage", 0.0) >= options.min_coverage
     return res, 0 if ok else 1
