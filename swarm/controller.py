@@ -381,6 +381,11 @@ class Controller:
         t = self.due(now_s)
         if t is None:
             return
+        if self.lost:
+            # No heartbeat from the autopilot: do not steer a vehicle we cannot see; its own failsafe
+            # (GUIDED timeout) holds it, and we resume when it is back.
+            self.table.counts["skipped_autopilot_lost"] += 1
+            return
         self.last_step_ms = t
         k = self.step_index(t)
         self.broadcast(k, now_s)
