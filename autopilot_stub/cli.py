@@ -1,11 +1,178 @@
-"""`autopilot-stub` command line (the MAVLink world arrives with issue 3)."""
+"""`autopilot-stub MISSION [options]`: start a world of SITL-style MAVLink 2 vehicles.
+
+Prints one line per vehicle, ``vehicle I sysid S url URL [out URL] [gcs URL]`` (URL is what a client
+passes to pymavlink's ``mavlink_connection``), then ``truth FILE`` / ``events FILE`` when recorded and
+``ready``, flushing stdout, so a runner can parse it. Stops cleanly on SIGINT/SIGTERM (exit 0).
+Exit codes: 0 stopped, 1 a port is taken or cannot be bound, 2 a bad mission file or command line.
+"""
 
 from __future__ import annotations
 
+import argparse
+import signal
 import sys
+import time
 from collections.abc import Sequence
+from pathlib import Path
+
+from autopilot_stub import params as prm
+from autopilot_stub.endpoints import EndpointConfig, PortError
+from autopilot_stub.stub import DEFAULT_LOCKSTEP_TIMEOUT_S, DEFAULT_WARMUP_SPEEDUP, Stub, StubConfig
+from swarm import mission as mission_mod
+
+DEFAULT_BASE_PORT = 14560
+MAX_VEHICLES = 244  # system ids 1..244: MAVSDK's ground station is 245, ground stations use 255
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="autopilot-stub",
+        description="A SITL-style MAVLink 2 autopilot world: the mission's valley and N vehicles flying model (3).",
+    )
+    ap.add_argument("mission", help="the mission file (YAML)")
+    ap.add_argument("--vehicles", type=int, default=None, help="how many vehicles (default: the mission's UAVs)")
+    ap.add_argument(
+        "--base-port",
+        type=int,
+        default=DEFAULT_BASE_PORT,
+        help=f"vehicle i listens on this port + i (default {DEFAULT_BASE_PORT}; 0: any free port)",
+    )
+    ap.add_argument("--bind", default="127.0.0.1", help="the address to bind (default 127.0.0.1)")
+    ap.add_argument("--tcp", action="store_true", help="a TCP server per vehicle instead of UDP")
+    ap.add_argument(
+        "--udp-out-base-port",
+        type=int,
+        default=None,
+        metavar="Q",
+        help="vehicle i also sends first to OUT_HOST:Q+i (the client listens: udpin:HOST:Q+i)",
+    )
+    ap.add_argument("--out-host", default="127.0.0.1", help="where --udp-out-base-port sends (default 127.0.0.1)")
+    ap.add_argument(
+        "--gcs-base-port",
+        type=int,
+        default=None,
+        metavar="G",
+        help="a ground-station output: vehicle i sends to GCS_HOST:G+i",
+    )
+    ap.add_argument("--gcs-host", default="127.0.0.1", help="where --gcs-base-port sends (default 127.0.0.1)")
+    ap.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        help=f"simulated seconds per wall second (default 1; with --lockstep, the pace while no vehicle is "
+        f"lockstepped, default {DEFAULT_WARMUP_SPEEDUP:g})",
+    )
+    ap.add_argument(
+        "--lockstep", action="store_true", help="step k+1 waits for every flying vehicle's setpoint of step k"
+    )
+    ap.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=DEFAULT_LOCKSTEP_TIMEOUT_S,
+        metavar="S",
+        help=f"wall seconds a lockstep step waits for late setpoints (default {DEFAULT_LOCKSTEP_TIMEOUT_S:g})",
+    )
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a parameter on every vehicle (repeatable): "
+        + ", ".join(s.name for s in prm.SPECS if not s.read_only),
+    )
+    ap.add_argument(
+        "--truth", type=Path, default=None, help="trajectory CSV (default runs/stub-MISSION-TIME/truth.csv)"
+    )
+    ap.add_argument(
+        "--events", type=Path, default=None, help="events JSON lines (default: events.jsonl beside --truth)"
+    )
+    ap.add_argument("--no-truth", action="store_true", help="record nothing")
+    ap.add_argument("--max-time", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+    return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    print("autopilot-stub: the MAVLink world is not built yet", file=sys.stderr)
-    return 2
+    ap = _parser()
+    args = ap.parse_args(argv)
+
+    def fail(msg: str) -> int:
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+
+    try:
+        mission = mission_mod.load(args.mission)
+    except mission_mod.MissionError as exc:
+        return fail(str(exc))
+    n = mission.n if args.vehicles is None else args.vehicles
+    if not 1 <= n <= min(mission.n, MAX_VEHICLES):
+        return fail(
+            f"--vehicles: expected 1 to {min(mission.n, MAX_VEHICLES)} (the mission has {mission.n} UAVs), got {n}"
+        )
+    for name in ("base_port", "udp_out_base_port", "gcs_base_port"):
+        port = getattr(args, name)
+        if port is not None and not (port == 0 and name == "base_port") and not 1 <= port <= 65535 - n + 1:
+            return fail(f"--{name.replace('_', '-')}: expected a port from 1 to {65536 - n}, got {port}")
+    if args.speedup is not None and not args.speedup > 0:
+        return fail(f"--speedup: expected a number > 0, got {args.speedup:g}")
+    if not args.lockstep_timeout > 0:
+        return fail(f"--lockstep-timeout: expected a number > 0, got {args.lockstep_timeout:g}")
+    try:
+        values = dict(prm.parse_assignment(a) for a in args.param)
+    except prm.ParamError as exc:
+        return fail(f"--param: {exc}")
+    truth = events = None
+    if not args.no_truth:
+        if args.truth is None:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            args.truth = Path("runs") / f"stub-{mission.name}-{stamp}" / "truth.csv"
+        truth = args.truth
+        events = args.events or truth.with_name("events.jsonl")
+
+    config = StubConfig(
+        vehicles=n,
+        endpoints=EndpointConfig(
+            bind_host=args.bind,
+            base_port=args.base_port,
+            tcp=args.tcp,
+            udp_out_base_port=args.udp_out_base_port,
+            out_host=args.out_host,
+            gcs_base_port=args.gcs_base_port,
+            gcs_host=args.gcs_host,
+        ),
+        lockstep=args.lockstep,
+        speedup=args.speedup,
+        lockstep_timeout_s=args.lockstep_timeout,
+        params=values,
+        truth=truth,
+        events=events,
+        max_time_s=args.max_time,
+    )
+    try:
+        stub = Stub(mission, config)
+    except OSError as exc:
+        print(f"error: cannot write the ground truth: {exc}", file=sys.stderr)
+        return 1
+    try:
+        urls = stub.open()
+    except PortError as exc:
+        print(f"error: {exc.strerror}", file=sys.stderr)
+        return 1
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stub.request_stop(signal.Signals(signum).name))
+    try:
+        for u in urls:
+            line = f"vehicle {u.sysid} sysid {u.sysid} url {u.url}"
+            line += f" out {u.out}" if u.out else ""
+            line += f" gcs {u.gcs}" if u.gcs else ""
+            print(line)
+        if truth is not None:
+            print(f"truth {truth}")
+            print(f"events {events}")
+        mode = "lockstep" if args.lockstep else f"real time x{config.pace:g}"
+        print(f"ready {n} vehicles, {mode}, period {mission.period_s:g} s")
+        sys.stdout.flush()
+        reason = stub.run()
+    finally:
+        stub.close()
+    print(f"stopped: {reason}", file=sys.stderr)
+    return 0

@@ -1,0 +1,77 @@
+"""The MAVLink edge: decoding untrusted bytes into pymavlink messages, counting what is malformed.
+
+Only the generated ``pymavlink.dialects.v20.ardupilotmega`` classes are used (no ``mavutil``): its
+``MAVLink`` object parses (with robust parsing, so bad input comes back as BAD_DATA instead of an
+exception) and packs. A datagram is self-contained: whatever is left of it unparsed is a truncated
+frame, counted and dropped, never glued to the next datagram (which may come from another sender).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+# Malformed-input counters (each also counts towards "malformed").
+BAD_CRC = "bad_crc"
+BAD_PREFIX = "bad_prefix"  # bytes that do not start a frame (random bytes)
+BAD_LENGTH = "bad_length"
+BAD_FRAME = "bad_frame"  # any other frame pymavlink refuses (bad flags, signature, payload)
+TRUNCATED = "truncated"
+UNKNOWN_ID = "unknown_id"
+NAN_PARAMS = "nan_params"  # counted by the vehicle: NaN or inf where it needs a number
+MALFORMED = (BAD_CRC, BAD_PREFIX, BAD_LENGTH, BAD_FRAME, TRUNCATED, UNKNOWN_ID, NAN_PARAMS)
+
+MAX_BUFFER = 1 << 16  # a stream parser never holds more than this undecoded
+
+
+def malformed(counters: Counter[str]) -> int:
+    return sum(counters[k] for k in MALFORMED)
+
+
+class Decoder:
+    """Turns the bytes of one input (a vehicle's UDP socket, or one TCP connection) into messages."""
+
+    def __init__(self, counters: Counter[str]) -> None:
+        self.counters = counters
+        self._mav = mavlink.MAVLink(None)
+        self._mav.robust_parsing = True
+
+    def _reset(self) -> None:
+        mav = self._mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+    def feed(self, data: bytes, *, datagram: bool) -> list[Any]:
+        """The good messages in ``data``; everything else is counted."""
+        out: list[Any] = []
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except Exception:  # pymavlink must never take the world down, whatever the bytes
+            self.counters[BAD_FRAME] += 1
+            self._reset()
+            return out
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                reason = str(getattr(m, "reason", ""))
+                if "CRC" in reason:
+                    self.counters[BAD_CRC] += 1
+                elif "prefix" in reason:
+                    self.counters[BAD_PREFIX] += 1
+                elif "length" in reason:
+                    self.counters[BAD_LENGTH] += 1
+                else:
+                    self.counters[BAD_FRAME] += 1
+            elif m.get_msgId() == mavlink.MAVLINK_MSG_ID_UNKNOWN:
+                self.counters[UNKNOWN_ID] += 1
+            else:
+                out.append(m)
+        left = self._mav.buf_len()
+        if left and (datagram or left > MAX_BUFFER):
+            self.counters[TRUNCATED] += 1
+            self._reset()
+        return out

@@ -1,0 +1,145 @@
+"""A whole running stub: the world, its endpoints and its clock in one loop (one thread, one selector).
+
+The command line runs one in the main thread; tests may run one on a thread of their own and stop it
+with :meth:`Stub.request_stop`, which is safe from any thread and from a signal handler.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import selectors
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from autopilot_stub.endpoints import EndpointConfig, Endpoints, VehicleUrls
+from autopilot_stub.truth import TruthLog
+from autopilot_stub.world import Scheduler, World, WorldConfig
+from swarm.mission import Mission
+
+DEFAULT_LOCKSTEP_TIMEOUT_S = 1.0
+DEFAULT_WARMUP_SPEEDUP = 20.0  # lockstep: the pace while no vehicle is lockstepped
+
+
+@dataclass(frozen=True)
+class StubConfig:
+    vehicles: int
+    endpoints: EndpointConfig = field(default_factory=EndpointConfig)
+    lockstep: bool = False
+    speedup: float | None = None  # default: 1 in real time, DEFAULT_WARMUP_SPEEDUP in lockstep
+    lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S
+    params: dict[str, float] = field(default_factory=dict)
+    truth: Path | None = None
+    events: Path | None = None
+    max_time_s: float | None = None  # stop after this much simulated time
+
+    @property
+    def pace(self) -> float:
+        if self.speedup is not None:
+            return self.speedup
+        return DEFAULT_WARMUP_SPEEDUP if self.lockstep else 1.0
+
+
+class Stub:
+    def __init__(self, mission: Mission, config: StubConfig, clock: Callable[[], float] = time.monotonic) -> None:
+        self.mission = mission
+        self.config = config
+        self.clock = clock
+        self.truth = TruthLog(config.truth, config.events)
+        self.truth.event(
+            {
+                "event": "start",
+                "step": 0,
+                "t_s": 0.0,
+                "mission": mission.name,
+                "mission_file": mission.path,
+                "vehicles": config.vehicles,
+                "period_s": mission.period_s,
+                "lockstep": config.lockstep,
+                "speedup": config.pace,
+                "lockstep_timeout_s": config.lockstep_timeout_s,
+                "params": config.params,
+            }
+        )
+        self.endpoints: Endpoints | None = None
+        self.world = World(
+            mission,
+            WorldConfig(
+                config.vehicles, dict(config.params), boot_unix_us=time.time_ns() // 1000, lockstep=config.lockstep
+            ),
+            self._send,
+            self.truth,
+        )
+        self.scheduler = Scheduler(
+            self.world, lockstep=config.lockstep, speedup=config.pace, lockstep_timeout_s=config.lockstep_timeout_s
+        )
+        self._stop_reason: str | None = None
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._closed = False
+        self.ready = threading.Event()
+
+    def _send(self, vehicle: int, link: int, frames: list[bytes]) -> None:
+        if self.endpoints is not None:
+            self.endpoints.send(vehicle, link, frames)
+
+    def open(self) -> list[VehicleUrls]:
+        """Bind every endpoint; raises endpoints.PortError (and closes everything) if one is taken."""
+        ep = Endpoints(self.world, self.config.endpoints, self.clock)
+        try:
+            urls = ep.open()
+        except BaseException:
+            self.world.close("could not open the endpoints")
+            raise
+        ep.selector.register(self._wake_r, selectors.EVENT_READ, (self._drain_wake, 0))
+        self.endpoints = ep
+        return urls
+
+    def _drain_wake(self) -> None:
+        try:
+            while self._wake_r.recv(4096):
+                pass
+        except (BlockingIOError, InterruptedError):
+            pass
+
+    def request_stop(self, reason: str) -> None:
+        """Stop the loop at its next turn (thread- and signal-safe)."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
+    def run(self) -> str:
+        """Run until stopped or ``max_time_s``; returns why it ended (the events file says it too)."""
+        ep = self.endpoints
+        assert ep is not None, "open() first"
+        limit_us = None if self.config.max_time_s is None else round(self.config.max_time_s * 1e6)
+        last_expire = self.clock()
+        self.ready.set()
+        while self._stop_reason is None:
+            wait = self.scheduler.run_due(self.clock())
+            ep.flush()
+            if limit_us is not None and self.world.now_us >= limit_us:
+                self._stop_reason = f"max time {self.config.max_time_s:g} s"
+                break
+            now = self.clock()
+            if now - last_expire > 1.0:
+                ep.expire_peers()
+                last_expire = now
+            ep.poll(min(wait, 0.25))
+            ep.flush()
+        return self._stop_reason
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self.endpoints is not None:
+            self.endpoints.close()
+        self.world.close(self._stop_reason or "closed")
+        self._wake_r.close()
+        self._wake_w.close()

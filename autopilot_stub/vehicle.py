@@ -1,0 +1,786 @@
+"""One vehicle's autopilot, as ArduPilot Copter answers: modes, arming, commands, setpoints, parameters,
+telemetry streams. A synchronous state machine with the simulated time passed in (integer microseconds
+since boot); no sockets, no clock. The world feeds it decoded messages (``handle``), asks it what to fly
+(``setpoint``) and tells it what it flew (``flown``); it answers through ``outbox`` (messages for one
+link, or for every link), ``requests`` (messages a link asked for that need the world's state) and
+``events`` (for the ground-truth events log).
+
+Behaviour (ArduPilot Copter's, unless said otherwise):
+
+- HEARTBEAT: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, custom mode STABILIZE 0, GUIDED 4, LOITER 5,
+  RTL 6, LAND 9, BRAKE 17; base mode CUSTOM_MODE_ENABLED | STABILIZE_ENABLED | MANUAL_INPUT_ENABLED,
+  | GUIDED_ENABLED in GUIDED/LOITER/RTL/BRAKE, | SAFETY_ARMED when armed. Boots in STABILIZE.
+- "Ready" (the EKF has converged) STUB_READY_S simulated seconds after boot: SYS_STATUS's prearm-check
+  bit turns healthy; arming before that is refused (MAV_RESULT_FAILED and a "PreArm:" STATUSTEXT). Arming
+  is allowed in STABILIZE, GUIDED and LOITER; disarming in the air only when forced (param2 = 21196), and
+  then the vehicle drops to the ground where it is. Armed on the ground for DISARM_DELAY s: disarmed.
+- NAV_TAKEOFF (param7 = altitude above home): only in GUIDED, armed, on the ground; climbs at
+  WPNAV_SPEED_UP (landed state TAKEOFF, then IN_AIR at the altitude, hovering).
+- SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, velocity used and position and acceleration ignored
+  (type_mask 2503 = velocity + yaw; 3527 without yaw and 1479 with yaw rate are accepted too; yaw and
+  yaw rate are not flown: model (3)'s heading is the velocity's direction): only in GUIDED and in the
+  air; ignored (and counted) on the ground. As in ArduPilot, a velocity setpoint during the takeoff
+  ends the takeoff: in the climb, the vehicle stays at the altitude it reached (vz then rules); before
+  liftoff (altitude still 0, e.g. in the same tick as NAV_TAKEOFF) it stays on the ground, landed, and
+  the takeoff is lost (``takeoffs_aborted``). A controller waits for EXTENDED_SYS_STATE landed_state
+  IN_AIR. vz is a climb/descent rate. After GUID_TIMEOUT s without a setpoint: brake to a hover.
+- GUIDED/LOITER/BRAKE/STABILIZE in the air hold a hover (STABILIZE has no pilot here); LAND descends at
+  LAND_SPEED and disarms on touchdown; RTL flies back to the vehicle's own launch point (not to
+  HOME_POSITION, which is the site origin shared by the swarm: a swarm's RTL must not converge) at
+  RTL_SPEED (or v_max), then lands.
+- COMMAND_LONG and COMMAND_INT: always a COMMAND_ACK. Supported: COMPONENT_ARM_DISARM, DO_SET_MODE,
+  NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL,
+  REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION; anything else MAV_RESULT_UNSUPPORTED.
+  NaN/inf in a parameter a command uses: counted (``nan_params``) and MAV_RESULT_DENIED; NaN in unused
+  parameters is fine (MAVSDK sends it).
+- SET_MODE (answered with COMMAND_ACK for DO_SET_MODE, as ArduPilot does), PARAM_REQUEST_LIST,
+  PARAM_REQUEST_READ, PARAM_SET (answered with PARAM_VALUE), REQUEST_DATA_STREAM, PING, TIMESYNC.
+- Messages whose target_system is another vehicle (not 0, not ours) or whose target_component is not
+  0 or 1 are ignored and counted (``other_target``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot_stub import params as prm
+from autopilot_stub.codec import NAN_PARAMS, malformed
+from autopilot_stub.dynamics import Motion
+from swarm import frames
+from swarm.frames import Site
+
+US = 1_000_000
+HOME_AMSL_M = 584.0  # home's altitude above mean sea level: ArduPilot SITL's default (CMAC)
+FORCE_DISARM = 21196
+# MAV_RESULT values, typed (pymavlink's constants are untyped to mypy).
+ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
+DENIED: int = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED: int = mavlink.MAV_RESULT_FAILED
+FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reads as ArduPilot 4.5.0, official
+
+
+class CopterMode(IntEnum):
+    STABILIZE = 0
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
+    BRAKE = 17
+
+
+ARMABLE = (CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER)
+GUIDED_LIKE = (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.BRAKE)
+
+M = mavlink
+# Messages the stub can stream, in the order they leave within one tick: GLOBAL_POSITION_INT closes a
+# vehicle's burst, so a client that has it has everything else of that time.
+STREAM_ORDER: tuple[int, ...] = (
+    M.MAVLINK_MSG_ID_HEARTBEAT,
+    M.MAVLINK_MSG_ID_SYS_STATUS,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME,
+    M.MAVLINK_MSG_ID_HOME_POSITION,
+    M.MAVLINK_MSG_ID_ATTITUDE,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    M.MAVLINK_MSG_ID_DISTANCE_SENSOR,
+    M.MAVLINK_MSG_ID_ADSB_VEHICLE,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+)
+STREAMABLE = frozenset(STREAM_ORDER)
+REQUESTABLE = STREAMABLE | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+# What every new link gets before it asks for anything (intervals in simulated microseconds).
+DEFAULT_INTERVALS_US: dict[int, int] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: US,
+    M.MAVLINK_MSG_ID_SYS_STATUS: US,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: US,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: US,
+    M.MAVLINK_MSG_ID_ATTITUDE: US // 2,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: US // 2,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: US // 2,
+}
+MIN_INTERVAL_US = 1000
+# REQUEST_DATA_STREAM's groups (ArduPilot's, restricted to what the stub has).
+DATA_STREAMS: dict[int, tuple[int, ...]] = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_DISTANCE_SENSOR),
+}
+DATA_STREAMS[M.MAV_DATA_STREAM_ALL] = (
+    *(m for group in DATA_STREAMS.values() for m in group),
+    M.MAVLINK_MSG_ID_ADSB_VEHICLE,
+)
+
+_SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_PROXIMITY
+)
+_PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+_MOTORS = M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+)
+
+# type_mask bits that must be set (position and acceleration ignored) and clear (velocity used).
+_IGNORE_POSITION = 1 | 2 | 4
+_USE_VELOCITY = 8 | 16 | 32
+_IGNORE_ACCEL = 64 | 128 | 256
+
+
+def _grid_next(now_us: int, interval_us: int) -> int:
+    """The first multiple of the interval at or after now: streams of equal intervals go out together,
+    and one at the control period goes out at every step."""
+    return -(-now_us // interval_us) * interval_us
+
+
+class Streams:
+    """The telemetry one link receives: message id -> interval, in simulated time."""
+
+    def __init__(self, now_us: int) -> None:
+        self.interval_us: dict[int, int] = {}
+        self.next_due_us: dict[int, int] = {}
+        for msg_id, interval in DEFAULT_INTERVALS_US.items():
+            self.set(msg_id, interval, now_us)
+
+    def set(self, msg_id: int, interval_us: int, now_us: int) -> None:
+        """Stream ``msg_id`` every ``interval_us`` (> 0), or stop it (<= 0)."""
+        if interval_us <= 0:
+            self.interval_us.pop(msg_id, None)
+            self.next_due_us.pop(msg_id, None)
+            return
+        interval_us = max(MIN_INTERVAL_US, interval_us)
+        self.interval_us[msg_id] = interval_us
+        self.next_due_us[msg_id] = _grid_next(now_us, interval_us)
+
+    def due(self, now_us: int) -> list[int]:
+        """The messages due now, in STREAM_ORDER; each goes out at most once per call."""
+        out = []
+        for msg_id in STREAM_ORDER:
+            nxt = self.next_due_us.get(msg_id)
+            if nxt is not None and nxt <= now_us:
+                out.append(msg_id)
+                interval = self.interval_us[msg_id]
+                self.next_due_us[msg_id] = (now_us // interval + 1) * interval
+        return out
+
+
+@dataclass(frozen=True)
+class Pose:
+    """What telemetry reports of one vehicle at one time (the world converts frames for all at once)."""
+
+    time_boot_ms: int
+    north_m: float
+    east_m: float
+    alt_m: float  # above home
+    vel_north_m_s: float
+    vel_east_m_s: float
+    climb_m_s: float  # up
+    yaw_rad: float  # clockwise from north
+    yaw_rate_rad_s: float
+    lat_deg: float
+    lon_deg: float
+    speed_m_s: float
+
+
+class _InvalidError(Exception):
+    """A command parameter that must be a finite number is not."""
+
+
+def _num(value: Any) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise _InvalidError
+    return v
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, bytes):
+        value = value.decode("ascii", errors="replace")
+    return str(value).split("\x00", 1)[0].strip()
+
+
+def _i16(v: float) -> int:
+    return max(-32768, min(32767, round(v)))
+
+
+@dataclass
+class Physical:
+    """The vehicle's last flown state, as the world integrated it (valley frame)."""
+
+    x_m: float
+    y_m: float
+    heading_rad: float
+    speed_m_s: float = 0.0
+    alt_m: float = 0.0
+    climb_m_s: float = 0.0
+
+
+class Vehicle:
+    def __init__(
+        self,
+        *,
+        index: int,
+        site: Site,
+        launch_x_m: float,
+        launch_y_m: float,
+        launch_heading_rad: float,
+        beams: int,
+        boot_unix_us: int = 0,
+        param_values: dict[str, float] | None = None,
+    ) -> None:
+        self.index = index
+        self.sysid = index + 1
+        self.site = site
+        self.launch = (launch_x_m, launch_y_m)
+        self.physical = Physical(launch_x_m, launch_y_m, launch_heading_rad)
+        self.boot_unix_us = boot_unix_us
+        self.params = prm.defaults()
+        self.params.update(param_values or {})
+        self.params["SYSID_THISMAV"] = float(self.sysid)
+        self.params["STUB_BEAMS"] = float(beams)
+        self.params_changed = True  # the world rebuilds its per-vehicle limits when set
+        self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
+
+        self.mode = CopterMode.STABILIZE
+        self.armed = False
+        self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+        self.motion = Motion.GROUND
+        self.vel_x_m_s = 0.0  # commanded, valley frame
+        self.vel_y_m_s = 0.0
+        self.climb_cmd_m_s = 0.0
+        self.takeoff_alt_m = math.nan
+        self.last_setpoint_us: int | None = None
+        self.setpoint_stamp_ms: int | None = None  # time_boot_ms of the last accepted setpoint
+        self.lockstepped = False
+        self.armed_on_ground_us: int | None = None
+
+        self.counters: Counter[str] = Counter()
+        self.links: dict[int, Streams] = {}
+        self.outbox: list[tuple[int | None, Any]] = []
+        self.requests: list[tuple[int, int]] = []  # (link, message id) the world must build
+        self.events: list[dict[str, Any]] = []
+
+    # -- state -----------------------------------------------------------------------------------
+
+    def ready(self, now_us: int) -> bool:
+        return now_us >= round(self.params["STUB_READY_S"] * US)
+
+    @property
+    def airborne(self) -> bool:
+        return self.landed_state in (M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_LANDING)
+
+    def answered(self, step_ms: int) -> bool:
+        """Lockstep: has the controller sent a setpoint for the telemetry of ``step_ms``?"""
+        return self.setpoint_stamp_ms is not None and self.setpoint_stamp_ms >= step_ms
+
+    def _event(self, kind: str, **fields: Any) -> None:
+        self.events.append({"event": kind, "uav": self.sysid, **fields})
+
+    def _leave_lockstep(self, why: str) -> None:
+        if self.lockstepped:
+            self.lockstepped = False
+            self._event("lockstep_leave", reason=why)
+
+    def _text(self, severity: int, text: str) -> None:
+        self.outbox.append((None, M.MAVLink_statustext_message(severity, text.encode()[:50])))
+
+    # -- links -----------------------------------------------------------------------------------
+
+    def add_link(self, link: int, now_us: int) -> None:
+        self.links[link] = Streams(now_us)
+
+    def remove_link(self, link: int) -> None:
+        self.links.pop(link, None)
+
+    def due(self, now_us: int) -> dict[int, list[int]]:
+        """The streamed messages due now on each link."""
+        out = {}
+        for link, streams in self.links.items():
+            ids = streams.due(now_us)
+            if ids:
+                out[link] = ids
+        return out
+
+    def pack(self, msg: Any) -> bytes:
+        data: bytes = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return data
+
+    # -- flying ----------------------------------------------------------------------------------
+
+    def setpoint(self, now_us: int) -> tuple[int, float, float, float, float, float, float]:
+        """What to fly next: (motion, vel_x, vel_y, climb, target_x, target_y, target_alt); applies
+        GUID_TIMEOUT and DISARM_DELAY first."""
+        timeout_us = round(self.params["GUID_TIMEOUT"] * US)
+        last = self.last_setpoint_us
+        if self.motion is Motion.VELOCITY and last is not None and now_us - last > timeout_us:
+            self.motion = Motion.HOLD
+            self.counters["guid_timeouts"] += 1
+            self._event("guid_timeout")
+            self._leave_lockstep("guid_timeout")
+        delay = self.params["DISARM_DELAY"]
+        if self.armed and self.landed_state == M.MAV_LANDED_STATE_ON_GROUND and delay > 0:
+            if self.armed_on_ground_us is None:
+                self.armed_on_ground_us = now_us
+            elif now_us - self.armed_on_ground_us >= round(delay * US):
+                self._disarm(now_us, "disarm_delay")
+                self._text(M.MAV_SEVERITY_INFO, "Disarming motors")
+        lx, ly = self.launch
+        return (
+            int(self.motion),
+            self.vel_x_m_s,
+            self.vel_y_m_s,
+            self.climb_cmd_m_s,
+            lx,
+            ly,
+            self.takeoff_alt_m,
+        )
+
+    def flown(self, physical: Physical, now_us: int) -> None:
+        """The world integrated the last setpoint: take the new state and its consequences."""
+        self.physical = physical
+        if self.motion is Motion.TAKEOFF and physical.alt_m >= self.takeoff_alt_m:
+            self.motion = Motion.HOLD
+            self.landed_state = M.MAV_LANDED_STATE_IN_AIR
+            self._event("takeoff_complete", alt_m=physical.alt_m)
+        elif self.motion is Motion.GOTO:
+            lx, ly = self.launch
+            if math.hypot(physical.x_m - lx, physical.y_m - ly) <= 0.05 and physical.speed_m_s == 0.0:
+                self.motion = Motion.LAND
+                self.landed_state = M.MAV_LANDED_STATE_LANDING
+        elif self.motion is Motion.LAND and physical.alt_m <= 0.0:
+            self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+            self._event("landed")
+            self._disarm(now_us, "landed")
+
+    def _disarm(self, now_us: int, why: str) -> None:
+        self.armed = False
+        self.armed_on_ground_us = None
+        self.motion = Motion.GROUND
+        self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+        self.takeoff_alt_m = math.nan
+        self._leave_lockstep("disarmed")
+        self._event("disarm", reason=why)
+
+    def _hover_or_mode_motion(self) -> None:
+        """What the current mode flies when it is entered in the air."""
+        if self.mode is CopterMode.LAND:
+            self.motion = Motion.LAND
+            self.landed_state = M.MAV_LANDED_STATE_LANDING
+        elif self.mode is CopterMode.RTL:
+            self.motion = Motion.GOTO
+            self.landed_state = M.MAV_LANDED_STATE_IN_AIR
+        else:
+            self.motion = Motion.HOLD
+            self.landed_state = M.MAV_LANDED_STATE_IN_AIR
+
+    # -- incoming --------------------------------------------------------------------------------
+
+    def handle(self, msg: Any, link: int, now_us: int) -> None:
+        """One decoded message from ``link``."""
+        self.counters["rx"] += 1
+        target = getattr(msg, "target_system", 0)
+        component = getattr(msg, "target_component", 0)
+        if target not in (0, self.sysid) or component not in (0, 1):
+            self.counters["other_target"] += 1
+            return
+        kind = msg.get_type()
+        handler = _HANDLERS.get(kind)
+        if handler is None:
+            self.counters["rx_unhandled"] += 1
+            return
+        try:
+            handler(self, msg, link, now_us)
+        except _InvalidError:
+            self.counters[NAN_PARAMS] += 1
+
+    def _on_heartbeat(self, msg: Any, link: int, now_us: int) -> None:
+        if msg.type == M.MAV_TYPE_GCS:
+            self.counters["gcs_heartbeats"] += 1
+
+    def _on_command_long(self, msg: Any, link: int, now_us: int) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(int(msg.command), p, link, msg, now_us)
+
+    def _on_command_int(self, msg: Any, link: int, now_us: int) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(int(msg.command), p, link, msg, now_us)
+
+    def _ack(self, command: int, result: int, link: int, msg: Any) -> None:
+        ack = M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self.outbox.append((link, ack))
+
+    def _command(self, command: int, p: tuple[float, ...], link: int, msg: Any, now_us: int) -> None:
+        handler = _COMMANDS.get(command)
+        if handler is None:
+            self.counters["unsupported_commands"] += 1
+            self._ack(command, UNSUPPORTED, link, msg)
+            return
+        try:
+            result = handler(self, p, link, now_us)
+        except _InvalidError:
+            self.counters[NAN_PARAMS] += 1
+            result = DENIED
+        self._ack(command, result, link, msg)
+
+    def _cmd_arm(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        arm = _num(p[0])
+        force = math.isfinite(p[1]) and round(p[1]) == FORCE_DISARM
+        if arm == 1.0:
+            if self.armed:
+                return ACCEPTED
+            if not self.ready(now_us):
+                wait = self.params["STUB_READY_S"] - now_us / US
+                self._text(M.MAV_SEVERITY_CRITICAL, f"PreArm: EKF not ready ({wait:.1f} s)")
+                self.counters["arm_refused"] += 1
+                return FAILED
+            if self.mode not in ARMABLE:
+                self._text(M.MAV_SEVERITY_CRITICAL, f"Arm: Mode {self.mode.name} not armable")
+                self.counters["arm_refused"] += 1
+                return FAILED
+            self.armed = True
+            self.armed_on_ground_us = now_us
+            self._event("arm")
+            return ACCEPTED
+        if arm == 0.0:
+            if not self.armed:
+                return ACCEPTED
+            if self.airborne and not force:
+                self._text(M.MAV_SEVERITY_CRITICAL, "Disarm: vehicle is flying")
+                return FAILED
+            self._disarm(now_us, "forced in the air" if self.airborne else "command")
+            return ACCEPTED
+        raise _InvalidError
+
+    def _set_mode(self, custom_mode: int, now_us: int) -> int:
+        try:
+            mode = CopterMode(custom_mode)
+        except ValueError:
+            self._text(M.MAV_SEVERITY_WARNING, f"Mode change to {custom_mode} failed: unknown mode")
+            self.counters["mode_refused"] += 1
+            return FAILED
+        if mode is self.mode:
+            return ACCEPTED
+        if mode in (CopterMode.GUIDED, CopterMode.LOITER) and self.armed and not self.ready(now_us):
+            return FAILED
+        self.mode = mode
+        self._event("mode", mode=mode.name)
+        if mode is not CopterMode.GUIDED:
+            self._leave_lockstep("mode")
+        if self.armed and self.airborne:
+            self._hover_or_mode_motion()
+        elif self.armed and mode in (CopterMode.LAND, CopterMode.RTL):
+            self._disarm(now_us, "landed")  # LAND or RTL on the ground: already landed
+        return ACCEPTED
+
+    def _cmd_do_set_mode(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        base = _num(p[0])
+        custom = _num(p[1])
+        if not int(base) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return UNSUPPORTED
+        return self._set_mode(int(custom), now_us)
+
+    def _cmd_takeoff(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        alt = _num(p[6])
+        if self.mode is not CopterMode.GUIDED or not self.armed:
+            self._text(M.MAV_SEVERITY_WARNING, "Takeoff: needs GUIDED and armed")
+            return FAILED
+        if self.landed_state != M.MAV_LANDED_STATE_ON_GROUND:
+            return FAILED  # already flying
+        if not 0.0 < alt <= 1000.0:
+            return DENIED
+        self.takeoff_alt_m = alt
+        self.motion = Motion.TAKEOFF
+        self.landed_state = M.MAV_LANDED_STATE_TAKEOFF
+        self.armed_on_ground_us = None
+        self._event("takeoff", alt_m=alt)
+        return ACCEPTED
+
+    def _cmd_land(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        return self._set_mode(CopterMode.LAND, now_us)
+
+    def _cmd_rtl(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        return self._set_mode(CopterMode.RTL, now_us)
+
+    def _cmd_set_interval(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        msg_id = int(_num(p[0]))
+        interval = _num(p[1])
+        streams = self.links.get(link)
+        if streams is None:
+            return FAILED
+        if interval < 0:
+            streams.set(msg_id, -1, now_us)
+            return ACCEPTED
+        if msg_id not in STREAMABLE:
+            return UNSUPPORTED
+        if interval == 0:
+            streams.set(msg_id, DEFAULT_INTERVALS_US.get(msg_id, -1), now_us)
+        else:
+            streams.set(msg_id, round(interval), now_us)
+        return ACCEPTED
+
+    def _cmd_get_interval(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        msg_id = int(_num(p[0]))
+        streams = self.links.get(link)
+        if msg_id not in STREAMABLE:
+            interval = 0  # MESSAGE_INTERVAL: 0 means "not available"
+        elif streams is None or msg_id not in streams.interval_us:
+            interval = -1  # streamable, but off
+        else:
+            interval = streams.interval_us[msg_id]
+        self.outbox.append((link, M.MAVLink_message_interval_message(msg_id, interval)))
+        return ACCEPTED
+
+    def _cmd_request_message(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        msg_id = int(_num(p[0]))
+        if msg_id not in REQUESTABLE:
+            return UNSUPPORTED
+        self.requests.append((link, msg_id))
+        return ACCEPTED
+
+    def _cmd_capabilities(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        self.requests.append((link, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
+        return ACCEPTED
+
+    def _cmd_home(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        self.requests.append((link, M.MAVLINK_MSG_ID_HOME_POSITION))
+        return ACCEPTED
+
+    def _on_set_mode(self, msg: Any, link: int, now_us: int) -> None:
+        if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = self._set_mode(int(msg.custom_mode), now_us)
+        else:
+            result = UNSUPPORTED
+        self._ack(M.MAV_CMD_DO_SET_MODE, result, link, msg)
+
+    def _on_setpoint(self, msg: Any, link: int, now_us: int) -> None:
+        mask = int(msg.type_mask)
+        if (
+            msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED
+            or mask & _IGNORE_POSITION != _IGNORE_POSITION
+            or mask & _USE_VELOCITY
+            or mask & _IGNORE_ACCEL != _IGNORE_ACCEL
+        ):
+            self.counters["setpoint_unsupported"] += 1
+            return
+        vn, ve, vd = _num(msg.vx), _num(msg.vy), _num(msg.vz)
+        if not mask & 1024:
+            _num(msg.yaw)  # a yaw that is used must be a number, even if model (3) flies the velocity's
+        if self.mode is not CopterMode.GUIDED:
+            self.counters["setpoint_not_guided"] += 1
+            return
+        if not self.armed or self.landed_state in (M.MAV_LANDED_STATE_ON_GROUND, M.MAV_LANDED_STATE_LANDING):
+            self.counters["setpoint_on_ground"] += 1
+            return
+        if self.motion is Motion.TAKEOFF and self.physical.alt_m <= 0.0:
+            # Not lifted off yet: ArduPilot leaves the takeoff for velocity control on the ground,
+            # where velocity control does nothing. The takeoff is lost; the vehicle stays landed.
+            self.motion = Motion.GROUND
+            self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+            self.takeoff_alt_m = math.nan
+            self.armed_on_ground_us = now_us
+            self.counters["takeoffs_aborted"] += 1
+            self.counters["setpoint_on_ground"] += 1
+            self._event("takeoff_aborted", reason="velocity setpoint before liftoff")
+            self._text(M.MAV_SEVERITY_WARNING, "Takeoff aborted: velocity setpoint on the ground")
+            return
+        self.counters["setpoints"] += 1
+        vx, vy = frames.ned_to_valley(self.site, vn, ve)  # a vector: the rotation alone
+        self.vel_x_m_s, self.vel_y_m_s = float(vx), float(vy)
+        self.climb_cmd_m_s = -vd
+        self.last_setpoint_us = now_us
+        self.setpoint_stamp_ms = int(msg.time_boot_ms)
+        if self.motion is Motion.TAKEOFF:
+            self.landed_state = M.MAV_LANDED_STATE_IN_AIR  # the climb ends here, as in ArduPilot
+            self._event("takeoff_interrupted", alt_m=self.physical.alt_m)
+        self.motion = Motion.VELOCITY
+        if not self.lockstepped:
+            self.lockstepped = True
+            self._event("lockstep_join")
+
+    def _on_param_request_list(self, msg: Any, link: int, now_us: int) -> None:
+        for i in range(len(prm.SPECS)):
+            self.outbox.append((link, self._param_value(i)))
+
+    def _param_value(self, index: int) -> Any:
+        spec = prm.SPECS[index]
+        return M.MAVLink_param_value_message(
+            spec.name.encode(), self.params[spec.name], spec.param_type, len(prm.SPECS), index
+        )
+
+    def _on_param_request_read(self, msg: Any, link: int, now_us: int) -> None:
+        index = int(msg.param_index)
+        if index < 0:
+            index = prm.INDEX.get(_text(msg.param_id), -1)
+        if not 0 <= index < len(prm.SPECS):
+            self.counters["unknown_params"] += 1
+            return
+        self.outbox.append((link, self._param_value(index)))
+
+    def _on_param_set(self, msg: Any, link: int, now_us: int) -> None:
+        name = _text(msg.param_id)
+        index = prm.INDEX.get(name)
+        if index is None:
+            self.counters["unknown_params"] += 1
+            return  # ArduPilot does not answer an unknown name either
+        value = _num(msg.param_value)
+        spec = prm.SPECS[index]
+        try:
+            new = prm.checked(name, value)
+        except prm.ParamError:
+            new = None
+        if spec.read_only or new is None:
+            self.counters["params_refused"] += 1
+            self.outbox.append((link, self._param_value(index)))  # the unchanged value says "refused"
+            return
+        self.params[name] = new
+        self.params_changed = True
+        self._event("param", name=name, value=new)
+        self.outbox.append((None, self._param_value(index)))
+
+    def _on_request_data_stream(self, msg: Any, link: int, now_us: int) -> None:
+        ids = DATA_STREAMS.get(int(msg.req_stream_id))
+        streams = self.links.get(link)
+        if ids is None or streams is None:
+            self.counters["unsupported_streams"] += 1
+            return
+        rate = int(msg.req_message_rate)
+        interval = round(US / rate) if msg.start_stop and rate > 0 else -1
+        for msg_id in ids:
+            streams.set(msg_id, interval, now_us)
+
+    def _on_ping(self, msg: Any, link: int, now_us: int) -> None:
+        if msg.target_system == 0:
+            reply = M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
+            self.outbox.append((link, reply))
+
+    def _on_timesync(self, msg: Any, link: int, now_us: int) -> None:
+        if msg.tc1 == 0:
+            self.outbox.append((link, M.MAVLink_timesync_message(now_us * 1000, msg.ts1)))
+
+    # -- telemetry -------------------------------------------------------------------------------
+
+    def base_mode(self) -> int:
+        base: int = (
+            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+            | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        )
+        if self.mode in GUIDED_LIKE:
+            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        return base
+
+    def heartbeat(self) -> Any:
+        status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+        return M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, self.base_mode(), int(self.mode), status, 3
+        )
+
+    def message(self, msg_id: int, pose: Pose, now_us: int, site_lat_lon: tuple[float, float]) -> Any:
+        """One telemetry message of this vehicle (not DISTANCE_SENSOR / ADSB_VEHICLE: the world's)."""
+        ms = pose.time_boot_ms
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat()
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            hdg = round(math.degrees(pose.yaw_rad) * 100.0) % 36000
+            return M.MAVLink_global_position_int_message(
+                ms,
+                round(pose.lat_deg * 1e7),
+                round(pose.lon_deg * 1e7),
+                round((HOME_AMSL_M + pose.alt_m) * 1000.0),
+                round(pose.alt_m * 1000.0),
+                _i16(pose.vel_north_m_s * 100.0),
+                _i16(pose.vel_east_m_s * 100.0),
+                _i16(-pose.climb_m_s * 100.0),
+                hdg,
+            )
+        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return M.MAVLink_local_position_ned_message(
+                ms, pose.north_m, pose.east_m, -pose.alt_m, pose.vel_north_m_s, pose.vel_east_m_s, -pose.climb_m_s
+            )
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            return M.MAVLink_attitude_message(ms, 0.0, 0.0, pose.yaw_rad, 0.0, 0.0, pose.yaw_rate_rad_s)
+        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            present = _SENSORS | _PREARM | _MOTORS
+            enabled = _SENSORS | _PREARM | (_MOTORS if self.armed else 0)
+            health = _SENSORS | _MOTORS | (_PREARM if self.ready(now_us) else 0)
+            errors = min(65535, malformed(self.counters))
+            return M.MAVLink_sys_status_message(present, enabled, health, 0, 12600, -1, 100, 0, errors, 0, 0, 0, 0)
+        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
+        if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return M.MAVLink_system_time_message(self.boot_unix_us + now_us, ms)
+        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            lat, lon = site_lat_lon
+            return M.MAVLink_home_position_message(
+                round(lat * 1e7),
+                round(lon * 1e7),
+                round(HOME_AMSL_M * 1000.0),
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                now_us,
+            )
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return M.MAVLink_autopilot_version_message(
+                CAPABILITIES,
+                FLIGHT_SW_VERSION,
+                0,
+                0,
+                0,
+                list(b"stub\0\0\0\0"),
+                [0] * 8,
+                [0] * 8,
+                0,
+                0,
+                self.sysid,
+            )
+        raise KeyError(msg_id)
+
+
+_HANDLERS: dict[str, Any] = {
+    "HEARTBEAT": Vehicle._on_heartbeat,
+    "COMMAND_LONG": Vehicle._on_command_long,
+    "COMMAND_INT": Vehicle._on_command_int,
+    "SET_MODE": Vehicle._on_set_mode,
+    "SET_POSITION_TARGET_LOCAL_NED": Vehicle._on_setpoint,
+    "PARAM_REQUEST_LIST": Vehicle._on_param_request_list,
+    "PARAM_REQUEST_READ": Vehicle._on_param_request_read,
+    "PARAM_SET": Vehicle._on_param_set,
+    "REQUEST_DATA_STREAM": Vehicle._on_request_data_stream,
+    "PING": Vehicle._on_ping,
+    "TIMESYNC": Vehicle._on_timesync,
+}
+_COMMANDS: dict[int, Any] = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: Vehicle._cmd_arm,
+    M.MAV_CMD_DO_SET_MODE: Vehicle._cmd_do_set_mode,
+    M.MAV_CMD_NAV_TAKEOFF: Vehicle._cmd_takeoff,
+    M.MAV_CMD_NAV_LAND: Vehicle._cmd_land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: Vehicle._cmd_rtl,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: Vehicle._cmd_set_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: Vehicle._cmd_get_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: Vehicle._cmd_request_message,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: Vehicle._cmd_capabilities,
+    M.MAV_CMD_GET_HOME_POSITION: Vehicle._cmd_home,
+}
