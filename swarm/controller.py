@@ -231,8 +231,17 @@ class Controller:
         return round(time_ms / 1000.0 / self.cfg.mission.period_s)
 
     def position(self) -> tuple[float, float]:
-        site = self.cfg.mission.site
-        n, e = frames.geodetic_to_ned(site, self.tel.lat_deg, self.tel.lon_deg)
+        """Own position in the valley frame: LOCAL_POSITION_NED (float metres) placed on the site by
+        HOME_POSITION when both are fresh, else GLOBAL_POSITION_INT (whose 1e-7 degrees are ~1 cm)."""
+        site, tel = self.cfg.mission.site, self.tel
+        if tel.home is not None and tel.local_time_ms == tel.position_time_ms:
+            home_lat, home_lon, home_n, home_e = tel.home
+            hn, he = frames.geodetic_to_ned(site, home_lat, home_lon)
+            n = float(hn) + tel.local_ned_m[0] - home_n
+            e = float(he) + tel.local_ned_m[1] - home_e
+        else:
+            n_a, e_a = frames.geodetic_to_ned(site, tel.lat_deg, tel.lon_deg)
+            n, e = float(n_a), float(e_a)
         x, y = frames.ned_to_valley(site, n, e)
         return float(x), float(y)
 
@@ -289,7 +298,10 @@ class Controller:
             self.next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
         self.watch_autopilot(now_s)
         self.bring_up(now_s)
-        if self.phase in (Phase.STREAMING, Phase.CLIMBING, Phase.HOVER, Phase.FLYING):
+        # ArduPilot climbs on its own after NAV_TAKEOFF (a velocity setpoint would cut the takeoff short);
+        # PX4 climbs on our setpoints.
+        climbing_by_setpoints = self.phase is Phase.CLIMBING and self.tel.is_px4
+        if self.phase in (Phase.STREAMING, Phase.HOVER, Phase.FLYING) or climbing_by_setpoints:
             self.control(now_s)
 
     def watch_autopilot(self, now_s: float) -> None:
@@ -448,20 +460,27 @@ class Controller:
         else:
             borders = borders_from_beams(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
         site = m.site
-        sensed: list[tuple[float, float]] = []
-        for icao, tr in self.tel.traffic.items():
-            if icao == self.tel.system_id or now_s - tr.received_s > 3 * m.period_s / self.cfg.speedup + 1.0:
-                continue
-            n, e = frames.geodetic_to_ned(site, tr.lat_deg, tr.lon_deg)
-            tx, ty = frames.ned_to_valley(site, n, e)
-            if math.hypot(float(tx) - x, float(ty) - y) <= m.sensing_radius_m:
-                sensed.append((float(tx), float(ty)))
-        heard = {}
+        k = self.step_index(self.tel.position_time_ms or 0)
+        heard: dict[int, tuple[float, float]] = {}
+        current: list[tuple[float, float]] = []  # peers' own positions of this very step (exact)
         for j in range(1, m.n + 1):
             st = self.table.fresh(j, now_s) if j != self.cfg.uav else None
             if st is not None:
                 heard[j] = (st.x_m, st.y_m)
-        # Peers the sensor does not show (no ADS-B on board, say) but the network does, within R_s.
+                if st.step == k:
+                    current.append(heard[j])
+        sensed = [p for p in current if math.hypot(p[0] - x, p[1] - y) <= m.sensing_radius_m]
+        # The barrier sensor's traffic of this burst, for UAVs not heard this step (a dead controller,
+        # a lost packet): within a metre of a peer's own report it is that peer.
+        for icao, tr in self.tel.traffic.items():
+            if icao == self.tel.system_id or tr.position_seq < self.tel.position_seq - 1:
+                continue
+            n, e = frames.geodetic_to_ned(site, tr.lat_deg, tr.lon_deg)
+            tx, ty = (float(v) for v in frames.ned_to_valley(site, n, e))
+            near = math.hypot(tx - x, ty - y) <= m.sensing_radius_m
+            if near and all(math.hypot(tx - p[0], ty - p[1]) > 1.0 for p in current):
+                sensed.append((tx, ty))
+        # Peers heard lately but neither this step nor by the sensor: their last word, within R_s.
         for pos in heard.values():
             close = math.hypot(pos[0] - x, pos[1] - y) <= m.sensing_radius_m
             if close and all(math.hypot(pos[0] - s[0], pos[1] - s[1]) > 1.0 for s in sensed):

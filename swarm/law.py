@@ -88,6 +88,10 @@ class LawParams:
     own_border_term: OwnBorderTerm = OwnBorderTerm.SPRING
     cruise_direction: CruiseDirection = CruiseDirection.HEADING
     timing: Timing = Timing.IMMEDIATE
+    # A resultant within this angle of straight behind turns the UAV left (counter-clockwise). The
+    # direction of such a reversal is arbitrary in the paper (atan2 picks it from the sign of a tiny y);
+    # fixing it keeps centimetre-level noise (a position in 1e-7 degrees) from flipping whole formations.
+    reverse_deadband_rad: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -314,6 +318,7 @@ def _step(obs: Observation, p: LawParams) -> Command:
         my = my - v0x * sin_h
 
     turn, magnitude = polar(cx + np.where(extreme, ex, mx), cy + np.where(extreme, ey, my))
+    turn = np.where(np.abs(turn) > math.pi - p.reverse_deadband_rad, math.pi, turn)
     new_heading = clamp(heading + clamp(turn, -p.max_turn_rad, p.max_turn_rad), -HALF_PI, HALF_PI)
 
     cos_new = np.cos(new_heading)

@@ -34,7 +34,8 @@ PX4_MAIN_MODE_OFFBOARD = 6
 # What the controller asks its autopilot to stream (message id -> why); real autopilots stream little unasked.
 WANTED = {
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "position in the shared (geodetic) frame",
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "velocity",
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "position (float metres) and velocity",
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: "where the local frame sits on the Earth",
     mavlink.MAVLINK_MSG_ID_ATTITUDE: "yaw",
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: "prearm checks",
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "landed state",
@@ -58,6 +59,7 @@ class Traffic:
     lat_deg: float
     lon_deg: float
     received_s: float
+    position_seq: int  # our vehicle's position reports before it; the current burst's traffic has seq - 1
 
 
 def beam_yaw_offset(orientation: int, quaternion: Any) -> float | None:
@@ -89,6 +91,10 @@ class Telemetry:
     lon_deg: float = math.nan
     relative_alt_m: float = math.nan
     vel_ned_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    local_ned_m: tuple[float, float] = (math.nan, math.nan)  # LOCAL_POSITION_NED x (north), y (east)
+    local_time_ms: int | None = None
+    home: tuple[float, float, float, float] | None = None  # lat_deg, lon_deg, local north_m, local east_m
+    position_seq: int = 0  # GLOBAL_POSITION_INT reports so far: ages what came with each burst
     yaw_rad: float = math.nan
     beams: dict[int, BeamReading] = field(default_factory=dict)
     traffic: dict[int, Traffic] = field(default_factory=dict)
@@ -111,11 +117,17 @@ class Telemetry:
             self.autopilot, self.base_mode, self.custom_mode = msg.autopilot, msg.base_mode, msg.custom_mode
             self.heartbeat_s = now_s
         elif kind == "GLOBAL_POSITION_INT":
+            self.position_seq += 1
             self.position_time_ms = int(msg.time_boot_ms)
             self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
             self.relative_alt_m = msg.relative_alt * 1e-3
         elif kind == "LOCAL_POSITION_NED":
             self.vel_ned_m_s = (float(msg.vx), float(msg.vy), float(msg.vz))
+            self.local_ned_m = (float(msg.x), float(msg.y))
+            self.local_time_ms = int(msg.time_boot_ms)
+        elif kind == "HOME_POSITION":
+            if msg.latitude or msg.longitude:
+                self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, float(msg.x), float(msg.y))
         elif kind == "ATTITUDE":
             self.yaw_rad = float(msg.yaw)
         elif kind == "SYS_STATUS":
@@ -139,7 +151,7 @@ class Telemetry:
         elif kind == "ADSB_VEHICLE":
             if msg.flags & mavlink.ADSB_FLAGS_VALID_COORDS:
                 self.traffic[int(msg.ICAO_address)] = Traffic(
-                    int(msg.ICAO_address), msg.lat * 1e-7, msg.lon * 1e-7, now_s
+                    int(msg.ICAO_address), msg.lat * 1e-7, msg.lon * 1e-7, now_s, self.position_seq
                 )
         elif kind == "COMMAND_ACK":
             self.acks[int(msg.command)] = int(msg.result)

@@ -46,11 +46,43 @@ def _project(px: float, py: float, a: tuple[float, float], b: tuple[float, float
     return a[0] + u * dx, a[1] + u * dy
 
 
+def _on_circle(
+    x: float, y: float, a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]
+) -> tuple[float, float] | None:
+    """The nearest point to (x, y) of the circle through a, b, c, if it lies on the arc a-b-c."""
+    ax, ay = a[0] - b[0], a[1] - b[1]
+    cx, cy = c[0] - b[0], c[1] - b[1]
+    den = 2.0 * (ax * cy - ay * cx)
+    span = max(math.hypot(ax, ay), math.hypot(cx, cy))
+    if abs(den) < 1e-9 * span * span:  # collinear: a straight border, the chords are exact
+        return None
+    a2, c2 = ax * ax + ay * ay, cx * cx + cy * cy
+    ox, oy = (cy * a2 - ay * c2) / den, (ax * c2 - cx * a2) / den  # centre, relative to b
+    r = math.hypot(ox, oy)
+    px, py = x - b[0] - ox, y - b[1] - oy
+    dp = math.hypot(px, py)
+    if dp == 0.0 or r > 1e4 * span:
+        return None
+    qx, qy = ox + r * px / dp, oy + r * py / dp
+    # On the arc from a to c through b: the same side of chord a-c as b.
+    side_b = ax * cy - ay * cx
+    side_q = (ax - qx) * (cy - qy) - (ay - qy) * (cx - qx)
+    if side_b * side_q < 0.0:
+        return None
+    return qx + b[0], qy + b[1]
+
+
 def _refined(x: float, y: float, hits: list[tuple[float, float] | None], k: int) -> tuple[float, float]:
-    """The nearest point on the polyline hit[k-1] - hit[k] - hit[k+1] (ring order), where they hit."""
+    """The nearest point near hit[k]: on the circle through it and its two ring neighbours' hits (exact
+    for a border of constant curvature, close for a smooth one), else on the chords to them."""
     n = len(hits)
     centre = hits[k]
     assert centre is not None
+    before, after = hits[(k - 1) % n], hits[(k + 1) % n]
+    if before is not None and after is not None and n >= 3:
+        q = _on_circle(x, y, before, centre, after)
+        if q is not None:
+            return q
     best, best_d = centre, math.hypot(centre[0] - x, centre[1] - y)
     for j in ((k - 1) % n, (k + 1) % n):
         other = hits[j]

@@ -252,3 +252,14 @@ def test_timing_picks_the_command_flown() -> None:
 def test_roles() -> None:
     assert law.roles(2).tolist() == [1, -1]
     assert law.roles(5).tolist() == [1, 0, 0, 0, -1]
+
+
+def test_a_resultant_nearly_straight_behind_turns_left_whatever_the_noise() -> None:
+    # Pulled back toward the neighbours' midpoint harder than cruise pushes forward: the resultant
+    # points backward, a centimetre to either side.
+    for dy in (-0.01, 0.0, 0.01):
+        obs = one(Role.MIDDLE, prev_x_m=[-5.0], prev_y_m=[5.0 + dy], next_x_m=[-5.0], next_y_m=[-5.0 + dy])
+        assert turn_and_speed(obs)[0] == pytest.approx(P.max_turn_rad)
+    exact = dataclasses.replace(P, reverse_deadband_rad=0.0)
+    obs = one(Role.MIDDLE, prev_x_m=[-5.0], prev_y_m=[4.99], next_x_m=[-5.0], next_y_m=[-5.01])
+    assert turn_and_speed(obs, exact)[0] == pytest.approx(-P.max_turn_rad)  # atan2 alone turns right
