@@ -1,0 +1,161 @@
+"""`swarm run` end to end: the autopilot stub and one controller process per UAV, over real MAVLink and
+UDP sockets; and one controller pointed at a stub started on its own, over every transport."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from swarm import metrics, mission, results, sim
+from swarm.runner import free_udp_ports
+from tests.conftest import MISSIONS
+from tests.integration.test_record import entities, rerun_cli
+
+SWARM = str(Path(sys.executable).with_name("swarm"))
+
+
+@pytest.fixture(scope="module")
+def regular_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, object], Path]:
+    out = tmp_path_factory.mktemp("run")
+    proc = subprocess.run(
+        [SWARM, "run", str(MISSIONS / "regular.yaml"), "--out", str(out), "--timeout", "240"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return json.loads((out / "result.json").read_text()), out
+
+
+def test_regular_mission_flies_as_in_the_engine(regular_run: tuple[dict[str, object], Path]) -> None:
+    res, _ = regular_run
+    assert res["engine"] == "mavlink" and res["ended"] == "completed" and res["lockstep"] is True
+    assert res["collisions"] == 0
+    assert float(res["coverage"]) >= 0.999
+    assert res["steps"] == 500
+    m = mission.load(MISSIONS / "regular.yaml")
+    engine = metrics.evaluate(sim.run(m).trajectory, m)
+    assert abs(float(res["min_separation"]) - engine["min_separation"]) <= 0.1
+
+
+def test_run_leaves_its_files(regular_run: tuple[dict[str, object], Path]) -> None:
+    _, out = regular_run
+    traj = results.read_trajectory_csv(out / "trajectory.csv")
+    assert traj.n == 6 and traj.steps == 501
+    for i in range(1, 7):
+        assert (out / f"uav-{i}.tlog").stat().st_size > 10_000
+        events = [json.loads(line) for line in (out / f"controller-{i}.jsonl").read_text().splitlines()]
+        assert any(e["event"] == "law_start" for e in events)
+        done = [e for e in events if e["event"] == "done"]
+        assert done and done[0]["flown"] == 500
+    rows = entities(out / "flight.rrd")
+    assert rows["/uavs"] == 501 and rows["/metrics/separation"] == 501
+    verify = subprocess.run(
+        [*rerun_cli(), "rrd", "verify", str(out / "flight.rrd")], capture_output=True, timeout=120, check=False
+    )
+    assert verify.returncode == 0
+    png = (out / "figure.png").read_bytes()
+    assert png[:4] == b"\x89PNG"
+
+
+def test_tlog_reads_back_with_pymavlink(regular_run: tuple[dict[str, object], Path]) -> None:
+    from swarm.link import mavutil
+
+    _, out = regular_run
+    log = mavutil.mavlink_connection(str(out / "uav-3.tlog"), dialect="ardupilotmega")
+    kinds: dict[str, int] = {}
+    while (msg := log.recv_match(blocking=False)) is not None:
+        kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
+    assert kinds.get("GLOBAL_POSITION_INT", 0) > 500
+    assert kinds.get("DISTANCE_SENSOR", 0) > 500 * 30
+    assert kinds.get("HEARTBEAT", 0) > 5
+
+
+# -- one controller, one separately started stub, each transport --------------------------------
+
+
+def short_mission(tmp_path: Path) -> Path:
+    d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    d["duration_s"] = 10
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+@pytest.mark.parametrize("transport", ["udpout", "udpin", "tcp"])
+def test_one_controller_flies_a_separately_started_stub(tmp_path: Path, transport: str) -> None:
+    path = short_mission(tmp_path)
+    port = free_udp_ports(1, contiguous=True)[0]
+    stub_args = [
+        sys.executable,
+        "-m",
+        "autopilot_stub",
+        str(path),
+        "--vehicles",
+        "1",
+        "--lockstep",
+        "--truth",
+        str(tmp_path / "truth.csv"),
+    ]
+    if transport == "tcp":
+        stub_args += ["--tcp", "--base-port", str(port)]
+        url = f"tcp:127.0.0.1:{port}"
+    elif transport == "udpin":
+        base = free_udp_ports(1, contiguous=True)[0]
+        stub_args += ["--base-port", str(base), "--udp-out-base-port", str(port)]
+        url = f"udpin:127.0.0.1:{port}"
+    else:
+        stub_args += ["--base-port", str(port)]
+        url = f"udpout:127.0.0.1:{port}"
+    env = dict(os.environ, MAVLINK20="1")
+    stub = subprocess.Popen(stub_args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert stub.stdout is not None
+        line = stub.stdout.readline()
+        assert line.startswith("vehicle 1 sysid 1 url "), line
+        ctl = subprocess.run(
+            [
+                SWARM,
+                "controller",
+                str(path),
+                "--uav",
+                "1",
+                "--mavlink",
+                url,
+                "--lockstep",
+                "--start-step",
+                "0",
+                "--peers",
+                "",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+            env=env,
+        )
+        assert ctl.returncode == 0, ctl.stderr[-2000:]
+        events = [json.loads(x) for x in ctl.stdout.splitlines()]
+        assert [e["event"] for e in events if e["event"] in ("connected", "law_start", "done")] == [
+            "connected",
+            "law_start",
+            "done",
+        ]
+        (done,) = [e for e in events if e["event"] == "done"]
+        assert done["flown"] == 20
+    finally:
+        stub.terminate()
+        stub.wait(10)
+    time.sleep(0.1)
+    truth = results.read_trajectory_csv(tmp_path / "truth.csv")
+    # UAV 1 flew the law: along the valley, at about v0x, near its border.
+    moved = truth.x_m[-1, 0] - truth.x_m[0, 0]
+    assert 8.0 < moved < 20 * 0.5 * 2.5
