@@ -135,6 +135,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
         tlog=Path(args.tlog) if args.tlog else None,
         peer_key=key,
         start_step=args.start_step,
+        peer_max_age_s=args.peer_max_age,
     )
     stopping = {"now": False}
 
@@ -214,6 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--speedup", type=float, default=1.0, help="the simulator's speed-up on the wall clock")
     k.add_argument("--tlog", help="write the MAVLink telemetry received to this .tlog")
     k.add_argument("--start-step", type=int, help="start the law at this step instead of agreeing on one")
+    k.add_argument(
+        "--peer-max-age", type=float, help="seconds after which a peer's state is stale (default max(3T, 1))"
+    )
     k.set_defaults(func=cmd_controller)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")

@@ -77,6 +77,7 @@ class ControllerConfig:
     peer_wait_s: float = 0.25  # lockstep: how long to wait for the chain neighbours' state of a step
     source_system: int = 255
     start_step: int | None = None  # start the law at this step instead of agreeing on one
+    peer_max_age_s: float | None = None  # peer states older than this are stale (default max(3 T, 1 s))
 
     @property
     def role(self) -> Role:
@@ -205,7 +206,8 @@ class Controller:
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
-        self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=max(3 * m.period_s, 1.0))
+        age = self.cfg.peer_max_age_s if self.cfg.peer_max_age_s is not None else max(3 * m.period_s, 1.0)
+        self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=age)
         start = m.uavs[self.cfg.uav - 1]
         self.command = Command(np.array([start.heading_rad]), np.array([start.speed_m_s]))
         self.start_step = self.cfg.start_step
