@@ -36,7 +36,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("LAND_SPEED", 50.0, 30.0, 200.0, _REAL, "cm/s: descent rate when landing"),
     ParamSpec("RTL_SPEED", 0.0, 0.0, 2000.0, _REAL, "cm/s: RTL cruise speed; 0: the mission's v_max"),
     ParamSpec("DISARM_DELAY", 10, 0, 127, _INT8, "s: disarm when armed on the ground this long; 0: never"),
-    ParamSpec("STUB_READY_S", 4.0, 0.0, 120.0, _REAL, "s of simulated time after boot before the EKF is ready"),
+    ParamSpec("STUB_READY_S", 4.0, 0.0, 3600.0, _REAL, "s of simulated time after boot before the EKF is ready"),
     ParamSpec("STUB_BEAMS", 36, 4, 360, _INT16, "beams of the barrier sensor ring (from the mission)", read_only=True),
 )
 BY_NAME = {s.name: s for s in SPECS}

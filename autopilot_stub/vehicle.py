@@ -143,8 +143,8 @@ _IGNORE_ACCEL = 64 | 128 | 256
 
 
 def _grid_next(now_us: int, interval_us: int) -> int:
-    """The first multiple of the interval at or after now: streams of equal intervals go out together,
-    and one at the control period goes out at every step."""
+    """The first multiple of the interval at or after ``now_us``: streams of equal intervals go out
+    together, and one at the control period goes out at every step."""
     return -(-now_us // interval_us) * interval_us
 
 
@@ -165,7 +165,8 @@ class Streams:
             return
         interval_us = max(MIN_INTERVAL_US, interval_us)
         self.interval_us[msg_id] = interval_us
-        self.next_due_us[msg_id] = _grid_next(now_us, interval_us)
+        # Strictly after now: what is due now has gone out already (or is going now, before this).
+        self.next_due_us[msg_id] = _grid_next(now_us + 1, interval_us)
 
     def due(self, now_us: int) -> list[int]:
         """The messages due now, in STREAM_ORDER; each goes out at most once per call."""

@@ -91,7 +91,7 @@ class Bench:
 def test_heartbeat_and_the_ready_delay(regular: Mission) -> None:
     b = Bench(regular)
     b.tx(0, M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
-    b.run(0.05)
+    b.run(1.0)  # streams are aligned to multiples of their interval: the first heartbeat at 1 s
     (hb,) = b.rx(0, kind="HEARTBEAT")
     assert (hb.type, hb.autopilot, hb.custom_mode) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0)
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
