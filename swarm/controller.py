@@ -279,7 +279,9 @@ class Controller:
         fd = self.link.fileno()
         if fd is not None:
             fds.append(fd)
-        deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.05]
+        # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
+        # on two cores must not spin).
+        deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
         if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING, Phase.STREAMING, Phase.CLIMBING):
             deadlines.append(self.next_tick_s)
         if self.pending_ms is not None:
@@ -462,27 +464,22 @@ class Controller:
         else:
             borders = borders_from_beams(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
         site = m.site
-        k = self.step_index(self.tel.position_time_ms or 0)
         heard: dict[int, tuple[float, float]] = {}
-        current: list[tuple[float, float]] = []  # peers' own positions of this very step (exact)
         for j in range(1, m.n + 1):
             st = self.table.fresh(j, now_s) if j != self.cfg.uav else None
             if st is not None:
                 heard[j] = (st.x_m, st.y_m)
-                if st.step == k:
-                    current.append(heard[j])
-        sensed = [p for p in current if math.hypot(p[0] - x, p[1] - y) <= m.sensing_radius_m]
-        # The barrier sensor's traffic of this burst, for UAVs not heard this step (a dead controller,
-        # a lost packet): within a metre of a peer's own report it is that peer.
+        # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
+        # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
+        sensed: list[tuple[float, float]] = []
         for icao, tr in self.tel.traffic.items():
             if icao == self.tel.system_id or tr.position_seq < self.tel.position_seq - 1:
                 continue
             n, e = frames.geodetic_to_ned(site, tr.lat_deg, tr.lon_deg)
             tx, ty = (float(v) for v in frames.ned_to_valley(site, n, e))
-            near = math.hypot(tx - x, ty - y) <= m.sensing_radius_m
-            if near and all(math.hypot(tx - p[0], ty - p[1]) > 1.0 for p in current):
+            if math.hypot(tx - x, ty - y) <= m.sensing_radius_m:
                 sensed.append((tx, ty))
-        # Peers heard lately but neither this step nor by the sensor: their last word, within R_s.
+        # Then the network: peers within R_s that the sensor does not show (no ADS-B on board, say).
         for pos in heard.values():
             close = math.hypot(pos[0] - x, pos[1] - y) <= m.sensing_radius_m
             if close and all(math.hypot(pos[0] - s[0], pos[1] - s[1]) > 1.0 for s in sensed):
