@@ -32,7 +32,8 @@ def _summary(res: Mapping[str, Any]) -> str:
         f" for x in [{cov_x[0]:.1f}, {cov_x[1]:.1f}]",
         f"final x         {fx[0]:.1f} .. {fx[1]:.1f} m",
         f"Lemma 5 (8)     holds in {100 * float(res['lemma5_fraction']):.1f} % of the steps",
-        f"wall time       {float(res['wall_time_s']):.3f} s for the simulation loop",
+        f"wall time       {float(res['wall_time_s']):.3f} s "
+        + ("for the simulation loop" if res["engine"] == "sim" else "from start-up to shut-down"),
     ]
     return "\n".join(lines)
 

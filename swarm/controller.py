@@ -511,6 +511,7 @@ class Controller:
             self.link.velocity((float(vn), float(ve), self.climb_rate()), yaw, time_ms)
             self.steps_flown += 1
             if self.steps_flown % 20 == 0 or self.steps_flown == 1:
+                self.link.flush_log()  # a killed controller leaves a tlog up to the last 20 steps
                 self.emit(
                     "progress",
                     step=self.step_index(time_ms),

@@ -467,6 +467,11 @@ def run(
     results.write_json(out / "result.json", res)
     runner = Runner(mission, mission_path, out, options, progress_out)
     start = time.perf_counter()
+
+    def terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt  # SIGTERM ends the run as Ctrl-C does: processes stopped, results written
+
+    previous = signal.signal(signal.SIGTERM, terminate)
     try:
         urls = list(mission.vehicles) if mission.vehicles else runner.start_stub()
         runner.start_controllers(urls)
@@ -476,7 +481,9 @@ def run(
     except RuntimeError as exc:
         runner.failures.append(str(exc))
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # no second interruption while we clean up
         runner.stop_all()
+        signal.signal(signal.SIGTERM, previous)
     wall = time.perf_counter() - start
     if runner.interrupted:
         ended = "interrupted"

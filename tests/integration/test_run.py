@@ -159,3 +159,36 @@ def test_one_controller_flies_a_separately_started_stub(tmp_path: Path, transpor
     # UAV 1 flew the law: along the valley, at about v0x, near its border.
     moved = truth.x_m[-1, 0] - truth.x_m[0, 0]
     assert 8.0 < moved < 20 * 0.5 * 2.5
+
+
+def test_a_run_stopped_with_sigterm_still_leaves_its_results(tmp_path: Path) -> None:
+    out = tmp_path / "stopped"
+    proc = subprocess.Popen(
+        [SWARM, "run", str(MISSIONS / "regular.yaml"), "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        # Stop it once the law flies: the controllers' events say so.
+        while time.monotonic() < deadline:
+            logs = list(out.glob("controller-*.jsonl"))
+            if logs and any('"progress"' in p.read_text() for p in logs):
+                break
+            time.sleep(0.2)
+        proc.terminate()
+        proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    res = json.loads((out / "result.json").read_text())
+    assert res["ended"] == "interrupted"
+    assert 0 < res["steps"] < 500
+    verify = subprocess.run(
+        [*rerun_cli(), "rrd", "verify", str(out / "flight.rrd")], capture_output=True, timeout=120, check=False
+    )
+    assert verify.returncode == 0
+    leftovers = subprocess.run(["pgrep", "-f", f"autopilot_stub .*{out}"], capture_output=True, check=False)
+    assert leftovers.stdout == b""
