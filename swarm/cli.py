@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm import metrics, mission, results, sim
+from swarm.faults import LinkFaults
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the mission flew but fell short (collision, coverage)
@@ -75,7 +76,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         figure=not args.no_figure,
         recording=not args.no_recording,
         timeout_s=args.timeout,
+        controller_args=tuple(_fault_argv(args)),
     )
+    try:
+        _peer_faults(args, m.period_s)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     res, code = runner.run(m, Path(args.mission), out, options)
     if "min_separation" in res:
         print(_summary(res))
@@ -95,6 +102,39 @@ def cmd_view(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     # The viewer ships with rerun-sdk; it needs a display (or use the web viewer: rerun --web-viewer FILE).
     return subprocess.call([sys.executable, "-m", "rerun", str(rrd)])
+
+
+FAULT_FLAGS = {
+    "--peer-loss": ("loss", "probability that a peer message is lost"),
+    "--peer-burst": ("burst_s", "mean length of a loss burst, s (0: independent losses)"),
+    "--peer-delay": ("delay_s", "delay added to every peer message, s"),
+    "--peer-jitter": ("jitter_s", "plus a random delay up to this, s"),
+    "--peer-duplicate": ("duplicate", "probability that a peer message arrives twice"),
+    "--peer-reorder": ("reorder", "probability that a peer message is held back behind the next one"),
+}
+
+
+def _add_fault_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("fault injection on the peer links (seeded, on the receiving side)")
+    for flag, (_, help_text) in FAULT_FLAGS.items():
+        g.add_argument(flag, type=float, default=0.0, help=help_text)
+    g.add_argument("--fault-seed", type=int, default=0, help="seed of the fault generators (default 0)")
+
+
+def _peer_faults(args: argparse.Namespace, period_s: float) -> LinkFaults | None:
+    values = {field: getattr(args, flag[2:].replace("-", "_")) for flag, (field, _) in FAULT_FLAGS.items()}
+    faults = LinkFaults(period_s=period_s, **values)
+    faults.validate()
+    return faults if faults.active else None
+
+
+def _fault_argv(args: argparse.Namespace) -> list[str]:
+    out = []
+    for flag in FAULT_FLAGS:
+        value = getattr(args, flag[2:].replace("-", "_"))
+        if value:
+            out += [flag, f"{value:g}"]
+    return [*out, "--fault-seed", str(args.fault_seed)] if out else out
 
 
 def cmd_controller(args: argparse.Namespace) -> int:
@@ -145,7 +185,12 @@ def cmd_controller(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    peer_io = controller.PeerSocket(bind, peers, key)
+    try:
+        faults = _peer_faults(args, m.period_s)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=args.fault_seed, own=args.uav)
     mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud)
     try:
         ctl = controller.Controller(cfg, mav, peer_io)
@@ -200,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--timeout", type=float, help="give up after this many wall-clock seconds")
     r.add_argument("--no-figure", action="store_true", help="skip figure.png")
     r.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
+    _add_fault_flags(r)
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("view", help="open the Rerun viewer on a run directory (or a .rrd file)")
     v.add_argument("run", help="run directory (with flight.rrd) or .rrd file")
@@ -219,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument(
         "--peer-max-age", type=float, help="seconds after which a peer's state is stale (default max(3T, 1))"
     )
+    _add_fault_flags(k)
     k.set_defaults(func=cmd_controller)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")

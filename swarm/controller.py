@@ -35,6 +35,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from swarm import frames, law, protocol
+from swarm.faults import FaultyChannel, LinkFaults
 from swarm.law import Command, Role
 from swarm.link import COPTER_MODES, PX4_MAIN_MODE_OFFBOARD, WANTED, MavLink, Telemetry, mavlink
 from swarm.mission import BorderSource, Mission
@@ -125,6 +126,15 @@ def observation_for(view: View, role: Role, previous: Command) -> law.Observatio
     )
 
 
+def predicted(st: PeerState, age_s: float) -> tuple[float, float]:
+    """A peer's position carried forward along its last command (dead reckoning) over ``age_s``: a late
+    or lost message then costs an extrapolation error, not a whole step of stale position."""
+    return (
+        st.x_m + st.speed_m_s * age_s * math.cos(st.heading_rad),
+        st.y_m + st.speed_m_s * age_s * math.sin(st.heading_rad),
+    )
+
+
 def beams_in_valley_frame(tel: Telemetry, heading_rad: float) -> list[Beam]:
     """The ring in beam-id order, each beam's direction turned into the valley frame."""
     # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
@@ -143,15 +153,32 @@ def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
 
 
 class PeerSocket:
-    """The UDP adapter for peer states: a bound socket, send to every peer, decode what arrives."""
+    """The UDP adapter for peer states: a bound socket, send to every peer, decode what arrives.
 
-    def __init__(self, bind: tuple[str, int], peers: Sequence[tuple[str, int]], key: bytes | None) -> None:
+    With ``faults``, what arrives passes through a seeded :class:`~swarm.faults.FaultyChannel` per sender
+    before the controller sees it; ``arrived`` still records every state that really arrived (by sender,
+    its newest step), which is what a lockstep controller waits for.
+    """
+
+    def __init__(
+        self,
+        bind: tuple[str, int],
+        peers: Sequence[tuple[str, int]],
+        key: bytes | None,
+        faults: LinkFaults | None = None,
+        seed: int = 0,
+        own: int = 0,
+    ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.setblocking(False)
         self.peers = list(peers)
         self.key = key
         self.bad: dict[str, int] = {}
+        self.faults = faults if faults is not None and faults.active else None
+        self.seed, self.own = seed, own
+        self.channels: dict[int, FaultyChannel] = {}
+        self.arrived: dict[int, int] = {}
 
     def send(self, state: PeerState) -> None:
         data = state.to_bytes(self.key)
@@ -161,7 +188,8 @@ class PeerSocket:
             except OSError:
                 self.bad["send"] = self.bad.get("send", 0) + 1
 
-    def receive(self) -> list[PeerState]:
+    def receive(self, now_s: float) -> list[PeerState]:
+        """What the controller gets now (``now_s`` on the clock the faults' delays are counted in)."""
         out = []
         while True:
             try:
@@ -172,10 +200,30 @@ class PeerSocket:
                 self.bad["recv"] = self.bad.get("recv", 0) + 1
                 break
             try:
-                out.append(protocol.decode(data, self.key))
+                msg = protocol.decode(data, self.key)
             except protocol.DecodeError as exc:
                 self.bad[exc.reason] = self.bad.get(exc.reason, 0) + 1
+                continue
+            self.arrived[msg.sender] = max(self.arrived.get(msg.sender, -1), msg.step)
+            if self.faults is None:
+                out.append(msg)
+                continue
+            channel = self.channels.get(msg.sender)
+            if channel is None:
+                # One generator per (receiver, sender) link: the same seed gives the same faults.
+                rng = np.random.default_rng([self.seed, self.own, msg.sender])
+                channel = self.channels[msg.sender] = FaultyChannel(self.faults, rng)
+            channel.push(data, now_s)
+        for channel in self.channels.values():
+            out.extend(protocol.decode(d, self.key) for d in channel.pop_due(now_s))
         return out
+
+    def fault_counts(self) -> dict[str, int]:
+        total: dict[str, int] = {}
+        for channel in self.channels.values():
+            for k, v in channel.counts.items():
+                total[f"fault_{k}"] = total.get(f"fault_{k}", 0) + v
+        return total
 
     def close(self) -> None:
         self.sock.close()
@@ -294,7 +342,8 @@ class Controller:
 
     def tick(self, now_s: float) -> None:
         self.link.poll(now_s)
-        for msg in self.peer_io.receive():
+        fault_clock = (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s
+        for msg in self.peer_io.receive(fault_clock):
             if self.table.ingest(msg, now_s).value == "accepted" and msg.flags & StateFlags.AIRBORNE:
                 self.airborne_since.setdefault(msg.sender, msg.step)
         if now_s >= self.next_heartbeat_s:
@@ -419,11 +468,7 @@ class Controller:
     def neighbours_in(self, time_ms: int) -> bool:
         """Has every chain neighbour's state of this step arrived?"""
         k = self.step_index(time_ms)
-        for j in self.chain_neighbours():
-            st = self.table.newest(j)
-            if st is None or st.step < k:
-                return False
-        return True
+        return all(self.peer_io.arrived.get(j, -1) >= k for j in self.chain_neighbours())
 
     def chain_neighbours(self) -> list[int]:
         if self.cfg.role is not Role.MIDDLE:
@@ -465,10 +510,11 @@ class Controller:
             borders = borders_from_beams(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
         site = m.site
         heard: dict[int, tuple[float, float]] = {}
+        k = self.step_index(self.tel.position_time_ms or 0)
         for j in range(1, m.n + 1):
             st = self.table.fresh(j, now_s) if j != self.cfg.uav else None
             if st is not None:
-                heard[j] = (st.x_m, st.y_m)
+                heard[j] = predicted(st, self.peer_age_s(st, k))
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
         sensed: list[tuple[float, float]] = []
@@ -500,6 +546,13 @@ class Controller:
             partner,
         )
 
+    def peer_age_s(self, st: PeerState, step: int) -> float:
+        """How old a peer's state is now: in steps of the shared clock in lockstep, by its sender's wall
+        clock in the field (the peers' autopilots booted at different times)."""
+        if self.cfg.lockstep:
+            return max(0.0, (step - st.step) * self.cfg.mission.period_s)
+        return min(max(0.0, time.time() - st.time_s), 5.0)
+
     def act(self, time_ms: int, now_s: float) -> None:
         m = self.cfg.mission
         if self.phase is Phase.FLYING:
@@ -524,7 +577,7 @@ class Controller:
                 self.emit(
                     "done",
                     flown=self.steps_flown,
-                    counts={**self.table.counts, **self.peer_io.bad},
+                    counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
                     link=dict(self.tel.counts),
                 )
                 self.set_phase(Phase.DONE, now_s)

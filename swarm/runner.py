@@ -50,6 +50,7 @@ class RunOptions:
     recording: bool = True
     timeout_s: float | None = None  # wall-clock limit for the whole flight
     python: str = sys.executable
+    controller_args: tuple[str, ...] = ()  # passed to every controller (fault injection flags)
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
@@ -208,6 +209,7 @@ class Runner:
                 ",".join(a for k, a in enumerate(addrs) if k != i - 1),
                 "--tlog",
                 str(self.out / f"uav-{i}.tlog"),
+                *self.opt.controller_args,
             ]
             if self.m.vehicles:
                 pass  # real vehicles: the wall clock, at real time
