@@ -77,6 +77,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         recording=not args.no_recording,
         timeout_s=args.timeout,
         controller_args=tuple(_fault_argv(args)),
+        kill=_kill(args.kill_controller),
     )
     try:
         _peer_faults(args, m.period_s)
@@ -135,6 +136,18 @@ def _fault_argv(args: argparse.Namespace) -> list[str]:
         if value:
             out += [flag, f"{value:g}"]
     return [*out, "--fault-seed", str(args.fault_seed)] if out else out
+
+
+def _kill(text: str | None) -> tuple[int, float] | None:
+    if not text:
+        return None
+    uav, sep, at = text.partition("@")
+    try:
+        if sep and int(uav) >= 1 and float(at) >= 0:
+            return int(uav), float(at)
+    except ValueError:
+        pass
+    raise mission.MissionError(f"--kill-controller: expected I@T (UAV number @ seconds), got {text!r}")
 
 
 def cmd_controller(args: argparse.Namespace) -> int:
@@ -246,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figure", action="store_true", help="skip figure.png")
     r.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
     _add_fault_flags(r)
+    r.add_argument(
+        "--kill-controller", metavar="I@T", help="fault injection: SIGKILL UAV I's controller T s into the law"
+    )
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("view", help="open the Rerun viewer on a run directory (or a .rrd file)")
     v.add_argument("run", help="run directory (with flight.rrd) or .rrd file")

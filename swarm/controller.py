@@ -251,6 +251,7 @@ class Controller:
     start_step: int | None = None
     steps_flown: int = 0
     lost: bool = False
+    links: tuple[int | None, int | None] = (None, None)  # the chain neighbours the law used last
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -342,9 +343,9 @@ class Controller:
 
     def tick(self, now_s: float) -> None:
         self.link.poll(now_s)
-        fault_clock = (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s
-        for msg in self.peer_io.receive(fault_clock):
-            if self.table.ingest(msg, now_s).value == "accepted" and msg.flags & StateFlags.AIRBORNE:
+        clock = self.peer_clock(now_s)
+        for msg in self.peer_io.receive(clock):
+            if self.table.ingest(msg, clock).value == "accepted" and msg.flags & StateFlags.AIRBORNE:
                 self.airborne_since.setdefault(msg.sender, msg.step)
         if now_s >= self.next_heartbeat_s:
             self.link.heartbeat()
@@ -473,7 +474,19 @@ class Controller:
     def chain_neighbours(self) -> list[int]:
         if self.cfg.role is not Role.MIDDLE:
             return []
-        return [self.cfg.uav - 1, self.cfg.uav + 1]
+        return [j for j in (self.linked(-1), self.linked(+1)) if j is not None]
+
+    def linked(self, direction: int) -> int | None:
+        """This UAV's chain neighbour on one side: UAV i -/+ 1, or, when that one has vanished (heard once,
+        stale now), the next one along the chain that has not, so the line closes again. The paper keeps
+        a fixed chain; a UAV whose controller died would otherwise leave its neighbours unlinked."""
+        clock = self.peer_clock(self.clock())
+        j = self.cfg.uav + direction
+        while 1 <= j <= self.cfg.mission.n:
+            if self.table.newest(j) is None or self.table.fresh(j, clock) is not None:
+                return j
+            j += direction
+        return None
 
     def broadcast(self, step: int, now_s: float) -> None:
         x, y = self.position()
@@ -512,7 +525,7 @@ class Controller:
         heard: dict[int, tuple[float, float]] = {}
         k = self.step_index(self.tel.position_time_ms or 0)
         for j in range(1, m.n + 1):
-            st = self.table.fresh(j, now_s) if j != self.cfg.uav else None
+            st = self.table.fresh(j, self.peer_clock(now_s)) if j != self.cfg.uav else None
             if st is not None:
                 heard[j] = predicted(st, self.peer_age_s(st, k))
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
@@ -535,16 +548,25 @@ class Controller:
             other = m.n if self.cfg.uav == 1 else 1
             if other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m:
                 partner = heard[other][0]
-        middle = self.cfg.role is Role.MIDDLE
+        prev_j, next_j = (self.linked(-1), self.linked(+1)) if self.cfg.role is Role.MIDDLE else (None, None)
+        if (prev_j, next_j) != self.links:
+            if self.links != (None, None) or (prev_j, next_j) != (self.cfg.uav - 1, self.cfg.uav + 1):
+                self.emit("relinked", prev=prev_j, next=next_j)
+            self.links = (prev_j, next_j)
         return View(
             x,
             y,
             borders,
             sensed,
-            heard.get(self.cfg.uav - 1) if middle else None,
-            heard.get(self.cfg.uav + 1) if middle else None,
+            None if prev_j is None else heard.get(prev_j),
+            None if next_j is None else heard.get(next_j),
             partner,
         )
+
+    def peer_clock(self, now_s: float) -> float:
+        """The clock peer states age on: simulated time in lockstep (a wall second is many steps there),
+        the wall clock otherwise."""
+        return (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s
 
     def peer_age_s(self, st: PeerState, step: int) -> float:
         """How old a peer's state is now: in steps of the shared clock in lockstep, by its sender's wall

@@ -51,6 +51,7 @@ class RunOptions:
     timeout_s: float | None = None  # wall-clock limit for the whole flight
     python: str = sys.executable
     controller_args: tuple[str, ...] = ()  # passed to every controller (fault injection flags)
+    kill: tuple[int, float] | None = None  # fault injection: SIGKILL this UAV's controller at this law time
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
@@ -135,6 +136,8 @@ class Runner:
         self.law_start: dict[int, int] = {}
         self.law_start_wall: dict[int, float] = {}
         self.failures: list[str] = []
+        self.killed: set[str] = set()  # controllers killed on purpose (fault injection)
+        self.events: list[dict[str, Any]] = []
         self.interrupted = False
         self._truth_pos = 0
         # step -> uav -> (t, uav, x, y, heading, speed), until every UAV of the step has arrived
@@ -258,6 +261,14 @@ class Runner:
         elif kind == "progress":
             self.progress.flown[uav] = int(ev.get("flown", 0))
             self.progress.x[uav] = float(ev.get("x", math.nan))
+            kill = self.opt.kill
+            due = kill is not None and uav == kill[0] and self.progress.flown[uav] * self.m.period_s >= kill[1]
+            if due and proc.popen.poll() is None and proc.name not in self.killed:
+                os.killpg(proc.popen.pid, signal.SIGKILL)
+                self.killed.add(proc.name)
+                self.events.append(
+                    {"event": "killed", "uav": uav, "law_time_s": self.progress.flown[uav] * self.m.period_s}
+                )
         elif kind == "done":
             self.progress.flown[uav] = int(ev.get("flown", 0))
             self.progress.phases[uav] = "done"
@@ -285,7 +296,7 @@ class Runner:
                         p.done = True
                         with contextlib.suppress(KeyError, ValueError):
                             sel.unregister(p.popen.stdout)  # type: ignore[arg-type]
-                        if p.popen.returncode != 0:
+                        if p.popen.returncode != 0 and p.name not in self.killed:
                             self.failures.append(f"{p.name} exited with {p.popen.returncode}")
                 if self.stub is not None and self.stub.popen.poll() is not None:
                     self.failures.append(f"the autopilot stub exited with {self.stub.popen.returncode}")
@@ -494,6 +505,8 @@ def run(
     else:
         ended = "completed"
     res.update({"ended": ended, "wall_time_s": wall, "lockstep": options.lockstep and not mission.vehicles})
+    if runner.events:
+        res["injected"] = runner.events
     got = runner.flight()
     if got is not None and got[0].steps >= 2:
         traj, first_step = got
