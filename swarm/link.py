@@ -221,7 +221,11 @@ class MavLink:
                 continue
             if self._tlog is not None:
                 self._tlog.write(_tlog_record(msg))
-            t.ingest(msg, now_s)
+            try:
+                t.ingest(msg, now_s)
+            except (ValueError, TypeError, AttributeError, IndexError, OverflowError):
+                t.counts["bad_field"] += 1  # a well-framed message with nonsense in it: drop it, go on
+                continue
             ours += 1
         return ours
 
