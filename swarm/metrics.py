@@ -20,6 +20,7 @@ from swarm.geometry import Valley, pairs_within
 from swarm.mission import Mission
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 
 
 @dataclass(frozen=True)
@@ -211,6 +212,60 @@ def _capsule_spans(
     return np.fmin.reduce(lows), np.fmax.reduce(highs)
 
 
+def _swept_spans(traj: Trajectory, r: float, xc: FloatArray) -> tuple[IntArray, FloatArray, FloatArray, IntArray]:
+    """Where each column x = xc (sorted) cuts the ground swept by the R_a disks: one row (column, low,
+    high, UAV) per step segment that reaches the column."""
+    cols = xc.size
+    n = traj.n
+    # Every step of every UAV is a segment; the last position also stands alone.
+    if traj.steps >= 2:
+        ax, ay = traj.x_m[:-1].ravel(), traj.y_m[:-1].ravel()
+        bx, by = traj.x_m[1:].ravel(), traj.y_m[1:].ravel()
+    else:
+        ax, ay = traj.x_m.ravel(), traj.y_m.ravel()
+        bx, by = ax, ay
+    uav = np.tile(np.arange(n, dtype=np.intp), ax.size // max(n, 1))
+    ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(bx) & np.isfinite(by)
+    ax, ay, bx, by, uav = ax[ok], ay[ok], bx[ok], by[ok], uav[ok]
+    seg_lo = np.minimum(ax, bx) - r
+    seg_hi = np.maximum(ax, bx) + r
+    order = np.argsort(seg_lo)
+    ax, ay, bx, by, seg_lo, seg_hi = ax[order], ay[order], bx[order], by[order], seg_lo[order], seg_hi[order]
+    uav = uav[order]
+    reach = float((seg_hi - seg_lo).max()) if seg_lo.size else 0.0
+    # Candidates for column c: segments whose x-extent (+- r) starts within `reach` before it.
+    lo_i = np.searchsorted(seg_lo, xc - reach, side="left")
+    hi_i = np.searchsorted(seg_lo, xc, side="right")
+    counts = hi_i - lo_i
+    col = np.repeat(np.arange(cols), counts)
+    starts = np.cumsum(counts) - counts
+    idx = np.repeat(lo_i, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
+    near = seg_hi[idx] >= xc[col]
+    col, idx = col[near], idx[near]
+    with np.errstate(invalid="ignore"):
+        span_lo, span_hi = _capsule_spans(xc[col], ax[idx], ay[idx], bx[idx], by[idx], r)
+    return col, span_lo, span_hi, uav[idx]
+
+
+def _merged_length(
+    key: IntArray, lo: FloatArray, hi: FloatArray, keys: int, base: float, band: float
+) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]:
+    """The length of the union of the intervals [lo, hi] that share a key, for every key in 0..keys-1.
+    All intervals must lie within [base, base + band - 1]. Also returns the intervals sorted by (key,
+    lo) with the running end of the union before each one (for finding the gaps)."""
+    # Shift each key into its own band of y so one running maximum merges the intervals of all
+    # keys at once without mixing them.
+    shift = key * band - base
+    lo_s, hi_s = lo + shift, hi + shift
+    order = np.lexsort((lo_s, key))
+    key, lo_s, hi_s = key[order], lo_s[order], hi_s[order]
+    running = np.maximum.accumulate(hi_s) if hi_s.size else hi_s
+    before = np.concatenate([[-np.inf], running[:-1]])
+    gained = np.maximum(0.0, hi_s - np.maximum(lo_s, before))
+    covered = np.bincount(key, weights=gained, minlength=keys).astype(np.float64, copy=False)
+    return covered, key, lo_s - key * band + base, running - key * band + base, before - key * band + base
+
+
 def coverage(
     traj: Trajectory,
     valley: Valley,
@@ -229,47 +284,14 @@ def coverage(
     xc = x_from_m + (np.arange(cols) + 0.5) * (x_to_m - x_from_m) / cols
     top, bottom = valley.upper.y_at(xc), valley.lower.y_at(xc)
     width = np.maximum(top - bottom, 0.0)
-    # Every step of every UAV is a segment; the last position also stands alone.
-    if traj.steps >= 2:
-        ax, ay = traj.x_m[:-1].ravel(), traj.y_m[:-1].ravel()
-        bx, by = traj.x_m[1:].ravel(), traj.y_m[1:].ravel()
-    else:
-        ax, ay = traj.x_m.ravel(), traj.y_m.ravel()
-        bx, by = ax, ay
-    ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(bx) & np.isfinite(by)
-    ax, ay, bx, by = ax[ok], ay[ok], bx[ok], by[ok]
-    seg_lo = np.minimum(ax, bx) - r
-    seg_hi = np.maximum(ax, bx) + r
-    order = np.argsort(seg_lo)
-    ax, ay, bx, by, seg_lo, seg_hi = ax[order], ay[order], bx[order], by[order], seg_lo[order], seg_hi[order]
-    reach = float((seg_hi - seg_lo).max()) if seg_lo.size else 0.0
-    # Candidates for column c: segments whose x-extent (+- r) starts within `reach` before it.
-    lo_i = np.searchsorted(seg_lo, xc - reach, side="left")
-    hi_i = np.searchsorted(seg_lo, xc, side="right")
-    counts = hi_i - lo_i
-    col = np.repeat(np.arange(cols), counts)
-    starts = np.cumsum(counts) - counts
-    idx = np.repeat(lo_i, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
-    near = seg_hi[idx] >= xc[col]
-    col, idx = col[near], idx[near]
-    with np.errstate(invalid="ignore"):
-        span_lo, span_hi = _capsule_spans(xc[col], ax[idx], ay[idx], bx[idx], by[idx], r)
+    col, span_lo, span_hi, _ = _swept_spans(traj, r, xc)
     lo = np.maximum(span_lo, bottom[col])
     hi = np.minimum(span_hi, top[col])
     keep = hi > lo  # False for NaN too
     col, lo, hi = col[keep], lo[keep], hi[keep]
-    # Shift each column into its own band of y so one running maximum merges the intervals of all
-    # columns at once without mixing them.
     base = float(np.nanmin(bottom)) if bottom.size else 0.0
     band = float(np.nanmax(top)) - base + 1.0 if top.size else 1.0
-    shift = col * band - base
-    lo_s, hi_s = lo + shift, hi + shift
-    order = np.lexsort((lo_s, col))
-    col, lo_s, hi_s = col[order], lo_s[order], hi_s[order]
-    running = np.maximum.accumulate(hi_s) if hi_s.size else hi_s
-    before = np.concatenate([[-np.inf], running[:-1]])
-    gained = np.maximum(0.0, hi_s - np.maximum(lo_s, before))
-    covered = np.bincount(col, weights=gained, minlength=cols)
+    covered = _merged_length(col, lo, hi, cols, base, band)[0]
     missing = width - covered
     total = float(width.sum())
     fraction = 1.0 if total <= 0.0 else float(np.clip(covered.sum() / total, 0.0, 1.0))
@@ -278,6 +300,196 @@ def coverage(
         (float(x_from_m + a * step), float(x_from_m + (b + 1) * step)) for a, b in _runs(missing > tolerance_m)
     ]
     return Coverage(fraction, x_from_m, x_to_m, uncovered)
+
+
+def cross_sections(outline: FloatArray, xc: FloatArray) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Where each vertical line x = xc (sorted) cuts a closed polygon (the outline's last point joins its
+    first): one row (column, low, high) per interval inside, by the even-odd rule."""
+    x1, y1 = outline[:, 0], outline[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    # Each edge cuts the columns with min(x1, x2) <= xc < max(x1, x2): a vertex is counted once.
+    e_lo, e_hi = np.minimum(x1, x2), np.maximum(x1, x2)
+    first = np.searchsorted(xc, e_lo, side="left")
+    last = np.searchsorted(xc, e_hi, side="left")
+    counts = np.maximum(last - first, 0)
+    edge = np.repeat(np.arange(x1.size), counts)
+    starts = np.cumsum(counts) - counts
+    col = np.repeat(first, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
+    ex1, ey1, ex2, ey2 = x1[edge], y1[edge], x2[edge], y2[edge]
+    y = ey1 + (xc[col] - ex1) * (ey2 - ey1) / (ex2 - ex1)
+    order = np.lexsort((y, col))
+    col, y = col[order], y[order]
+    # Crossings alternate out -> in -> out along each column; pair them up.
+    per = np.bincount(col, minlength=xc.size)
+    rank = np.arange(col.size) - np.repeat(np.cumsum(per) - per, per)
+    opens = rank % 2 == 0
+    opens[-1:] = False
+    opens[:-1] &= col[1:] == col[:-1]
+    i = np.flatnonzero(opens)
+    return col[i], y[i], y[i + 1]
+
+
+@dataclass(frozen=True)
+class AreaCoverage:
+    """Coverage of a region that is not a function of x (a polygon, cut into columns)."""
+
+    fraction: float
+    area_m2: float  # of the region
+    uncovered_m2: float
+    x_from_m: float
+    x_to_m: float
+    uncovered_x: list[tuple[float, float]] = field(default_factory=list)  # columns with a gap
+    # Gaps, as vertical strips (x of the column, low, high) of width ``column_m``.
+    strips: list[tuple[float, float, float]] = field(default_factory=list)
+    column_m: float = 0.05
+
+
+def region_columns(
+    outline: FloatArray, x_from_m: float, x_to_m: float, column_m: float
+) -> tuple[FloatArray, IntArray, FloatArray, FloatArray]:
+    """Columns over [x_from, x_to] and the polygon's cross-section intervals (column, low, high) in them."""
+    lo_x = max(x_from_m, float(outline[:, 0].min()))
+    hi_x = min(x_to_m, float(outline[:, 0].max()))
+    cols = max(1, math.ceil((hi_x - lo_x) / column_m)) if hi_x > lo_x else 0
+    xc = lo_x + (np.arange(cols) + 0.5) * (hi_x - lo_x) / max(cols, 1)
+    col, a, b = cross_sections(outline, xc)
+    return xc, col, a, b
+
+
+def area_coverage(
+    traj: Trajectory,
+    outline: FloatArray,
+    coverage_radius_m: float,
+    x_from_m: float = -math.inf,
+    x_to_m: float = math.inf,
+    column_m: float = 0.05,
+    tolerance_m: float = 1e-3,
+) -> AreaCoverage:
+    """The fraction of a polygon (with x in [x_from, x_to]) covered by the ground the R_a disks swept.
+    Exact along each column (the capsule of every step cut by the column's line, the polygon's cross-
+    section cut the same way), sampled across columns ``column_m`` wide: the method of
+    :func:`coverage`, for valleys that turn back on themselves."""
+    xc, icol, ia, ib = region_columns(outline, x_from_m, x_to_m, column_m)
+    if xc.size == 0 or ia.size == 0:
+        return AreaCoverage(1.0, 0.0, 0.0, x_from_m, x_to_m, column_m=column_m)
+    width_step = (xc[1] - xc[0]) if xc.size > 1 else column_m
+    col, span_lo, span_hi, _ = _swept_spans(traj, coverage_radius_m, xc)
+    lo, hi, key, _ = _clip_to_intervals(col, span_lo, span_hi, icol, ia, ib)
+    y_base = float(ia.min())
+    band = float(ib.max()) - y_base + 1.0
+    covered, skey, slo, srun, sbefore = _merged_length(key, lo, hi, ia.size, y_base, band)
+    lengths = ib - ia
+    missing = lengths - covered
+    area = float(lengths.sum()) * width_step
+    fraction = 1.0 if area <= 0.0 else float(np.clip(covered.sum() / lengths.sum(), 0.0, 1.0))
+    per_col = np.bincount(icol, weights=missing, minlength=xc.size)
+    x0 = float(xc[0] - 0.5 * width_step)
+    gaps_x = [(x0 + a * width_step, x0 + (b + 1) * width_step) for a, b in _runs(per_col > tolerance_m)]
+    strips = _gaps(skey, slo, srun, sbefore, icol, ia, ib, xc, tolerance_m)
+    return AreaCoverage(
+        fraction,
+        area,
+        float(missing.sum()) * width_step,
+        x0,
+        x0 + xc.size * width_step,
+        gaps_x,
+        strips,
+        width_step,
+    )
+
+
+def _clip_to_intervals(
+    col: IntArray, lo: FloatArray, hi: FloatArray, icol: IntArray, ia: FloatArray, ib: FloatArray
+) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
+    """Each span cut by every cross-section interval of its column: (low, high, interval, span)."""
+    cols = int(max(col.max(initial=-1), icol.max(initial=-1))) + 1
+    per = np.bincount(icol, minlength=cols)
+    first = np.cumsum(per) - per  # intervals are sorted by column
+    counts = per[col]
+    span = np.repeat(np.arange(col.size), counts)
+    starts = np.cumsum(counts) - counts
+    interval = np.repeat(first[col], counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
+    c_lo = np.maximum(lo[span], ia[interval])
+    c_hi = np.minimum(hi[span], ib[interval])
+    keep = c_hi > c_lo  # False for NaN too
+    return c_lo[keep], c_hi[keep], interval[keep], span[keep]
+
+
+def _gaps(
+    key: IntArray,
+    lo: FloatArray,
+    running: FloatArray,
+    before: FloatArray,
+    icol: IntArray,
+    ia: FloatArray,
+    ib: FloatArray,
+    xc: FloatArray,
+    tolerance_m: float,
+) -> list[tuple[float, float, float]]:
+    """The uncovered pieces of each interval: before its first span, between spans, after its last."""
+    out_col: list[IntArray] = []
+    out_lo: list[FloatArray] = []
+    out_hi: list[FloatArray] = []
+    nint = ia.size
+    has = np.zeros(nint, dtype=bool)
+    has[key] = True
+    # Intervals that no span reaches are gaps from end to end.
+    out_col.append(icol[~has])
+    out_lo.append(ia[~has])
+    out_hi.append(ib[~has])
+    if key.size:
+        first = np.concatenate([[True], key[1:] != key[:-1]])
+        lastk = np.concatenate([key[1:] != key[:-1], [True]])
+        start_gap = np.where(first, lo - ia[key], lo - before)
+        gap_lo = np.where(first, ia[key], before)
+        sel = start_gap > tolerance_m
+        out_col.append(icol[key[sel]])
+        out_lo.append(gap_lo[sel])
+        out_hi.append(lo[sel])
+        end_gap = ib[key] - running
+        sel = lastk & (end_gap > tolerance_m)
+        out_col.append(icol[key[sel]])
+        out_lo.append(running[sel])
+        out_hi.append(ib[key[sel]])
+    c = np.concatenate(out_col)
+    a = np.concatenate(out_lo)
+    b = np.concatenate(out_hi)
+    return [(float(xc[i]), float(p), float(q)) for i, p, q in zip(c.tolist(), a.tolist(), b.tolist(), strict=True)]
+
+
+def overlap_ratio(
+    traj: Trajectory,
+    valley: Valley,
+    coverage_radius_m: float,
+    x_from_m: float,
+    x_to_m: float,
+    column_m: float = 0.05,
+) -> float:
+    """How many times over the covered ground was covered, less one: the sum over UAVs of the area each
+    one's R_a disk swept (within the valley, for x in [x_from, x_to]) divided by the area they swept
+    together, minus 1. 0: no two UAVs covered the same ground; 1: all of it twice on average."""
+    if not x_to_m > x_from_m:
+        return 0.0
+    n = traj.n
+    if valley.is_function_of_x:
+        cols = max(1, math.ceil((x_to_m - x_from_m) / column_m))
+        xc = x_from_m + (np.arange(cols) + 0.5) * (x_to_m - x_from_m) / cols
+        top, bottom = valley.upper.y_at(xc), valley.lower.y_at(xc)
+        icol = np.arange(cols)
+        ia, ib = bottom, np.maximum(top, bottom)
+    else:
+        xc, icol, ia, ib = region_columns(valley.outline(), x_from_m, x_to_m, column_m)
+    if ia.size == 0:
+        return 0.0
+    col, span_lo, span_hi, uav = _swept_spans(traj, coverage_radius_m, xc)
+    lo, hi, key, span = _clip_to_intervals(col, span_lo, span_hi, icol, ia, ib)
+    y_base = float(np.nanmin(ia))
+    band = float(np.nanmax(ib)) - y_base + 1.0
+    together = _merged_length(key, lo, hi, ia.size, y_base, band)[0].sum()
+    if together <= 0.0:
+        return 0.0
+    each = _merged_length(key * n + uav[span], lo, hi, ia.size * n, y_base, band)[0].sum()
+    return float(each / together - 1.0)
 
 
 def lemma5_fraction(traj: Trajectory, valley: Valley, coverage_radius_m: float) -> float:

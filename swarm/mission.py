@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -19,8 +19,11 @@ import yaml
 
 from swarm import expr
 from swarm.frames import Site
-from swarm.geometry import Border, FunctionBorder, OffsetBorder, Valley, polyline_from
+from swarm.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder, Valley, polyline_from
+from swarm.heading import HeadingMode, HeadingPlan, ScheduledHeading
 from swarm.law import CruiseDirection, LawParams, OwnBorderTerm, Timing
+from swarm.plan import LawStart, Plan
+from swarm.virtual import VirtualPlan
 
 MISSION_TYPE = "valley-sweep-mission"
 SUPPORTED_VERSIONS = (1,)
@@ -47,6 +50,28 @@ class BorderRange(StrEnum):
 
     SENSING = "sensing"
     UNLIMITED = "unlimited"
+
+
+class CoverageOf(StrEnum):
+    """What coverage is measured on: the ``valley``, or the ``sweep_range`` between the lower border and
+    the first virtual border f_n + q (the paper's line sweep, where there is no upper border)."""
+
+    VALLEY = "valley"
+    SWEEP_RANGE = "sweep_range"
+
+
+class Formation(StrEnum):
+    PARALLEL_LINES = "parallel_lines"
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """The fixed-formation sweep of the straight-corridor methods the paper cites ([20, 36, 37]): every
+    UAV holds its lane (its start offset across the main heading) and flies straight on at a constant
+    speed; it senses nothing and avoids nothing."""
+
+    formation: Formation
+    speed_m_s: float
 
 
 @dataclass(frozen=True)
@@ -79,6 +104,10 @@ class Mission:
     duration_s: float
     coverage_from_x_m: float
     x_range_m: tuple[float, float]  # where the valley is examined by `swarm check`
+    plan: Plan = field(default_factory=Plan)  # main headings, virtual borders, law start, border guard (swarm.plan)
+    baseline: Baseline | None = None  # fly this formation instead of the law (a comparison)
+    coverage_to_x_m: float | None = None  # None: the smallest final x (a valley that is a function of x)
+    coverage_of: CoverageOf = CoverageOf.VALLEY
 
     @property
     def n(self) -> int:
@@ -180,6 +209,29 @@ class _Reader:
             )
 
 
+def _point(reader: _Reader, path: str, p: object) -> tuple[float, float]:
+    ok = (
+        isinstance(p, list)
+        and len(p) == 2
+        and all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c) for c in p)
+    )
+    if not ok:
+        raise reader.error(path, "a point [x, y] of two numbers", p)
+    assert isinstance(p, list)
+    return float(p[0]), float(p[1])
+
+
+def _polyline(reader: _Reader, path: str, value: list[object]) -> PolylineBorder:
+    """Sampled points [[x, y], ...]: at least two, no point repeating the one before it."""
+    if len(value) < 2:
+        raise reader.error(path, "at least 2 [x, y] points", value)
+    points = [_point(reader, f"{path}[{k}]", p) for k, p in enumerate(value)]
+    for k in range(1, len(points)):
+        if points[k] == points[k - 1]:
+            raise reader.error(f"{path}[{k}]", "a point different from the one before it", value[k])
+    return polyline_from(points)
+
+
 @dataclass(frozen=True)
 class _OffsetSpec:
     other: str
@@ -196,22 +248,7 @@ def _border(reader: _Reader, key: str) -> Border | _OffsetSpec:
         except expr.ExpressionError as exc:
             raise reader.error(path, f"an expression in x ({exc})", value) from None
     if isinstance(value, list):
-        if len(value) < 2:
-            raise reader.error(path, "at least 2 [x, y] points", value)
-        points: list[tuple[float, float]] = []
-        for k, p in enumerate(value):
-            ok = (
-                isinstance(p, list)
-                and len(p) == 2
-                and all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c) for c in p)
-            )
-            if not ok:
-                raise reader.error(f"{path}[{k}]", "a point [x, y] of two numbers", p)
-            points.append((float(p[0]), float(p[1])))
-        for k in range(1, len(points)):
-            if points[k] == points[k - 1]:
-                raise reader.error(f"{path}[{k}]", "a point different from the one before it", value[k])
-        return polyline_from(points)
+        return _polyline(reader, path, value)
     if isinstance(value, dict):
         sub = _Reader(reader.file, path, value)
         other = sub.string("offset_from")
@@ -249,6 +286,112 @@ def _valley(reader: _Reader) -> tuple[Valley, tuple[float, float] | None]:
         if isinstance(spec, _OffsetSpec):
             borders[key] = OffsetBorder(borders[spec.other], spec.offset_m)
     return Valley(upper=borders["upper"], lower=borders["lower"]), x_range
+
+
+def _whole(reader: _Reader, key: str, default: int, lo: int, hi: int) -> int:
+    value = reader.number(
+        key, default, check=lambda v: v == int(v) and lo <= v <= hi, expected=f"a whole number from {lo} to {hi}"
+    )
+    return int(value)
+
+
+def _main_heading(reader: _Reader, law: LawParams) -> HeadingPlan:
+    mh = reader.section("main_heading")
+    default = HeadingPlan()
+    mode = mh.choice("mode", HeadingMode, HeadingMode.FIXED)
+    initial = math.radians(mh.number("initial_deg", 0.0))
+    slew_deg = mh.number(
+        "slew_deg",
+        math.degrees(default.slew_rad),
+        check=lambda v: 0 < v <= math.degrees(law.max_turn_rad) + 1e-9,
+        expected=f"a turn per period in (0, max_turn_rad] = (0, {math.degrees(law.max_turn_rad):.4g}] degrees",
+    )
+    schedule: tuple[ScheduledHeading, ...] = ()
+    raw_schedule = mh.raw("schedule", None)
+    if mode is HeadingMode.SCHEDULE:
+        path = mh.sub("schedule")
+        if not isinstance(raw_schedule, list) or not raw_schedule:
+            raise mh.error(path, "a list of {at: [x, y], heading_deg: ...} (mode: schedule)", raw_schedule)
+        marks = []
+        for k, item in enumerate(raw_schedule):
+            e = _Reader(reader.file, f"{path}[{k}]", item)
+            at = _point(e, e.sub("at"), e.raw("at"))
+            marks.append(ScheduledHeading(at[0], at[1], math.radians(e.number("heading_deg"))))
+            e.done()
+        schedule = tuple(marks)
+    elif raw_schedule is not None:
+        raise mh.error(mh.sub("schedule"), "no schedule unless mode is 'schedule'", raw_schedule)
+    auto = mh.section("auto", {})
+    if mode is not HeadingMode.AUTO and auto.data:
+        raise mh.error(mh.sub("auto"), "no auto settings unless mode is 'auto'", auto.data)
+    plan = HeadingPlan(
+        mode=mode,
+        initial_rad=initial,
+        schedule=schedule,
+        slew_rad=math.radians(slew_deg),
+        turn_threshold_rad=math.radians(
+            auto.number(
+                "turn_threshold_deg",
+                math.degrees(default.turn_threshold_rad),
+                check=lambda v: 0 < v < 180,
+                expected="an angle in (0, 180) degrees",
+            )
+        ),
+        confirm_steps=_whole(auto, "confirm_steps", default.confirm_steps, 1, 10_000),
+        cooldown_steps=_whole(auto, "cooldown_steps", default.cooldown_steps, 0, 1_000_000),
+        max_change_rad=math.radians(
+            auto.number(
+                "max_change_deg",
+                math.degrees(default.max_change_rad),
+                check=lambda v: 0 < v <= 90,
+                expected="an angle in (0, 90] degrees (the law keeps headings within 90 degrees of the main one)",
+            )
+        ),
+        reverse_after_steps=_whole(auto, "reverse_after_steps", default.reverse_after_steps, 0, 1_000_000),
+    )
+    auto.done()
+    mh.done()
+    return plan
+
+
+def _virtual_borders(reader: _Reader) -> VirtualPlan:
+    vb = reader.section("virtual_borders")
+    raw_designed = vb.raw("designed", None)
+    if raw_designed is not None:
+        path = vb.sub("designed")
+        if not isinstance(raw_designed, list) or not raw_designed:
+            raise vb.error(path, "a list of virtual borders, each a list of [x, y] points", raw_designed)
+        designed = []
+        for k, item in enumerate(raw_designed):
+            if not isinstance(item, list):
+                raise vb.error(f"{path}[{k}]", "a list of [x, y] points", item)
+            designed.append(_polyline(vb, f"{path}[{k}]", item))
+        for key in ("offset_m", "count", "tip_setback_m"):
+            if vb.raw(key, None) is not None:
+                raise vb.error(vb.sub(key), "nothing beside 'designed' (designed borders are not built)", vb.data[key])
+        lag = vb.number("lag_m", 0.0, check=lambda v: v >= 0, expected="a distance >= 0")
+        vb.done()
+        return VirtualPlan(offset_m=0.0, count=len(designed), lag_m=lag, designed=tuple(designed))
+    q = vb.positive("offset_m")
+    plan = VirtualPlan(
+        offset_m=q,
+        count=_whole(vb, "count", 1, 1, 100),
+        setback_m=vb.number("tip_setback_m", 0.5 * q, check=lambda v: v >= 0, expected="a distance >= 0"),
+        lag_m=vb.number("lag_m", 0.0, check=lambda v: v >= 0, expected="a distance >= 0"),
+    )
+    vb.done()
+    return plan
+
+
+def _plan(top: _Reader, law: LawParams, period_s: float) -> Plan:
+    pl = top.section("plan")
+    heading = _main_heading(pl, law) if pl.raw("main_heading", None) is not None else HeadingPlan()
+    virtual = _virtual_borders(pl) if pl.raw("virtual_borders", None) is not None else None
+    start = pl.choice("law_start", LawStart, LawStart.AT_ONCE)
+    guard_raw = pl.raw("border_guard_m", None)
+    guard = None if guard_raw is None else pl.positive("border_guard_m")
+    pl.done()
+    return Plan(heading=heading, virtual=virtual, law_start=start, border_guard_m=guard)
 
 
 def _uavs(reader: _Reader) -> tuple[UavStart, ...]:
@@ -413,6 +556,33 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         raise top.error("duration_s", "at most 10,000,000 control periods", duration)
     start_x = max(u.x_m for u in uavs)
     cov_from = top.number("coverage_from_x", start_x)
+    cov_to_raw = top.raw("coverage_to_x", None)
+    cov_to = None
+    if cov_to_raw is not None:
+        cov_to = top.number(
+            "coverage_to_x", check=lambda v: v > cov_from, expected=f"an x > coverage_from_x ({cov_from})"
+        )
+    coverage_of = top.choice("coverage_of", CoverageOf, CoverageOf.VALLEY)
+    the_plan = _plan(top, params, period) if top.raw("plan", None) is not None else Plan()
+    if coverage_of is CoverageOf.SWEEP_RANGE and (the_plan.virtual is None or not the_plan.virtual.built):
+        raise top.error(
+            "coverage_of", "'valley' (a sweep range needs plan.virtual_borders.offset_m)", coverage_of.value
+        )
+    baseline = None
+    if top.raw("baseline", None) is not None:
+        bl = top.section("baseline")
+        baseline = Baseline(
+            formation=bl.choice("formation", Formation, Formation.PARALLEL_LINES),
+            speed_m_s=bl.number(
+                "speed",
+                v0x,
+                check=lambda v: params.speed_min_m_s <= v <= params.speed_max_m_s,
+                expected=f"a speed in [speed_min, speed_max] = [{params.speed_min_m_s}, {params.speed_max_m_s}]",
+            ),
+        )
+        bl.done()
+        if not the_plan.plain:
+            raise top.error("baseline", "no plan beside it (the baseline flies no law)", "a plan too")
     top.done()
     if x_range is None:
         x_range = (min(cov_from, min(u.x_m for u in uavs)), start_x + v0x * duration)
@@ -437,6 +607,10 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         duration_s=duration,
         coverage_from_x_m=cov_from,
         x_range_m=x_range,
+        plan=the_plan,
+        baseline=baseline,
+        coverage_to_x_m=cov_to,
+        coverage_of=coverage_of,
     )
 
 

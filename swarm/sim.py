@@ -10,20 +10,33 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from autopilot_stub import dynamics
-from swarm import law
-from swarm.geometry import pairs_within
+from swarm import baseline, guard, heading, law, plan
+from swarm.geometry import Border, pairs_within
 from swarm.law import Command, Observation, Role
 from swarm.metrics import Trajectory
 from swarm.mission import BorderRange, Mission
+from swarm.plan import Beacon, PlannerState
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.intp]
+
+
+@dataclass(frozen=True)
+class Planning:
+    """Every UAV's share of the mission's plan (:mod:`swarm.plan`), and the beacons they sent last."""
+
+    planners: tuple[PlannerState, ...]
+    outbox: tuple[Beacon, ...]
+    guarded: BoolArray  # which UAVs the border guard corrected in the last period
+    step: int
 
 
 @dataclass(frozen=True)
@@ -34,15 +47,21 @@ class SwarmState:
     y_m: FloatArray
     heading_rad: FloatArray
     speed_m_s: FloatArray
+    planning: Planning | None = None  # None: the plain law (no plan in the mission)
 
 
 def initial_state(mission: Mission) -> SwarmState:
     u = mission.uavs
+    planning = None
+    if not mission.plan.plain:
+        start = plan.initial_state(mission.plan)
+        planning = Planning(tuple(start for _ in u), (), np.zeros(len(u), dtype=bool), 0)
     return SwarmState(
         x_m=np.array([s.x_m for s in u], dtype=float),
         y_m=np.array([s.y_m for s in u], dtype=float),
         heading_rad=np.array([s.heading_rad for s in u], dtype=float),
         speed_m_s=np.array([s.speed_m_s for s in u], dtype=float),
+        planning=planning,
     )
 
 
@@ -99,6 +118,10 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
 
 def transition(state: SwarmState, mission: Mission) -> SwarmState:
     """One control period: sense, run the law, fly model (3)."""
+    if state.planning is not None:
+        return _planned_transition(state, state.planning, mission)
+    if mission.baseline is not None:
+        return _baseline_transition(state, mission)
     command = law.step(observe(state, mission), mission.law)
     fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
     x, y = dynamics.advance(state.x_m, state.y_m, fly.heading_rad, fly.speed_m_s, mission.period_s)
@@ -106,10 +129,203 @@ def transition(state: SwarmState, mission: Mission) -> SwarmState:
 
 
 @dataclass(frozen=True)
+class _BorderView:
+    """What the barrier sensors and the known virtual borders show every UAV, valley frame: per UAV the
+    nearest point of the borders UAV 1 follows (``upper``) and of those UAV n follows (``lower``), NaN
+    where none is within reach; and every border point within R_s as (owner, x, y) rows (the guard's)."""
+
+    upper_x_m: FloatArray
+    upper_y_m: FloatArray
+    lower_x_m: FloatArray
+    lower_y_m: FloatArray
+    seen_owner: IntArray
+    seen_x_m: FloatArray
+    seen_y_m: FloatArray
+
+
+def _sense_borders(x: FloatArray, y: FloatArray, planners: Sequence[PlannerState], mission: Mission) -> _BorderView:
+    """Real borders within R_s (the ones an extreme UAV follows without limit if the mission says so);
+    virtual borders are known, not sensed: no limit. UAVs that hold equal copies of the virtual borders
+    share one query."""
+    n = x.size
+    role = law.roles(n)
+    r_s = mission.sensing_radius_m
+    unlimited = mission.extreme_border_range is BorderRange.UNLIMITED
+    valley = mission.valley
+    real = {id(b): b.nearest(x, y, math.inf) for b in (valley.upper, valley.lower)}
+    groups: dict[object, list[int]] = {}
+    for i, ps in enumerate(planners):
+        groups.setdefault(None if ps.virtual is None else ps.virtual.key, []).append(i)
+    slot = {name: (np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.inf)) for name in ("upper", "lower")}
+    owners: list[IntArray] = []
+    seen_x: list[FloatArray] = []
+    seen_y: list[FloatArray] = []
+    for members in groups.values():
+        idx = np.asarray(members, dtype=np.intp)
+        sd = plan.sides(planners[members[0]], mission.plan, valley)
+        for name, reals, virtuals, follower_role in (
+            ("upper", sd.upper_real, sd.upper_virtual, Role.UPPER),
+            ("lower", sd.lower_real, sd.lower_virtual, Role.LOWER),
+        ):
+            reach_real = np.where((role[idx] == follower_role) & unlimited, math.inf, r_s)
+            sx, sy, sd_best = slot[name]
+            for border, is_real in [(b, True) for b in reals] + [(b, False) for b in virtuals]:
+                if is_real:
+                    near = real[id(border)]
+                    nx, ny, nd = near.x_m[idx], near.y_m[idx], near.distance_m[idx]
+                    reach = reach_real
+                else:
+                    near = border.nearest(x[idx], y[idx], math.inf)
+                    nx, ny, nd = near.x_m, near.y_m, near.distance_m
+                    reach = np.full(idx.size, math.inf)
+                closer = (nd <= reach) & (nd < sd_best[idx])
+                sx[idx] = np.where(closer, nx, sx[idx])
+                sy[idx] = np.where(closer, ny, sy[idx])
+                sd_best[idx] = np.where(closer, nd, sd_best[idx])
+                seen = nd <= r_s
+                owners.append(idx[seen])
+                seen_x.append(nx[seen])
+                seen_y.append(ny[seen])
+    empty = np.zeros(0)
+    return _BorderView(
+        slot["upper"][0],
+        slot["upper"][1],
+        slot["lower"][0],
+        slot["lower"][1],
+        np.concatenate(owners) if owners else np.zeros(0, dtype=np.intp),
+        np.concatenate(seen_x) if seen_x else empty,
+        np.concatenate(seen_y) if seen_y else empty,
+    )
+
+
+def _point(px: FloatArray, py: FloatArray, i: int) -> tuple[float, float] | None:
+    return (float(px[i]), float(py[i])) if math.isfinite(px[i]) and math.isfinite(py[i]) else None
+
+
+def _planned_transition(state: SwarmState, planning: Planning, mission: Mission) -> SwarmState:
+    """One control period with the mission's plan (:mod:`swarm.plan`), for every UAV what a controller
+    does for its own: take in the peers' beacons of the last period, sense the borders it follows and
+    avoids, decide (law start, main heading, border sample), fly the law in its heading frame, and let
+    the border guard check the command."""
+    p = mission.plan
+    n = state.x_m.size
+    x, y = state.x_m, state.y_m
+    k = planning.step
+    role = law.roles(n)
+    planners = [
+        plan.receive(ps, p, [b for b in planning.outbox if b.sender != i + 1], k)
+        for i, ps in enumerate(planning.planners)
+    ]
+    view = _sense_borders(x, y, planners, mission)
+    low = mission.valley.lower.nearest(x, y, mission.sensing_radius_m)
+    outbox = []
+    for i in range(n):
+        r = Role(int(role[i]))
+        own = None
+        if r is Role.UPPER:
+            own = _point(view.upper_x_m, view.upper_y_m, i)
+        elif r is Role.LOWER:
+            own = _point(view.lower_x_m, view.lower_y_m, i)
+        planners[i], beacon = plan.decide(
+            planners[i],
+            p,
+            uav=i + 1,
+            role=r,
+            step=k,
+            x_m=float(x[i]),
+            y_m=float(y[i]),
+            own_border=own,
+            lower_border=_point(low.x_m, low.y_m, i),
+        )
+        outbox.append(beacon)
+    psi = np.array([ps.frame_rad for ps in planners])
+    on = np.array([ps.law_on for ps in planners])
+    pairs = pairs_within(x, y, mission.sensing_radius_m)
+    nan = np.full(n, np.nan)
+    prev_x, prev_y, next_x, next_y = nan.copy(), nan.copy(), nan.copy(), nan.copy()
+    if n > 2:
+        prev_x[1:-1], prev_y[1:-1] = x[:-2], y[:-2]
+        next_x[1:-1], next_y[1:-1] = x[2:], y[2:]
+    partner_x, partner_y = nan.copy(), nan.copy()
+    if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
+        partner_x[0], partner_x[-1] = x[-1], x[0]
+        partner_y[0], partner_y[-1] = y[-1], y[0]
+    obs = heading.observe_in_frame(
+        psi_rad=psi,
+        x_m=x,
+        y_m=y,
+        heading_rad=state.heading_rad,
+        speed_m_s=state.speed_m_s,
+        role=role,
+        upper_x_m=view.upper_x_m,
+        upper_y_m=view.upper_y_m,
+        lower_x_m=view.lower_x_m,
+        lower_y_m=view.lower_y_m,
+        prev_x_m=prev_x,
+        prev_y_m=prev_y,
+        next_x_m=next_x,
+        next_y_m=next_y,
+        partner_x_m=partner_x,
+        partner_y_m=partner_y,
+        partner_lag_m=np.array([plan.lag_m(ps, p, Role(int(r))) for ps, r in zip(planners, role, strict=True)]),
+        uav_owner=pairs.i,
+        uav_x_m=x[pairs.j],
+        uav_y_m=y[pairs.j],
+    )
+    command = heading.command_from_frame(law.step(obs, mission.law), psi)
+    # Until the law is on, a UAV flies straight on at its initial speed.
+    command = Command(
+        np.where(on, command.heading_rad, state.heading_rad), np.where(on, command.speed_m_s, state.speed_m_s)
+    )
+    guarded = np.zeros(n, dtype=bool)
+    if p.border_guard_m is not None:
+        command, guarded = guard.guard(
+            x_m=x,
+            y_m=y,
+            heading_rad=state.heading_rad,
+            frame_rad=psi,
+            command=command,
+            owner=view.seen_owner,
+            border_x_m=view.seen_x_m,
+            border_y_m=view.seen_y_m,
+            params=guard.GuardParams(
+                p.border_guard_m, mission.law.max_turn_rad, mission.law.speed_min_m_s, mission.period_s
+            ),
+            active=on,
+        )
+    fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
+    nx, ny = dynamics.advance(x, y, fly.heading_rad, fly.speed_m_s, mission.period_s)
+    return SwarmState(
+        nx, ny, command.heading_rad, command.speed_m_s, Planning(tuple(planners), tuple(outbox), guarded, k + 1)
+    )
+
+
+def _baseline_transition(state: SwarmState, mission: Mission) -> SwarmState:
+    """The fixed-formation comparison: straight on along the main heading, each UAV in its lane."""
+    assert mission.baseline is not None
+    cmd = baseline.command(state.x_m.size, mission.plan.heading.initial_rad, mission.baseline.speed_m_s)
+    x, y = dynamics.advance(state.x_m, state.y_m, cmd.heading_rad, cmd.speed_m_s, mission.period_s)
+    return SwarmState(x, y, cmd.heading_rad, cmd.speed_m_s)
+
+
+@dataclass(frozen=True)
+class PlanLog:
+    """Per step and UAV: the main heading the law ran in, the epoch, whether the law was on and
+    whether the guard acted; and the virtual borders UAV 1 knew at the end."""
+
+    frame_rad: FloatArray
+    epoch: npt.NDArray[np.int64]
+    law_on: BoolArray
+    guarded: BoolArray
+    virtual_borders: tuple[Border, ...]
+
+
+@dataclass(frozen=True)
 class SimRun:
     trajectory: Trajectory
     ended: str  # "completed", or why not
     wall_time_s: float  # the simulation loop alone
+    plan_log: PlanLog | None = None  # missions with a plan
 
 
 def run(
@@ -125,6 +341,10 @@ def run(
     n = state.x_m.size
     hist = np.empty((4, total + 1, n))
     hist[:, 0] = state.x_m, state.y_m, state.heading_rad, state.speed_m_s
+    planned = state.planning is not None
+    phist = np.zeros((4, total + 1 if planned else 0, n))
+    if state.planning is not None:
+        phist[:, 0] = _plan_row(state.planning)
     done = 0
     ended = "completed"
     start = clock()
@@ -132,6 +352,8 @@ def run(
         for k in range(total):
             state = transition(state, mission)
             hist[:, k + 1] = state.x_m, state.y_m, state.heading_rad, state.speed_m_s
+            if state.planning is not None:
+                phist[:, k + 1] = _plan_row(state.planning)
             done = k + 1
             if not (np.all(np.isfinite(state.x_m)) and np.all(np.isfinite(state.y_m))):
                 ended = f"diverged: non-finite position at step {done}"
@@ -143,4 +365,19 @@ def run(
     wall = clock() - start
     kept = hist[:, : done + 1]
     t: FloatArray = np.arange(done + 1, dtype=np.float64) * mission.period_s
-    return SimRun(Trajectory(t, kept[0], kept[1], kept[2], kept[3]), ended, wall)
+    log = None
+    if state.planning is not None:
+        pk = phist[:, : done + 1]
+        walls = plan.virtual_walls(state.planning.planners[0], mission.plan)
+        log = PlanLog(pk[0], pk[1].astype(np.int64), pk[2] > 0.5, pk[3] > 0.5, walls)
+    return SimRun(Trajectory(t, kept[0], kept[1], kept[2], kept[3]), ended, wall, log)
+
+
+def _plan_row(planning: Planning) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    ps = planning.planners
+    return (
+        np.array([p.frame_rad for p in ps]),
+        np.array([p.heading.agreed.epoch for p in ps], dtype=float),
+        np.array([p.law_on for p in ps], dtype=float),
+        planning.guarded.astype(float),
+    )
