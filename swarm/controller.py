@@ -252,10 +252,13 @@ class Controller:
     steps_flown: int = 0
     lost: bool = False
     links: tuple[int | None, int | None] = (None, None)  # the chain neighbours the law used last
+    vanished_after_s: float = 5.0
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
-        age = self.cfg.peer_max_age_s if self.cfg.peer_max_age_s is not None else max(3 * m.period_s, 1.0)
+        age = self.cfg.peer_max_age_s if self.cfg.peer_max_age_s is not None else max(4 * m.period_s, 2.0)
+        # Silent this long, a peer has vanished (its neighbours re-link); shorter gaps are dead-reckoned.
+        self.vanished_after_s = max(10 * m.period_s, 2.5 * age)
         self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=age)
         start = m.uavs[self.cfg.uav - 1]
         self.command = Command(np.array([start.heading_rad]), np.array([start.speed_m_s]))
@@ -483,7 +486,7 @@ class Controller:
         clock = self.peer_clock(self.clock())
         j = self.cfg.uav + direction
         while 1 <= j <= self.cfg.mission.n:
-            if self.table.newest(j) is None or self.table.fresh(j, clock) is not None:
+            if self.table.newest(j) is None or self.table.age(j, clock) <= self.vanished_after_s:
                 return j
             j += direction
         return None

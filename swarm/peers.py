@@ -14,6 +14,7 @@ old timestamp (under the MAC when the swarm is keyed) and is dropped. Sequence g
 from __future__ import annotations
 
 import enum
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -77,6 +78,11 @@ class PeerTable:
         """The newest state of ``sender``, however old."""
         entry = self._peers.get(sender)
         return None if entry is None else entry.state
+
+    def age(self, sender: int, now_s: float) -> float:
+        """Time since ``sender``'s newest state was received (inf if never)."""
+        entry = self._peers.get(sender)
+        return math.inf if entry is None else now_s - entry.received_s
 
     def stale(self, now_s: float) -> list[int]:
         """Peers heard from once but not within ``max_age_s``."""
