@@ -8,7 +8,9 @@ frame, counted and dropped, never glued to the next datagram (which may come fro
 
 from __future__ import annotations
 
+import struct
 from collections import Counter
+from collections.abc import Sequence
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -74,4 +76,72 @@ class Decoder:
         if left and (datagram or left > MAX_BUFFER):
             self.counters[TRUNCATED] += 1
             self._reset()
+        return out
+
+
+_V2_HEADER = struct.Struct("<BBBBBBBHB")  # magic, length, incompat, compat, seq, system, component, msgid
+
+
+def _crc(data: bytes) -> int:
+    fast = getattr(mavlink, "mcrf4xx", None)
+    if fast is not None:
+        return int(fast(data, 0xFFFF))
+    return int(mavlink.x25crc(data).crc)
+
+
+class DistanceSensorPacker:
+    """DISTANCE_SENSOR frames of a whole ring, byte for byte what pymavlink's ``pack`` makes (MAVLink 2,
+    trailing zeros of the payload trimmed, unsigned), from the generated class's own layout and CRC
+    extra, without a message object per beam: the ring is most of what the stub sends."""
+
+    def __init__(self) -> None:
+        cls = mavlink.MAVLink_distance_sensor_message
+        self._payload = cls.unpacker  # the wire layout, fields in wire order
+        self._crc_extra = bytes([cls.crc_extra])
+        self._msgid = int(cls.id)
+
+    def ring(
+        self,
+        mav: Any,
+        time_boot_ms: int,
+        min_cm: int,
+        max_cm: int,
+        current_cm: Sequence[int],
+        sensor_type: int,
+        orientations: Sequence[int],
+        horizontal_fov_rad: float,
+        quaternions: Sequence[Sequence[float]],
+        signal_quality: int,
+    ) -> list[bytes]:
+        """One frame per beam (id = index), consuming the sequence numbers of ``mav``."""
+        out = []
+        seq = int(mav.seq)
+        system, component = int(mav.srcSystem), int(mav.srcComponent)
+        lo, hi = self._msgid & 0xFFFF, self._msgid >> 16
+        for j, cm in enumerate(current_cm):
+            q = quaternions[j]
+            payload = (
+                self._payload.pack(
+                    time_boot_ms,
+                    min_cm,
+                    max_cm,
+                    cm,
+                    sensor_type,
+                    j,
+                    orientations[j],
+                    0,
+                    horizontal_fov_rad,
+                    0.0,
+                    q[0],
+                    q[1],
+                    q[2],
+                    q[3],
+                    signal_quality,
+                ).rstrip(b"\0")
+                or b"\0"
+            )
+            frame = _V2_HEADER.pack(253, len(payload), 0, 0, seq, system, component, lo, hi) + payload
+            out.append(frame + _crc(frame[1:] + self._crc_extra).to_bytes(2, "little"))
+            seq = (seq + 1) % 256
+        mav.seq = seq
         return out

@@ -21,7 +21,10 @@ from autopilot_stub.world import Scheduler, World, WorldConfig
 from swarm.mission import Mission
 
 DEFAULT_LOCKSTEP_TIMEOUT_S = 1.0
-DEFAULT_WARMUP_SPEEDUP = 20.0  # lockstep: the pace while no vehicle is lockstepped
+# Lockstep: the pace of the bring-up (while no vehicle is lockstepped, or one is armed on the ground).
+# 5x leaves a controller written for real time 2 s of wall time between arming and its takeoff before
+# DISARM_DELAY (10 s) disarms the vehicle, and brings a swarm up in about 2 s.
+DEFAULT_WARMUP_SPEEDUP = 5.0
 
 
 @dataclass(frozen=True)

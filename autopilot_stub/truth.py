@@ -61,9 +61,18 @@ class CollisionTracker:
             if i < j and d < 2.0 * self.r_p:
                 seen[("pair", (i + 1, j + 1))] = (d, 0.5 * (x_m[i] + x_m[j]), False)
         inside = self.valley.contains(x_m, y_m)
-        du = self.valley.upper.nearest(x_m, y_m, math.inf if not inside.all() else self.r_p).distance_m
-        dl = self.valley.lower.nearest(x_m, y_m, math.inf if not inside.all() else self.r_p).distance_m
-        near = np.fmin(du, dl)
+        # Within R_p of a border: a short search for everyone; the full one only for those outside.
+        near = np.fmin(
+            self.valley.upper.nearest(x_m, y_m, self.r_p).distance_m,
+            self.valley.lower.nearest(x_m, y_m, self.r_p).distance_m,
+        )
+        out = np.flatnonzero(~inside)
+        if out.size:
+            ox, oy = x_m[out], y_m[out]
+            near[out] = np.fmin(
+                self.valley.upper.nearest(ox, oy, math.inf).distance_m,
+                self.valley.lower.nearest(ox, oy, math.inf).distance_m,
+            )
         clearance = np.where(inside, near, -near)
         for i in np.flatnonzero(~inside | (clearance < self.r_p)).tolist():
             c = float(clearance[i])

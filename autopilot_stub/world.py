@@ -9,13 +9,15 @@ when to call it from the wall time it is passed:
   most 50 ms, so step boundaries fall on ticks) paced at ``speedup`` x real time. When the process cannot
   keep up it runs as fast as it can (simulated time then lags; ``overruns`` counts it);
 - **lockstep**: while no vehicle is lockstepped (boot, EKF warm-up, arming, takeoff) the same fine ticks
-  paced at ``speedup`` (default 20x there). A vehicle is lockstepped from its first accepted velocity
+  paced at ``speedup`` (the bring-up pace, default 5x there). A vehicle is lockstepped from its first accepted velocity
   setpoint (GUIDED, in the air) until it leaves GUIDED, lands, is disarmed or its setpoints time out
   (GUID_TIMEOUT). While any vehicle is, the world stops at every step boundary t_k (k T) and integrates
   the whole step k -> k+1 at once (``dt = T``, model (3) exactly) as soon as every lockstepped vehicle
   has received a SET_POSITION_TARGET_LOCAL_NED whose ``time_boot_ms`` is >= t_k in ms, or when
   ``lockstep_timeout_s`` of wall time has passed (counted: ``lockstep_timeouts``, and a
-  ``lockstep_timeout`` event naming the vehicles that were late; they fly their last setpoint).
+  ``lockstep_timeout`` event naming the vehicles that were late; they fly their last setpoint). While a
+  vehicle is armed on the ground, lockstep steps are paced at ``speedup`` too: DISARM_DELAY (10 s) must
+  not disarm it in the wall-clock second a controller written for real time takes to send its takeoff.
 
 After every advance the world sends each link the telemetry due on it; rates are in simulated time and
 aligned to multiples of their interval, so everything asked at the period T goes out once per step,
@@ -38,7 +40,7 @@ import numpy.typing as npt
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_stub import dynamics, sensors
-from autopilot_stub.codec import Decoder, malformed
+from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed
 from autopilot_stub.truth import CollisionTracker, TruthLog
 from autopilot_stub.vehicle import HOME_AMSL_M, US, Physical, Pose, Vehicle
 from swarm import frames
@@ -127,6 +129,10 @@ class World:
             role = roles(n)
             self.range_m[role != 0] = UNLIMITED_RANGE_M
         self.decoders: dict[object, Decoder] = {}
+        self._ring_packer = DistanceSensorPacker()
+        beams = [sensors.beam_orientation(self.beams, j) for j in range(self.beams)]
+        self._orientations = [o for o, _ in beams]
+        self._quaternions = [q for _, q in beams]
         self.collisions = CollisionTracker(mission.valley, mission.safety_radius_m)
         self._origin = (self.site.origin_lat_deg, self.site.origin_lon_deg)
         self._record_step()
@@ -144,6 +150,10 @@ class World:
     @property
     def lockstepped(self) -> list[Vehicle]:
         return [v for v in self.vehicles if v.lockstepped]
+
+    def armed_on_ground(self) -> bool:
+        """Is a vehicle armed and still on the ground (between arming and takeoff)?"""
+        return any(v.armed and v.landed_state == M.MAV_LANDED_STATE_ON_GROUND for v in self.vehicles)
 
     def step_answered(self) -> bool:
         """Has every lockstepped vehicle a setpoint for the telemetry of now?"""
@@ -385,26 +395,18 @@ class World:
                 )
                 ring = r.distance_m[0]
             cm, min_cm, max_cm = sensors.centimetres(ring, float(self.range_m[v.index]))
-            fov = 2.0 * math.pi / self.beams
-            out = []
-            for j, c in enumerate(cm.tolist()):
-                orientation, q = sensors.beam_orientation(self.beams, j)
-                msg = M.MAVLink_distance_sensor_message(
-                    pose.time_boot_ms,
-                    min_cm,
-                    max_cm,
-                    c,
-                    M.MAV_DISTANCE_SENSOR_LASER,
-                    j,
-                    orientation,
-                    0,
-                    fov,
-                    0.0,
-                    list(q),
-                    100,
-                )
-                out.append(v.pack(msg))
-            return out
+            return self._ring_packer.ring(
+                v.mav,
+                pose.time_boot_ms,
+                min_cm,
+                max_cm,
+                cm.tolist(),
+                M.MAV_DISTANCE_SENSOR_LASER,
+                self._orientations,
+                2.0 * math.pi / self.beams,  # each beam covers its share of the ring
+                self._quaternions,
+                100,  # signal quality: a perfect (simulated) reading
+            )
         if msg_id == ADSB_ID:
             traffic = extra.get("traffic")
             if traffic is None:
@@ -489,10 +491,15 @@ class Scheduler:
                     if wall_s < self.deadline_wall:
                         return self.deadline_wall - wall_s
                     w.lockstep_timed_out()
+                # While a vehicle sits armed on the ground, no faster than the bring-up pace either: a
+                # controller written for real time would otherwise see DISARM_DELAY disarm it first.
+                paced = w.armed_on_ground()
+                if paced and self.next_tick_wall is not None and wall_s < self.next_tick_wall:
+                    return self.next_tick_wall - wall_s
                 self.deadline_wall = None
                 w.advance(w.period_us)
                 w.counters["lockstep_steps"] += 1
-                self.next_tick_wall = wall_s
+                self.next_tick_wall = wall_s + (w.period_us / US / self.speedup if paced else 0.0)
                 continue
             self.deadline_wall = None
             if self.next_tick_wall is None:

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot_stub import sensors
+from autopilot_stub.codec import DistanceSensorPacker
 from autopilot_stub.truth import CollisionTracker, TruthLog
 from autopilot_stub.vehicle import US, CopterMode
 from autopilot_stub.world import Scheduler, World, WorldConfig, tick_for
@@ -408,3 +410,55 @@ def test_collision_episodes(regular: Mission) -> None:
     ends = tracker.update(2, np.array([10.0, 20.0, 30.0]), np.array([0.0, 0.0, 0.0]))
     assert sorted(e["event"] for e in ends) == ["collision_end", "collision_end"]
     assert {e["last_step"] for e in ends} == {1}
+
+
+def test_the_ring_packer_packs_what_pymavlink_packs() -> None:
+    packer = DistanceSensorPacker()
+    ours = M.MAVLink(None, srcSystem=7, srcComponent=1)
+    theirs = M.MAVLink(None, srcSystem=7, srcComponent=1)
+    ours.seq = theirs.seq = 250  # wraps around within the ring
+    rng = np.random.default_rng(5)
+    for beams in (8, 36):
+        current = [0, 1, 700, 701, *rng.integers(0, 702, beams - 4).tolist()]
+        orientation = [sensors.beam_orientation(beams, j)[0] for j in range(beams)]
+        quats = [sensors.beam_orientation(beams, j)[1] for j in range(beams)]
+        for time_ms, quality, fov in ((0, 0, 0.0), (123_456, 100, 2 * math.pi / beams)):
+            frames_out = packer.ring(ours, time_ms, 1, 700, current, 0, orientation, fov, quats, quality)
+            expected = []
+            for j in range(beams):
+                msg = M.MAVLink_distance_sensor_message(
+                    time_ms, 1, 700, current[j], 0, j, orientation[j], 0, fov, 0.0, list(quats[j]), quality
+                )
+                expected.append(msg.pack(theirs))
+                theirs.seq = (theirs.seq + 1) % 256
+            assert frames_out == expected
+            assert ours.seq == theirs.seq
+
+
+def test_lockstep_steps_are_paced_while_a_vehicle_is_armed_on_the_ground(regular: Mission) -> None:
+    b = Bench(regular, 2)
+    sched = Scheduler(b.world, lockstep=True, speedup=5.0, lockstep_timeout_s=10.0)
+    b.fly(0)
+    w = b.world
+    while not w.at_boundary:
+        w.advance(w.tick_us)
+    b.command(1, M.MAV_CMD_DO_SET_MODE, 1, CopterMode.GUIDED)
+    b.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert w.armed_on_ground()
+    wall = 100.0
+    for _ in range(3):
+        b.velocity(0, 0.0, 0.0, stamp_ms=w.now_us // 1000)
+        t = w.now_us
+        sched.run_due(wall)
+        assert w.now_us == t + w.period_us  # answered: one step...
+        b.velocity(0, 0.0, 0.0, stamp_ms=w.now_us // 1000)
+        assert sched.run_due(wall) == pytest.approx(0.1)  # ...then the next no sooner than T / 5 later
+        assert w.now_us == t + w.period_us
+        wall += 0.1
+    b.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10)
+    b.velocity(0, 0.0, 0.0, stamp_ms=w.now_us // 1000)
+    sched.run_due(wall)
+    t = w.now_us
+    b.velocity(0, 0.0, 0.0, stamp_ms=w.now_us // 1000)
+    sched.run_due(wall)  # taking off: as fast as the answers again
+    assert w.now_us == t + w.period_us
