@@ -11,6 +11,7 @@ from typing import Any
 
 from swarm import metrics, mission, results, sim
 from swarm.faults import LinkFaults
+from swarm.plan import LawStart
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the mission flew but fell short (collision, coverage)
@@ -29,14 +30,54 @@ def _summary(res: Mapping[str, Any]) -> str:
         f"ended           {res['ended']}",
         f"min separation  {res['min_separation']:.3f} m   (min over time of min(d_ij/2, d_if))",
         f"collisions      {res['collisions']}",
-        f"coverage        {100 * float(res['coverage']):.3f} %  of the valley"
+        f"coverage        {100 * float(res['coverage']):.3f} %  of the {_coverage_of(res)}"
         f" for x in [{cov_x[0]:.1f}, {cov_x[1]:.1f}]",
         f"final x         {fx[0]:.1f} .. {fx[1]:.1f} m",
-        f"Lemma 5 (8)     holds in {100 * float(res['lemma5_fraction']):.1f} % of the steps",
-        f"wall time       {float(res['wall_time_s']):.3f} s "
-        + ("for the simulation loop" if res["engine"] == "sim" else "from start-up to shut-down"),
+        _lemma5_line(res),
     ]
+    lines += _plan_lines(res)
+    lines.append(
+        f"wall time       {float(res['wall_time_s']):.3f} s "
+        + ("for the simulation loop" if res["engine"] == "sim" else "from start-up to shut-down")
+    )
     return "\n".join(lines)
+
+
+def _coverage_of(res: Mapping[str, Any]) -> str:
+    kind = str(res.get("coverage_of", metrics.CoverageKind.FUNCTION.value))
+    if kind == metrics.CoverageKind.POLYGON.value:
+        return "valley polygon"
+    if kind == metrics.CoverageKind.SWEEP_RANGE.value:
+        return "sweep range"
+    return "valley"
+
+
+def _plan_lines(res: Mapping[str, Any]) -> list[str]:
+    """The figures of a planned or special run (absent keys print nothing)."""
+    out = []
+    if "uncovered_area_m2" in res:
+        out.append(f"uncovered       {float(res['uncovered_area_m2']):.1f} m2")
+    if "collisions_after_law_start" in res:
+        out.append(
+            f"law start       step {res['law_start_step']}; {res['collisions_after_law_start']} collisions after it"
+        )
+    if res.get("main_heading_changes"):
+        out.append(f"main heading    {res['main_heading_changes']} changes")
+    if res.get("guard_corrections"):
+        out.append(f"border guard    {res['guard_corrections']} corrected commands (UAV-steps)")
+    if res.get("deployment_x") is not None and "coverage_after_deployment" in res:
+        out.append(
+            f"deployment      reached at x = {float(res['deployment_x']):.2f} m; coverage after it"
+            f" {100 * float(res['coverage_after_deployment']):.3f} %, overlap ratio"
+            f" {float(res['overlap_after_deployment']):.3f}"
+        )
+    return out
+
+
+def _lemma5_line(res: Mapping[str, Any]) -> str:
+    if res.get("lemma5_fraction") is None:
+        return "Lemma 5 (8)     not checked (the valley is not a function of x)"
+    return f"Lemma 5 (8)     holds in {100 * float(res['lemma5_fraction']):.1f} % of the steps"
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -45,8 +86,17 @@ def cmd_sim(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     flight = sim.run(m)
     res: dict[str, Any] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
-    res |= metrics.evaluate(flight.trajectory, m)
+    start = flight.plan_log.law_start_step if flight.plan_log is not None else None
+    res |= metrics.evaluate(
+        flight.trajectory, m, law_start_step=start if m.plan.law_start is not LawStart.AT_ONCE else None
+    )
     res["mission_file"] = str(args.mission)
+    plan_info = _plan_info(flight, m)
+    if plan_info:
+        res["main_heading_changes"] = len(plan_info["main_heading_changes"])
+        res["guard_corrections"] = plan_info["guard_corrections"]
+        results.write_json(out / "plan.json", plan_info)
+    results.write_atomic(out / "mission.yaml", Path(args.mission).read_text(encoding="utf-8"))
     results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
     results.write_json(out / "result.json", res)
     if not args.no_recording:
@@ -56,11 +106,23 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if not args.no_figure:
         from swarm import figure
 
-        uncovered = [(float(a), float(b)) for a, b in res["uncovered_x"]]
-        figure.draw(flight.trajectory, m.valley, m.coverage_radius_m, out / "figure.png", m.name, uncovered)
+        figure.draw_run(flight.trajectory, m, res, plan_info, out / "figure.png")
     print(_summary(res))
     print(f"results in      {out}/")
     return EXIT_OK if flight.ended == "completed" else EXIT_FAILED
+
+
+def _plan_info(flight: sim.SimRun, m: mission.Mission) -> dict[str, Any]:
+    """plan.json: what the plan did (main-heading changes, law start, guard, virtual borders)."""
+    traj = flight.trajectory
+    margin = 2.0 * m.sensing_radius_m
+    extent = (
+        float(traj.x_m.min()) - margin,
+        float(traj.x_m.max()) + margin,
+        float(traj.y_m.min()) - margin,
+        float(traj.y_m.max()) + margin,
+    )
+    return sim.plan_summary(flight, extent)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -237,6 +299,32 @@ def cmd_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_plot(args: argparse.Namespace) -> int:
+    """`swarm plot RUN_DIR`: redraw a run's figure.png from what the run wrote (its trajectory.csv,
+    result.json, plan.json and mission.yaml), so the figure can be made again without flying again."""
+    import json
+
+    from swarm import figure
+
+    run_dir = Path(args.run)
+    try:
+        res = json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        print(f"error: {run_dir}: no readable result.json ({exc})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    mission_file = run_dir / "mission.yaml"
+    if not mission_file.is_file():
+        mission_file = Path(str(res.get("mission_file", "")))
+    m = mission.load(mission_file)
+    traj = results.read_trajectory_csv(run_dir / "trajectory.csv")
+    plan_file = run_dir / "plan.json"
+    plan_info = json.loads(plan_file.read_text(encoding="utf-8")) if plan_file.is_file() else None
+    out = Path(args.out) if args.out else run_dir / "figure.png"
+    figure.draw_run(traj, m, res, plan_info, out)
+    print(f"figure in       {out}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="swarm", description="Sweep-cover an unknown valley with a UAV swarm.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -283,6 +371,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_fault_flags(k)
     k.set_defaults(func=cmd_controller)
+    pl = sub.add_parser("plot", help="draw the paper-style figure of a run directory again (figure.png)")
+    pl.add_argument("run", help="run directory written by swarm sim or swarm run")
+    pl.add_argument("--out", help="where to write the PNG (default: RUN/figure.png)")
+    pl.set_defaults(func=cmd_plot)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")
     c.set_defaults(func=cmd_check)

@@ -273,6 +273,33 @@ def _inside_polygon(x: FloatArray, y: FloatArray, poly: FloatArray) -> npt.NDArr
     return inside
 
 
+def cross_sections(outline: FloatArray, xc: FloatArray) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Where each vertical line x = xc (sorted) cuts a closed polygon (the outline's last point joins its
+    first): one row (column, low, high) per interval inside, by the even-odd rule."""
+    x1, y1 = outline[:, 0], outline[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    # Each edge cuts the columns with min(x1, x2) <= xc < max(x1, x2): a vertex is counted once.
+    e_lo, e_hi = np.minimum(x1, x2), np.maximum(x1, x2)
+    first = np.searchsorted(xc, e_lo, side="left")
+    last = np.searchsorted(xc, e_hi, side="left")
+    counts = np.maximum(last - first, 0)
+    edge = np.repeat(np.arange(x1.size), counts)
+    starts = np.cumsum(counts) - counts
+    col = np.repeat(first, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
+    ex1, ey1, ex2, ey2 = x1[edge], y1[edge], x2[edge], y2[edge]
+    y = ey1 + (xc[col] - ex1) * (ey2 - ey1) / (ex2 - ex1)
+    order = np.lexsort((y, col))
+    col, y = col[order], y[order]
+    # Crossings alternate out -> in -> out along each column; pair them up.
+    per = np.bincount(col, minlength=xc.size)
+    rank = np.arange(col.size) - np.repeat(np.cumsum(per) - per, per)
+    opens = rank % 2 == 0
+    opens[-1:] = False
+    opens[:-1] &= col[1:] == col[:-1]
+    i = np.flatnonzero(opens)
+    return col[i], y[i], y[i + 1]
+
+
 @dataclass(frozen=True)
 class Pairs:
     """Ordered pairs (i, j), i != j, closer than a radius: both (i, j) and (j, i) appear."""

@@ -12,15 +12,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
 
-from swarm.geometry import Valley, pairs_within
-from swarm.mission import Mission
+from swarm.geometry import OffsetBorder, Valley, cross_sections, pairs_within
+from swarm.mission import CoverageOf, Mission
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+
+# A swarm is deployed when no UAV's offset across the main heading moves more than this any more.
+DEPLOYMENT_TOLERANCE_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -302,33 +306,6 @@ def coverage(
     return Coverage(fraction, x_from_m, x_to_m, uncovered)
 
 
-def cross_sections(outline: FloatArray, xc: FloatArray) -> tuple[IntArray, FloatArray, FloatArray]:
-    """Where each vertical line x = xc (sorted) cuts a closed polygon (the outline's last point joins its
-    first): one row (column, low, high) per interval inside, by the even-odd rule."""
-    x1, y1 = outline[:, 0], outline[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    # Each edge cuts the columns with min(x1, x2) <= xc < max(x1, x2): a vertex is counted once.
-    e_lo, e_hi = np.minimum(x1, x2), np.maximum(x1, x2)
-    first = np.searchsorted(xc, e_lo, side="left")
-    last = np.searchsorted(xc, e_hi, side="left")
-    counts = np.maximum(last - first, 0)
-    edge = np.repeat(np.arange(x1.size), counts)
-    starts = np.cumsum(counts) - counts
-    col = np.repeat(first, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
-    ex1, ey1, ex2, ey2 = x1[edge], y1[edge], x2[edge], y2[edge]
-    y = ey1 + (xc[col] - ex1) * (ey2 - ey1) / (ex2 - ex1)
-    order = np.lexsort((y, col))
-    col, y = col[order], y[order]
-    # Crossings alternate out -> in -> out along each column; pair them up.
-    per = np.bincount(col, minlength=xc.size)
-    rank = np.arange(col.size) - np.repeat(np.cumsum(per) - per, per)
-    opens = rank % 2 == 0
-    opens[-1:] = False
-    opens[:-1] &= col[1:] == col[:-1]
-    i = np.flatnonzero(opens)
-    return col[i], y[i], y[i + 1]
-
-
 @dataclass(frozen=True)
 class AreaCoverage:
     """Coverage of a region that is not a function of x (a polygon, cut into columns)."""
@@ -372,7 +349,9 @@ def area_coverage(
     xc, icol, ia, ib = region_columns(outline, x_from_m, x_to_m, column_m)
     if xc.size == 0 or ia.size == 0:
         return AreaCoverage(1.0, 0.0, 0.0, x_from_m, x_to_m, column_m=column_m)
-    width_step = (xc[1] - xc[0]) if xc.size > 1 else column_m
+    x0 = max(x_from_m, float(outline[:, 0].min()))
+    x1 = min(x_to_m, float(outline[:, 0].max()))
+    width_step = (x1 - x0) / xc.size
     col, span_lo, span_hi, _ = _swept_spans(traj, coverage_radius_m, xc)
     lo, hi, key, _ = _clip_to_intervals(col, span_lo, span_hi, icol, ia, ib)
     y_base = float(ia.min())
@@ -383,15 +362,14 @@ def area_coverage(
     area = float(lengths.sum()) * width_step
     fraction = 1.0 if area <= 0.0 else float(np.clip(covered.sum() / lengths.sum(), 0.0, 1.0))
     per_col = np.bincount(icol, weights=missing, minlength=xc.size)
-    x0 = float(xc[0] - 0.5 * width_step)
     gaps_x = [(x0 + a * width_step, x0 + (b + 1) * width_step) for a, b in _runs(per_col > tolerance_m)]
     strips = _gaps(skey, slo, srun, sbefore, icol, ia, ib, xc, tolerance_m)
     return AreaCoverage(
         fraction,
         area,
-        float(missing.sum()) * width_step,
+        max(0.0, float(missing.sum()) * width_step),
         x0,
-        x0 + xc.size * width_step,
+        x1,
         gaps_x,
         strips,
         width_step,
@@ -509,12 +487,87 @@ def final_x(traj: Trajectory) -> tuple[float, float]:
     return float(np.min(last)), float(np.max(last))
 
 
-def evaluate(traj: Trajectory, mission: Mission) -> dict[str, object]:
-    """Every figure of a flight, as the keys of ``result.json`` (without engine/timing keys)."""
+def deployment(
+    traj: Trajectory, tolerance_m: float, frame_rad: float = 0.0, settled_min_steps: int = 20
+) -> tuple[float, int] | None:
+    """Where the swarm reached its final deployment: the first step from which on every UAV's offset
+    across the main heading ``frame_rad`` stays within ``tolerance_m`` of its final value, and the
+    largest x along the main heading of any UAV then (the paper's "all x_i(t) < 10"). None when the
+    swarm was settled for fewer than ``settled_min_steps`` steps at the end (it never settled)."""
+    if traj.steps == 0:
+        return None
+    c, s = math.cos(frame_rad), math.sin(frame_rad)
+    across = traj.y_m * c - traj.x_m * s
+    along = traj.x_m * c + traj.y_m * s
+    off = np.abs(across - across[-1]).max(axis=1)
+    bad = np.flatnonzero(~(off <= tolerance_m))
+    first = int(bad[-1]) + 1 if bad.size else 0
+    if traj.steps - 1 - first < settled_min_steps:
+        return None
+    return float(np.max(along[first])), first
+
+
+def time_to_pass(traj: Trajectory, x_m: float) -> float | None:
+    """When every UAV had passed x (the time to cover the valley up to x), or None if they never did."""
+    passed = np.flatnonzero(np.min(traj.x_m, axis=1) >= x_m)
+    return float(traj.t_s[passed[0]]) if passed.size else None
+
+
+class CoverageKind(StrEnum):
+    FUNCTION = "valley between x_from and x_to"  # the valley is a function of x
+    POLYGON = "valley polygon with x in [x_from, x_to]"  # a valley that turns back
+    SWEEP_RANGE = "sweep range [f_n, f_n + q] between x_from and x_to"  # the line sweep
+
+
+@dataclass(frozen=True)
+class MissionCoverage:
+    kind: CoverageKind
+    fraction: float
+    x_from_m: float
+    x_to_m: float
+    uncovered_x: list[tuple[float, float]]
+    uncovered_m2: float | None
+    overlap: float
+    area: AreaCoverage | None = None  # the polygon's columns (for the figure)
+    valley: Valley | None = None  # the function-of-x valley measured on
+
+
+def sweep_range(mission: Mission) -> Valley:
+    """The band between the lower border and the first virtual border f_n + q."""
+    assert mission.plan.virtual is not None
+    return Valley(OffsetBorder(mission.valley.lower, mission.plan.virtual.offset_m), mission.valley.lower)
+
+
+def mission_coverage(traj: Trajectory, mission: Mission, x_from_m: float | None = None) -> MissionCoverage:
+    """Condition 3 as the mission asks for it: over [coverage_from_x, coverage_to_x or the smallest final
+    x] of a valley that is a function of x (or of the sweep range), else over the valley's polygon with x
+    in [coverage_from_x, coverage_to_x or its end]."""
+    r = mission.coverage_radius_m
+    lo = mission.coverage_from_x_m if x_from_m is None else x_from_m
+    if mission.coverage_of is CoverageOf.SWEEP_RANGE or mission.valley.is_function_of_x:
+        valley = sweep_range(mission) if mission.coverage_of is CoverageOf.SWEEP_RANGE else mission.valley
+        kind = CoverageKind.SWEEP_RANGE if mission.coverage_of is CoverageOf.SWEEP_RANGE else CoverageKind.FUNCTION
+        hi = final_x(traj)[0] if mission.coverage_to_x_m is None else mission.coverage_to_x_m
+        cov = coverage(traj, valley, r, lo, hi)
+        ovl = overlap_ratio(traj, valley, r, lo, hi)
+        return MissionCoverage(kind, cov.fraction, cov.x_from_m, cov.x_to_m, cov.uncovered_m, None, ovl, None, valley)
+    hi = math.inf if mission.coverage_to_x_m is None else mission.coverage_to_x_m
+    outline = mission.valley.outline()
+    area = area_coverage(traj, outline, r, lo, hi)
+    ovl = overlap_ratio(traj, mission.valley, r, lo, hi)
+    return MissionCoverage(
+        CoverageKind.POLYGON, area.fraction, area.x_from_m, area.x_to_m, area.uncovered_x, area.uncovered_m2, ovl, area
+    )
+
+
+def evaluate(traj: Trajectory, mission: Mission, law_start_step: int | None = None) -> dict[str, object]:
+    """Every figure of a flight, as the keys of ``result.json`` (without engine/timing keys).
+    ``law_start_step``: the step from which the law flew (a plan's law start), for the collisions
+    after it and the deployment."""
     rep = safety(traj, mission.valley, mission.safety_radius_m, mission.sensing_radius_m)
     fx = final_x(traj)
-    cov = coverage(traj, mission.valley, mission.coverage_radius_m, mission.coverage_from_x_m, fx[0])
-    return {
+    cov = mission_coverage(traj, mission)
+    out: dict[str, object] = {
         "mission": mission.name,
         "uavs": traj.n,
         "min_separation": rep.min_separation_m,
@@ -524,9 +577,27 @@ def evaluate(traj: Trajectory, mission: Mission) -> dict[str, object]:
         "collision_episodes": [e.as_dict() for e in rep.episodes],
         "coverage": cov.fraction,
         "coverage_x": [cov.x_from_m, cov.x_to_m],
-        "uncovered_x": [list(iv) for iv in cov.uncovered_m],
+        "coverage_of": cov.kind.value,
+        "uncovered_x": [list(iv) for iv in cov.uncovered_x],
         "final_x": list(fx),
-        "lemma5_fraction": lemma5_fraction(traj, mission.valley, mission.coverage_radius_m),
+        "lemma5_fraction": (
+            lemma5_fraction(traj, cov.valley, mission.coverage_radius_m) if cov.valley is not None else None
+        ),
+        "overlap_ratio": cov.overlap,
         "steps": traj.steps - 1,
         "duration_s": float(traj.t_s[-1]) if traj.steps else 0.0,
     }
+    if cov.uncovered_m2 is not None:
+        out["uncovered_area_m2"] = cov.uncovered_m2
+    dep = deployment(traj, DEPLOYMENT_TOLERANCE_M, mission.plan.heading.initial_rad)
+    out["deployment_x"] = None if dep is None else dep[0]
+    out["deployment_step"] = None if dep is None else dep[1]
+    if law_start_step is not None:
+        out["law_start_step"] = law_start_step
+        out["collisions_after_law_start"] = sum(1 for e in rep.episodes if e.last_step >= law_start_step)
+    if dep is not None and cov.kind is not CoverageKind.POLYGON and cov.x_to_m > dep[0]:
+        after = mission_coverage(traj, mission, x_from_m=dep[0])
+        out["coverage_after_deployment"] = after.fraction
+        out["coverage_after_deployment_x"] = [after.x_from_m, after.x_to_m]
+        out["overlap_after_deployment"] = after.overlap
+    return out

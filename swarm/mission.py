@@ -19,7 +19,7 @@ import yaml
 
 from swarm import expr
 from swarm.frames import Site
-from swarm.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder, Valley, polyline_from
+from swarm.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder, Valley, cross_sections, polyline_from
 from swarm.heading import HeadingMode, HeadingPlan, ScheduledHeading
 from swarm.law import CruiseDirection, LawParams, OwnBorderTerm, Timing
 from swarm.plan import LawStart, Plan
@@ -626,7 +626,20 @@ def valley_widths(mission: Mission) -> tuple[float, float, float, float] | None:
     function of x there."""
     lo, hi = mission.x_range_m
     xs = np.linspace(lo, hi, max(2, int((hi - lo) / 0.01) + 1))
-    w = mission.valley.width_at(xs)
+    if mission.valley.is_function_of_x:
+        w = mission.valley.width_at(xs)
+    else:
+        # Sampled borders that close the valley (an end wall): the width of the one cross-section at
+        # each x, if there is exactly one everywhere in the range (not so where a valley turns back).
+        try:
+            col, a, b = cross_sections(mission.valley.outline(), xs)
+        except ValueError:
+            return None
+        per = np.bincount(col, minlength=xs.size)
+        if per.max(initial=0) != 1:
+            return None
+        xs = xs[per == 1]  # where there is valley at all (not beyond its end walls)
+        w = b - a
     if not np.all(np.isfinite(w)):
         return None
     i_max, i_min = int(np.argmax(w)), int(np.argmin(w))
@@ -645,7 +658,9 @@ def check_assumptions(mission: Mission) -> list[AssumptionCheck]:
 
     rm_ok = 2 * m.safety_radius_m < p.spacing_m < 2 * m.coverage_radius_m
     if widths is None:
-        out.append(AssumptionCheck("2", None, f"the valley is not a function of x {span}; widths not checked"))
+        out.append(
+            AssumptionCheck("2", None, f"the valley has no single cross-section at every x {span}; widths not checked")
+        )
     else:
         w1, x1, wn, xn = widths
         need = (w1 - m.sensing_radius_m) / p.spacing_m + 1

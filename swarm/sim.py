@@ -314,10 +314,19 @@ class PlanLog:
     whether the guard acted; and the virtual borders UAV 1 knew at the end."""
 
     frame_rad: FloatArray
+    agreed_rad: FloatArray
     epoch: npt.NDArray[np.int64]
     law_on: BoolArray
     guarded: BoolArray
     virtual_borders: tuple[Border, ...]
+
+    @property
+    def law_start_step(self) -> int | None:
+        """The first step k whose command (flown from the state of step k to that of k + 1) came from the
+        law for any UAV. Rows of the log are states: the planner's state in row k + 1 is the one decided
+        at step k."""
+        on = np.flatnonzero(self.law_on.any(axis=1))
+        return max(0, int(on[0]) - 1) if on.size else None
 
 
 @dataclass(frozen=True)
@@ -342,7 +351,7 @@ def run(
     hist = np.empty((4, total + 1, n))
     hist[:, 0] = state.x_m, state.y_m, state.heading_rad, state.speed_m_s
     planned = state.planning is not None
-    phist = np.zeros((4, total + 1 if planned else 0, n))
+    phist = np.zeros((5, total + 1 if planned else 0, n))
     if state.planning is not None:
         phist[:, 0] = _plan_row(state.planning)
     done = 0
@@ -369,15 +378,111 @@ def run(
     if state.planning is not None:
         pk = phist[:, : done + 1]
         walls = plan.virtual_walls(state.planning.planners[0], mission.plan)
-        log = PlanLog(pk[0], pk[1].astype(np.int64), pk[2] > 0.5, pk[3] > 0.5, walls)
+        log = PlanLog(pk[0], pk[4], pk[1].astype(np.int64), pk[2] > 0.5, pk[3] > 0.5, walls)
     return SimRun(Trajectory(t, kept[0], kept[1], kept[2], kept[3]), ended, wall, log)
 
 
-def _plan_row(planning: Planning) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def _plan_row(planning: Planning) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     ps = planning.planners
     return (
         np.array([p.frame_rad for p in ps]),
         np.array([p.heading.agreed.epoch for p in ps], dtype=float),
         np.array([p.law_on for p in ps], dtype=float),
         planning.guarded.astype(float),
+        np.array([p.heading.agreed.heading_rad for p in ps]),
     )
+
+
+@dataclass(frozen=True)
+class HeadingChange:
+    """A new main heading: the first step any UAV was in its epoch, and the swarm's centre then."""
+
+    epoch: int
+    step: int
+    t_s: float
+    heading_rad: float
+    x_m: float
+    y_m: float
+    proposer_uav: int
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "epoch": self.epoch,
+            "step": self.step,
+            "t_s": self.t_s,
+            "heading_deg": math.degrees(self.heading_rad),
+            "x_m": self.x_m,
+            "y_m": self.y_m,
+            "proposer_uav": self.proposer_uav,
+        }
+
+
+def heading_changes(run: SimRun) -> list[HeadingChange]:
+    """Every main-heading change of a planned run."""
+    log, traj = run.plan_log, run.trajectory
+    if log is None:
+        return []
+    out = []
+    top = int(log.epoch.max()) if log.epoch.size else 0
+    for e in range(1, top + 1):
+        hits = np.argwhere(log.epoch >= e)
+        if not hits.size:
+            continue
+        k, i = (int(v) for v in hits[0])
+        out.append(
+            HeadingChange(
+                e,
+                k,
+                float(traj.t_s[k]),
+                float(log.agreed_rad[k, i]),
+                float(np.mean(traj.x_m[k])),
+                float(np.mean(traj.y_m[k])),
+                i + 1,
+            )
+        )
+    return out
+
+
+def plan_summary(run: SimRun, extent_m: tuple[float, float, float, float] | None = None) -> dict[str, object]:
+    """What a planned run did beyond the law, for ``result.json`` and ``plan.json``: the main-heading
+    changes, when the law started, how often the border guard stepped in, and the virtual borders UAV 1
+    knew at the end (as point lists; their "straight on without end" parts cut to ``extent_m`` =
+    (x_lo, x_hi, y_lo, y_hi))."""
+    log = run.plan_log
+    if log is None:
+        return {}
+    walls = []
+    for w in log.virtual_borders:
+        pts = np.asarray(getattr(w, "points", ()), dtype=float)
+        if pts.size and extent_m is not None:
+            pts = _clip_polyline(pts, extent_m)
+        walls.append(pts.tolist())
+    return {
+        "main_heading_changes": [c.as_dict() for c in heading_changes(run)],
+        "law_start_step": log.law_start_step,
+        "guard_corrections": int(log.guarded.sum()),
+        "virtual_borders": walls,
+    }
+
+
+def _clip_polyline(pts: FloatArray, extent_m: tuple[float, float, float, float]) -> FloatArray:
+    """The polyline with its first and last segments shortened to end within the extent."""
+    x_lo, x_hi, y_lo, y_hi = extent_m
+    out = pts.copy()
+    for end, inner in ((0, 1), (-1, -2)):
+        if out.shape[0] < 2:
+            break
+        p, q = out[end], out[inner]
+        if x_lo <= p[0] <= x_hi and y_lo <= p[1] <= y_hi:
+            continue
+        # Walk from the inner point towards the far one until the extent's edge.
+        d = p - q
+        ts = [1.0]
+        for axis, lo, hi in ((0, x_lo, x_hi), (1, y_lo, y_hi)):
+            if d[axis] > 0:
+                ts.append((hi - q[axis]) / d[axis])
+            elif d[axis] < 0:
+                ts.append((lo - q[axis]) / d[axis])
+        t = max(0.0, min(ts))
+        out[end] = q + t * d
+    return out
