@@ -123,6 +123,14 @@ class Stub:
         limit_us = None if self.config.max_time_s is None else round(self.config.max_time_s * 1e6)
         last_expire = self.clock()
         self.ready.set()
+        try:
+            return self._loop(ep, limit_us, last_expire)
+        except BaseException as exc:
+            # Whatever stops the loop, the events log says so when close() writes its end.
+            self._stop_reason = self._stop_reason or f"error: {type(exc).__name__}: {exc}"
+            raise
+
+    def _loop(self, ep: Endpoints, limit_us: int | None, last_expire: float) -> str:
         while self._stop_reason is None:
             wait = self.scheduler.run_due(self.clock())
             ep.flush()
