@@ -171,12 +171,12 @@ def test_a_run_stopped_with_sigterm_still_leaves_its_results(tmp_path: Path) -> 
     )
     try:
         deadline = time.monotonic() + 120
-        # Stop it once the law flies: the controllers' events say so.
+        # Stop it once the law has flown a while: the controllers' events say so (every 20 steps).
         while time.monotonic() < deadline:
             logs = list(out.glob("controller-*.jsonl"))
-            if logs and any('"progress"' in p.read_text() for p in logs):
+            if logs and any('"flown": 40' in p.read_text() for p in logs):
                 break
-            time.sleep(0.2)
+            time.sleep(0.1)
         proc.terminate()
         proc.wait(60)
     finally:
@@ -185,7 +185,7 @@ def test_a_run_stopped_with_sigterm_still_leaves_its_results(tmp_path: Path) -> 
     assert proc.returncode == 1
     res = json.loads((out / "result.json").read_text())
     assert res["ended"] == "interrupted"
-    assert 0 < res["steps"] < 500
+    assert 30 < res["steps"] < 500
     verify = subprocess.run(
         [*rerun_cli(), "rrd", "verify", str(out / "flight.rrd")], capture_output=True, timeout=120, check=False
     )
