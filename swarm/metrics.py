@@ -595,7 +595,8 @@ def evaluate(traj: Trajectory, mission: Mission, law_start_step: int | None = No
     if law_start_step is not None:
         out["law_start_step"] = law_start_step
         out["collisions_after_law_start"] = sum(1 for e in rep.episodes if e.last_step >= law_start_step)
-    if dep is not None and cov.kind is not CoverageKind.POLYGON and cov.x_to_m > dep[0]:
+    # Coverage after the final deployment: the line sweep's figure (a swarm that flies in from afar).
+    if law_start_step is not None and dep is not None and cov.kind is not CoverageKind.POLYGON and cov.x_to_m > dep[0]:
         after = mission_coverage(traj, mission, x_from_m=dep[0])
         out["coverage_after_deployment"] = after.fraction
         out["coverage_after_deployment_x"] = [after.x_from_m, after.x_to_m]
