@@ -24,7 +24,7 @@ from enum import StrEnum
 
 from swarm import heading, virtual
 from swarm.geometry import Border, Valley
-from swarm.heading import HeadingEpoch, HeadingMode, HeadingPlan, HeadingState
+from swarm.heading import HeadingEpoch, HeadingPlan, HeadingState
 from swarm.law import Role
 from swarm.virtual import BorderSample, Sides, VirtualPlan, VirtualState
 
@@ -172,7 +172,3 @@ def decide(
         v = virtual.ingest(v, sample, plan.virtual)
     new = _next_lane(_close_if_turned(replace(state, heading=hs, virtual=v, law_on=on)))
     return new, Beacon(uav, step, new.heading.agreed, new.law_on, sample)
-
-
-def changes_heading(plan: Plan) -> bool:
-    return plan.heading.mode is not HeadingMode.FIXED or plan.heading.initial_rad != 0.0
