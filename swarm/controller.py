@@ -339,6 +339,12 @@ class Controller:
         if self.pending_ms is not None:
             deadlines.append(self.pending_deadline_s)
         timeout = max(0.0, min(deadlines) - now_s)
+        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING):
+            # On the wall clock a flying controller needs its data only at its ticks: the socket buffers
+            # hold it until then, and waking for each of a burst's forty datagrams would cost a hundred
+            # controllers more CPU than the law does.
+            time.sleep(timeout)
+            return
         if fd is None:  # a serial port: poll
             timeout = min(timeout, 0.005)
         with contextlib.suppress(InterruptedError):
