@@ -177,7 +177,9 @@ class Runner:
             "--events",
             str(self.out / "stub-events.jsonl"),
         ]
-        argv += ["--lockstep"] if self.opt.lockstep else ["--speedup", f"{self.opt.speedup:g}"]
+        # In lockstep the bring-up (EKF warm-up, arming, take-off) runs paced: 10x is fast, yet slow enough
+        # that a vehicle armed on the ground does not auto-disarm before its take-off command.
+        argv += ["--lockstep", "--speedup", "10"] if self.opt.lockstep else ["--speedup", f"{self.opt.speedup:g}"]
         self.stub = self._spawn("stub", argv, self.out / "stub.log", None)
         urls: dict[int, str] = {}
         deadline = self.clock() + STUB_START_TIMEOUT_S
