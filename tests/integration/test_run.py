@@ -192,3 +192,57 @@ def test_a_run_stopped_with_sigterm_still_leaves_its_results(tmp_path: Path) -> 
     assert verify.returncode == 0
     leftovers = subprocess.run(["pgrep", "-f", f"autopilot_stub .*{out}"], capture_output=True, check=False)
     assert leftovers.stdout == b""
+
+
+def test_a_vehicles_mission_flies_given_endpoints_on_the_wall_clock(tmp_path: Path) -> None:
+    """Real vehicles are MAVLink URLs in the mission; the runner starts no stub and judges the flight on
+    the vehicles' own telemetry. Here the 'real vehicles' are a stub started on its own, at real time."""
+    base = free_udp_ports(6, contiguous=True)[0]
+    d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    d["duration_s"] = 8
+    d["vehicles"] = [f"udpout:127.0.0.1:{base + i}" for i in range(6)]
+    path = tmp_path / "field.yaml"
+    path.write_text(yaml.safe_dump(d))
+    stub = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "autopilot_stub",
+            str(path),
+            "--base-port",
+            str(base),
+            "--speedup",
+            "1",
+            "--truth",
+            str(tmp_path / "stub-truth.csv"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, MAVLINK20="1"),
+    )
+    try:
+        assert stub.stdout is not None
+        assert stub.stdout.readline().startswith("vehicle 1 ")
+        out = tmp_path / "run"
+        proc = subprocess.run(
+            [SWARM, "run", str(path), "--out", str(out), "--no-recording", "--timeout", "150", "--min-coverage", "0"],
+            capture_output=True,
+            text=True,
+            timeout=200,
+            check=False,
+        )
+    finally:
+        stub.terminate()
+        stub.wait(10)
+    res = json.loads((out / "result.json").read_text())
+    assert res["ended"] == "completed", proc.stdout[-1500:]
+    assert res["lockstep"] is False and not (out / "truth.csv").exists()
+    assert 14 <= res["steps"] <= 16  # 8 s of telemetry sampled every 0.5 s (the last sample may be missing)
+    assert res["collisions"] == 0
+    # The telemetry-based flight agrees with the stub's own record of it.
+    traj = results.read_trajectory_csv(out / "trajectory.csv")
+    truth = results.read_trajectory_csv(tmp_path / "stub-truth.csv")
+    moved = traj.x_m[-1] - traj.x_m[0]
+    assert all(3.0 < float(v) < 8 * 2.5 for v in moved)
+    assert float(truth.x_m[-1].max()) >= float(traj.x_m[-1].max()) - 1.0
