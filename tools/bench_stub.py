@@ -18,8 +18,6 @@ and records its ground truth. For reference, one ArduPilot SITL instance takes a
 from __future__ import annotations
 
 import argparse
-import copy
-import math
 import os
 import selectors
 import socket
@@ -34,6 +32,9 @@ from typing import Any
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_sim import widened_spec
+
 M = mavlink
 ROOT = Path(__file__).resolve().parent.parent
 REGULAR = ROOT / "missions" / "regular.yaml"
@@ -41,21 +42,9 @@ GPI = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-def widened(n: int) -> dict[str, object]:
+def widened(n: int) -> dict[str, Any]:
     """The regular mission with its valley widened so that n UAVs line up across the entrance."""
-    base = yaml.safe_load(REGULAR.read_text())
-    d: dict[str, Any] = copy.deepcopy(base)
-    spacing = float(base["law"]["spacing"])
-    extra = max(0.0, (n - 6) * spacing / math.sqrt(2.0) / 2.0)
-    d["name"] = f"widened-{n}"
-    d["valley"]["upper"] = f"15*cos(0.04*x) + {12 + extra}"
-    d["valley"]["lower"] = f"12.5*sin(0.03*x + 1.5) - {17.5 + extra}"
-    top, bottom = 23.5 + extra, -1.5 - extra
-    d["uavs"] = [
-        {"x": 0.0 if i % 2 == 0 else -5.0, "y": top - (top - bottom) * i / (n - 1), "heading_rad": 0.0, "speed": 0.5}
-        for i in range(n)
-    ]
-    return d
+    return widened_spec(n)
 
 
 def cpu_s(pid: int) -> float:
