@@ -20,6 +20,7 @@ stops half-way still leaves a readable file.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -63,8 +64,15 @@ class Recorder:
         self.mission = mission
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         if live:
-            # A viewer of its own, fed while the flight goes on; the file is written all the same.
-            self.rec.spawn(connect=False)
+            # A viewer of its own, fed while the flight goes on; the file is written all the same. Without a
+            # viewer (no display, none installed) the flight goes on with the file alone.
+            try:
+                self.rec.spawn(connect=False)
+            except RuntimeError as exc:
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                print(f"warning: no live Rerun viewer ({first}); writing the recording only", file=sys.stderr)
+                live = False
+        if live:
             sinks: list[rr.FileSink | rr.GrpcSink] = [rr.GrpcSink()]
             if path is not None:
                 sinks.append(rr.FileSink(str(path)))

@@ -46,3 +46,19 @@ def test_recording_of_a_flight_reads_back(tmp_path: Path) -> None:
         [*rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120, check=False
     )
     assert verify.returncode == 0, verify.stderr
+
+
+def test_live_without_a_viewer_still_writes_the_recording(tmp_path: Path) -> None:
+    swarm = str(Path(sys.executable).with_name("swarm"))
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}  # no rerun viewer on this PATH
+    proc = subprocess.run(
+        [swarm, "sim", str(MISSIONS / "regular.yaml"), "--out", str(tmp_path), "--live"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "warning: no live Rerun viewer" in proc.stderr
+    assert entities(tmp_path / "flight.rrd")["/uavs"] == 501
