@@ -140,6 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         timeout_s=args.timeout,
         controller_args=tuple(_fault_argv(args)),
         kill=_kill(args.kill_controller),
+        link_cut=_cut(args.cut_link),
     )
     try:
         _peer_faults(args, m.period_s)
@@ -210,6 +211,19 @@ def _kill(text: str | None) -> tuple[int, float] | None:
     except ValueError:
         pass
     raise mission.MissionError(f"--kill-controller: expected I@T (UAV number @ seconds), got {text!r}")
+
+
+def _cut(text: str | None) -> tuple[int, float, float] | None:
+    if not text:
+        return None
+    uav, _, rest = text.partition("@")
+    at, _, length = rest.partition("+")
+    try:
+        if int(uav) >= 1 and float(at) >= 0 and float(length) > 0:
+            return int(uav), float(at), float(length)
+    except ValueError:
+        pass
+    raise mission.MissionError(f"--cut-link: expected I@T+D (UAV @ seconds + seconds), got {text!r}")
 
 
 def cmd_controller(args: argparse.Namespace) -> int:
@@ -347,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figure", action="store_true", help="skip figure.png")
     r.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
     _add_fault_flags(r)
+    r.add_argument(
+        "--cut-link", metavar="I@T+D", help="fault injection: cut UAV I's MAVLink link T s into the law, for D s"
+    )
     r.add_argument(
         "--kill-controller", metavar="I@T", help="fault injection: SIGKILL UAV I's controller T s into the law"
     )

@@ -35,6 +35,7 @@ import numpy.typing as npt
 from swarm import metrics, results
 from swarm.metrics import Trajectory
 from swarm.mission import Mission
+from swarm.relay import Cut, Relay
 
 STUB_START_TIMEOUT_S = 30.0
 CONTROLLER_GRACE_S = 5.0
@@ -52,6 +53,7 @@ class RunOptions:
     python: str = sys.executable
     controller_args: tuple[str, ...] = ()  # passed to every controller (fault injection flags)
     kill: tuple[int, float] | None = None  # fault injection: SIGKILL this UAV's controller at this law time
+    link_cut: tuple[int, float, float] | None = None  # fault injection: (UAV, law time, seconds) its MAVLink is cut
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
@@ -137,6 +139,7 @@ class Runner:
         self.law_start_wall: dict[int, float] = {}
         self.failures: list[str] = []
         self.killed: set[str] = set()  # controllers killed on purpose (fault injection)
+        self.relay: Relay | None = None
         self.events: list[dict[str, Any]] = []
         self.interrupted = False
         self._truth_pos = 0
@@ -198,6 +201,13 @@ class Runner:
         peer_ports = free_udp_ports(n)
         addrs = [f"127.0.0.1:{p}" for p in peer_ports]
         for i in range(1, n + 1):
+            url = urls[i - 1]
+            if self.opt.link_cut is not None and self.opt.link_cut[0] == i:
+                host, _, port = url.partition(":")[2].rpartition(":")
+                if not url.startswith("udpout:") or not port.isdigit():
+                    raise RuntimeError(f"a link cut needs a udpout: vehicle URL, got {url}")
+                self.relay = Relay((host, int(port)))
+                url = self.relay.url
             argv = [
                 self.opt.python,
                 "-m",
@@ -207,7 +217,7 @@ class Runner:
                 "--uav",
                 str(i),
                 "--mavlink",
-                urls[i - 1],
+                url,
                 "--peer-bind",
                 addrs[i - 1],
                 "--peers",
@@ -259,6 +269,11 @@ class Runner:
             self.progress.phases[uav] = str(ev.get("phase"))
         elif kind == "law_start":
             self.law_start[uav] = int(ev["step"])
+            cut = self.opt.link_cut
+            if self.relay is not None and cut is not None and uav == cut[0]:
+                start_ms = int(ev.get("time_ms", 0))
+                self.relay.cut = Cut(start_ms + round(cut[1] * 1000), round(cut[2] * 1000))
+                self.events.append({"event": "link_cut", "uav": uav, "law_time_s": cut[1], "for_s": cut[2]})
             self.law_start_wall[uav] = float(ev.get("wall_time", math.nan))
         elif kind == "progress":
             self.progress.flown[uav] = int(ev.get("flown", 0))
@@ -283,11 +298,17 @@ class Runner:
         for p in controllers:
             assert p.popen.stdout is not None
             sel.register(p.popen.stdout, selectors.EVENT_READ, p)
+        if self.relay is not None:
+            for fd in self.relay.filenos():
+                sel.register(fd, selectors.EVENT_READ, self.relay)
         last_draw = 0.0
         started = self.clock()
         try:
             while not all(p.done for p in controllers):
                 for key, _ in sel.select(0.2):
+                    if isinstance(key.data, Relay):
+                        key.data.pump()
+                        continue
                     proc: Proc = key.data
                     for line in self._lines(proc):
                         self.handle_event(proc, line)
@@ -507,6 +528,9 @@ def run(
     else:
         ended = "completed"
     res.update({"ended": ended, "wall_time_s": wall, "lockstep": options.lockstep and not mission.vehicles})
+    if runner.relay is not None:
+        runner.events.append({"event": "relay", "counts": dict(runner.relay.counts)})
+        runner.relay.close()
     if runner.events:
         res["injected"] = runner.events
     got = runner.flight()

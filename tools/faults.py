@@ -36,7 +36,7 @@ ROWS: dict[str, list[str] | None] = {
     "peer delay 1 s + 0.25 s jitter": ["--peer-delay", "1", "--peer-jitter", "0.25"],
     "peer duplication 20% + reordering 20%": ["--peer-duplicate", "0.2", "--peer-reorder", "0.2"],
     "controller 3 killed at t = 100 s": ["--kill-controller", "3@100"],
-    "autopilot link of UAV 3 cut for 5 s": None,
+    "autopilot link of UAV 3 cut for 5 s at t = 100 s": ["--cut-link", "3@100+5"],
     "wind": None,
 }
 
@@ -53,6 +53,7 @@ def run_row(name: str, extra: list[str], seed: int, out: Path) -> dict[str, Any]
         timeout_s=600,
         controller_args=tuple(cli._fault_argv(args)),
         kill=cli._kill(args.kill_controller),
+        link_cut=cli._cut(args.cut_link),
     )
     with open("/dev/null", "w") as quiet:
         res, _ = runner.run(m, REGULAR, out, options, progress_out=quiet)
