@@ -87,6 +87,12 @@ def _parser() -> argparse.ArgumentParser:
         "--events", type=Path, default=None, help="events JSON lines (default: events.jsonl beside --truth)"
     )
     ap.add_argument("--no-truth", action="store_true", help="record nothing")
+    ap.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="answer as ArduPilot Copter (default) or as PX4 (OFFBOARD after a setpoint stream, COM_OF_LOSS_T)",
+    )
     ap.add_argument("--max-time", type=float, default=None, metavar="S", help="stop after S simulated seconds")
     return ap
 
@@ -146,6 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         truth=truth,
         events=events,
         max_time_s=args.max_time,
+        autopilot=args.autopilot,
     )
     try:
         stub = Stub(mission, config)

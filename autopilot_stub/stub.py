@@ -38,6 +38,7 @@ class StubConfig:
     truth: Path | None = None
     events: Path | None = None
     max_time_s: float | None = None  # stop after this much simulated time
+    autopilot: str = "ardupilot"  # the vehicles' personality ("ardupilot", "px4")
 
     @property
     def pace(self) -> float:
@@ -65,13 +66,18 @@ class Stub:
                 "speedup": config.pace,
                 "lockstep_timeout_s": config.lockstep_timeout_s,
                 "params": config.params,
+                "autopilot": config.autopilot,
             }
         )
         self.endpoints: Endpoints | None = None
         self.world = World(
             mission,
             WorldConfig(
-                config.vehicles, dict(config.params), boot_unix_us=time.time_ns() // 1000, lockstep=config.lockstep
+                config.vehicles,
+                dict(config.params),
+                boot_unix_us=time.time_ns() // 1000,
+                lockstep=config.lockstep,
+                autopilot=config.autopilot,
             ),
             self._send,
             self.truth,

@@ -37,6 +37,17 @@ Behaviour (ArduPilot Copter's, unless said otherwise):
   PARAM_REQUEST_READ, PARAM_SET (answered with PARAM_VALUE), REQUEST_DATA_STREAM, PING, TIMESYNC.
 - Messages whose target_system is another vehicle (not 0, not ours) or whose target_component is not
   0 or 1 are ignored and counted (``other_target``).
+
+The PX4 personality (``Personality``: a table of what differs, the rest is shared) answers as PX4 does:
+MAV_AUTOPILOT_PX4; custom_mode main mode in bits 16-23, sub mode in 24-31 (POSCTL 3, AUTO 4 with
+LOITER 3 / RTL 5 / LAND 6, OFFBOARD 6), base mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when armed; boots in
+POSCTL. DO_SET_MODE param2 main mode, param3 sub mode (NaN fine outside AUTO). OFFBOARD (the GUIDED
+behaviour) only while SET_POSITION_TARGET_LOCAL_NED streams at more than 2 Hz (gaps < 0.5 s) for more
+than 1 s of simulated time, else MAV_RESULT_DENIED and a STATUSTEXT. Arming as ArduPilot (ready first;
+POSCTL, OFFBOARD, AUTO.LOITER). In OFFBOARD every setpoint answers the step (lockstep joins, on the
+ground too); armed on the ground, vz < 0 takes off (landed state TAKEOFF, IN_AIR above PX4_LIFTOFF_M),
+vz >= 0 stays landed; in the air as ArduPilot's GUIDED. No setpoint for COM_OF_LOSS_T s in OFFBOARD:
+AUTO.LOITER (hold), out of lockstep. NAV_TAKEOFF (AUTO.TAKEOFF) is not modelled: UNSUPPORTED.
 """
 
 from __future__ import annotations
@@ -63,7 +74,6 @@ ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
 DENIED: int = mavlink.MAV_RESULT_DENIED
 UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
 FAILED: int = mavlink.MAV_RESULT_FAILED
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reads as ArduPilot 4.5.0, official
 
 
 class CopterMode(IntEnum):
@@ -77,6 +87,102 @@ class CopterMode(IntEnum):
 
 ARMABLE = (CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER)
 GUIDED_LIKE = (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.BRAKE)
+
+# PX4's custom_mode: main mode in bits 16-23, sub mode (of AUTO) in bits 24-31.
+PX4_MAIN_POSCTL = 3
+PX4_MAIN_AUTO = 4
+PX4_MAIN_OFFBOARD = 6
+PX4_SUB_LOITER = 3
+PX4_SUB_RTL = 5
+PX4_SUB_LAND = 6
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+PX4_STREAM_GAP_US = US // 2  # setpoints closer than this stream at more than 2 Hz
+PX4_STREAM_FOR_US = US  # ... and must have for more than this before OFFBOARD
+PX4_LIFTOFF_M = 0.3  # above this a vehicle that lifted off in OFFBOARD is in the air
+
+
+@dataclass(frozen=True)
+class Personality:
+    """What differs between the autopilots the stub answers as: a table, not a copy of the vehicle.
+    The vehicle's behaviour modes are CopterMode's (GUIDED is PX4's OFFBOARD, LOITER its AUTO.LOITER,
+    STABILIZE its POSCTL); this maps them to and from the wire and holds the rules that differ."""
+
+    name: str
+    autopilot: int  # HEARTBEAT.autopilot (MAV_AUTOPILOT)
+    wire: dict[CopterMode, int]  # behaviour -> HEARTBEAT.custom_mode
+    names: dict[CopterMode, str]
+    version: int  # AUTOPILOT_VERSION.flight_sw_version
+    classic_base_flags: bool  # ArduPilot sets STABILIZE/MANUAL_INPUT(/GUIDED) in base_mode; PX4 does not
+    sub_modes: bool  # DO_SET_MODE param3 is a sub mode (PX4's AUTO sub modes)
+    guided_needs_stream: bool  # PX4: OFFBOARD only while setpoints stream (> 2 Hz for > 1 s)
+    fly_from_ground: bool  # PX4: a setpoint with vz < 0 takes off in OFFBOARD; ArduPilot needs NAV_TAKEOFF
+    timeout_param: str  # GUID_TIMEOUT / COM_OF_LOSS_T
+    timeout_mode: CopterMode | None  # the mode a setpoint timeout switches to; None: brake, mode kept
+
+    def mode_of(self, custom_mode: int) -> CopterMode | None:
+        """The behaviour of a custom mode from the wire (SET_MODE, DO_SET_MODE), or None."""
+        if self.sub_modes:
+            main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+            custom_mode = px4_custom_mode(main, sub if main == PX4_MAIN_AUTO else 0)
+        for mode, wire in self.wire.items():
+            if wire == custom_mode:
+                return mode
+        return None
+
+    def custom_of(self, p: tuple[float, ...]) -> int:
+        """DO_SET_MODE's custom mode from its parameters (param2 main mode, param3 sub mode for PX4;
+        NaN in an unused sub mode is fine: MAVSDK sends it)."""
+        main = int(_num(p[1]))
+        if not self.sub_modes:
+            return main
+        sub = int(_num(p[2])) if main == PX4_MAIN_AUTO else 0
+        return px4_custom_mode(main & 0xFF, sub & 0xFF)
+
+
+ARDUPILOT = Personality(
+    name="ardupilot",
+    autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    wire={m: int(m) for m in CopterMode},
+    names={m: m.name for m in CopterMode},
+    version=(4 << 24) | (5 << 16) | (0 << 8) | 255,  # reads as ArduPilot 4.5.0, official
+    classic_base_flags=True,
+    sub_modes=False,
+    guided_needs_stream=False,
+    fly_from_ground=False,
+    timeout_param="GUID_TIMEOUT",
+    timeout_mode=None,
+)
+PX4 = Personality(
+    name="px4",
+    autopilot=mavlink.MAV_AUTOPILOT_PX4,
+    wire={
+        CopterMode.STABILIZE: px4_custom_mode(PX4_MAIN_POSCTL),
+        CopterMode.LOITER: px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_LOITER),
+        CopterMode.RTL: px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_RTL),
+        CopterMode.LAND: px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_LAND),
+        CopterMode.GUIDED: px4_custom_mode(PX4_MAIN_OFFBOARD),
+    },
+    names={
+        CopterMode.STABILIZE: "POSCTL",
+        CopterMode.LOITER: "AUTO.LOITER",
+        CopterMode.RTL: "AUTO.RTL",
+        CopterMode.LAND: "AUTO.LAND",
+        CopterMode.GUIDED: "OFFBOARD",
+    },
+    version=(1 << 24) | (14 << 16) | (0 << 8) | 255,  # reads as PX4 1.14.0, official
+    classic_base_flags=False,
+    sub_modes=True,
+    guided_needs_stream=True,
+    fly_from_ground=True,
+    timeout_param="COM_OF_LOSS_T",
+    timeout_mode=CopterMode.LOITER,
+)
+PERSONALITIES = {p.name: p for p in (ARDUPILOT, PX4)}
 
 M = mavlink
 # Messages the stub can stream, in the order they leave within one tick: GLOBAL_POSITION_INT closes a
@@ -243,8 +349,12 @@ class Vehicle:
         beams: int,
         boot_unix_us: int = 0,
         param_values: dict[str, float] | None = None,
+        personality: Personality = ARDUPILOT,
     ) -> None:
         self.index = index
+        self.personality = personality
+        self.specs = prm.specs_for(personality.name)
+        self.spec_index = {spec.name: i for i, spec in enumerate(self.specs)}
         self.sysid = index + 1
         self.site = site
         self.launch = (launch_x_m, launch_y_m)
@@ -266,6 +376,8 @@ class Vehicle:
         self.climb_cmd_m_s = 0.0
         self.takeoff_alt_m = math.nan
         self.last_setpoint_us: int | None = None
+        self.stream_since_us: int | None = None  # PX4: since when setpoints stream at > 2 Hz
+        self.stream_last_us: int | None = None  # the last well-formed setpoint, any mode
         self.setpoint_stamp_ms: int | None = None  # time_boot_ms of the last accepted setpoint
         self.lockstepped = False
         self.armed_on_ground_us: int | None = None
@@ -284,6 +396,13 @@ class Vehicle:
     @property
     def airborne(self) -> bool:
         return self.landed_state in (M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_LANDING)
+
+    def streaming(self, now_us: int) -> bool:
+        """PX4's offboard rule: setpoints at more than 2 Hz for more than 1 s, up to now."""
+        since, last = self.stream_since_us, self.stream_last_us
+        if since is None or last is None:
+            return False
+        return now_us - last < PX4_STREAM_GAP_US and now_us - since > PX4_STREAM_FOR_US
 
     def answered(self, step_ms: int) -> bool:
         """Lockstep: has the controller sent a setpoint for the telemetry of ``step_ms``?"""
@@ -326,14 +445,25 @@ class Vehicle:
 
     def setpoint(self, now_us: int) -> tuple[int, float, float, float, float, float, float]:
         """What to fly next: (motion, vel_x, vel_y, climb, target_x, target_y, target_alt); applies
-        GUID_TIMEOUT and DISARM_DELAY first."""
-        timeout_us = round(self.params["GUID_TIMEOUT"] * US)
-        last = self.last_setpoint_us
-        if self.motion is Motion.VELOCITY and last is not None and now_us - last > timeout_us:
-            self.motion = Motion.HOLD
-            self.counters["guid_timeouts"] += 1
-            self._event("guid_timeout")
-            self._leave_lockstep("guid_timeout")
+        the setpoint timeout (GUID_TIMEOUT, PX4's COM_OF_LOSS_T) and DISARM_DELAY first."""
+        pers = self.personality
+        timeout_us = round(self.params[pers.timeout_param] * US)
+        if pers.timeout_mode is None:
+            last = self.last_setpoint_us
+            if self.motion is Motion.VELOCITY and last is not None and now_us - last > timeout_us:
+                self.motion = Motion.HOLD
+                self.counters["guid_timeouts"] += 1
+                self._event("guid_timeout")
+                self._leave_lockstep("guid_timeout")
+        elif self.mode is CopterMode.GUIDED:
+            # PX4's offboard loss: the stream stopped (on the ground too); hold in AUTO.LOITER.
+            last = self.stream_last_us
+            if last is None or now_us - last > timeout_us:
+                self.counters["offboard_losses"] += 1
+                self._event("offboard_loss")
+                self._text(M.MAV_SEVERITY_WARNING, "Offboard control lost: switching to Hold")
+                self._leave_lockstep("offboard_loss")
+                self._set_mode(pers.timeout_mode, now_us)
         delay = self.params["DISARM_DELAY"]
         if self.armed and self.landed_state == M.MAV_LANDED_STATE_ON_GROUND and delay > 0:
             if self.armed_on_ground_us is None:
@@ -355,7 +485,14 @@ class Vehicle:
     def flown(self, physical: Physical, now_us: int) -> None:
         """The world integrated the last setpoint: take the new state and its consequences."""
         self.physical = physical
-        if self.motion is Motion.TAKEOFF and physical.alt_m >= self.takeoff_alt_m:
+        if (
+            self.landed_state == M.MAV_LANDED_STATE_TAKEOFF
+            and self.motion is Motion.VELOCITY
+            and physical.alt_m >= PX4_LIFTOFF_M
+        ):
+            self.landed_state = M.MAV_LANDED_STATE_IN_AIR  # PX4: lifted off on setpoints
+            self._event("liftoff", alt_m=physical.alt_m)
+        elif self.motion is Motion.TAKEOFF and physical.alt_m >= self.takeoff_alt_m:
             self.motion = Motion.HOLD
             self.landed_state = M.MAV_LANDED_STATE_IN_AIR
             self._event("takeoff_complete", alt_m=physical.alt_m)
@@ -451,7 +588,8 @@ class Vehicle:
                 self.counters["arm_refused"] += 1
                 return FAILED
             if self.mode not in ARMABLE:
-                self._text(M.MAV_SEVERITY_CRITICAL, f"Arm: Mode {self.mode.name} not armable")
+                name = self.personality.names[self.mode]
+                self._text(M.MAV_SEVERITY_CRITICAL, f"Arm: Mode {name} not armable")
                 self.counters["arm_refused"] += 1
                 return FAILED
             self.armed = True
@@ -468,19 +606,29 @@ class Vehicle:
             return ACCEPTED
         raise _InvalidError
 
-    def _set_mode(self, custom_mode: int, now_us: int) -> int:
-        try:
-            mode = CopterMode(custom_mode)
-        except ValueError:
+    def _set_custom_mode(self, custom_mode: int, now_us: int) -> int:
+        """A mode change asked on the wire (the personality's custom_mode)."""
+        mode = self.personality.mode_of(custom_mode)
+        if mode is None:
             self._text(M.MAV_SEVERITY_WARNING, f"Mode change to {custom_mode} failed: unknown mode")
             self.counters["mode_refused"] += 1
             return FAILED
+        return self._set_mode(mode, now_us)
+
+    def _set_mode(self, mode: CopterMode, now_us: int) -> int:
+        if mode not in self.personality.wire:
+            self.counters["mode_refused"] += 1
+            return UNSUPPORTED
         if mode is self.mode:
             return ACCEPTED
         if mode in (CopterMode.GUIDED, CopterMode.LOITER) and self.armed and not self.ready(now_us):
             return FAILED
+        if mode is CopterMode.GUIDED and self.personality.guided_needs_stream and not self.streaming(now_us):
+            self._text(M.MAV_SEVERITY_CRITICAL, "Switching to Offboard rejected: no offboard signal")
+            self.counters["mode_refused"] += 1
+            return DENIED
         self.mode = mode
-        self._event("mode", mode=mode.name)
+        self._event("mode", mode=self.personality.names[mode])
         if mode is not CopterMode.GUIDED:
             self._leave_lockstep("mode")
         if self.armed and self.airborne:
@@ -491,12 +639,15 @@ class Vehicle:
 
     def _cmd_do_set_mode(self, p: tuple[float, ...], link: int, now_us: int) -> int:
         base = _num(p[0])
-        custom = _num(p[1])
+        custom = self.personality.custom_of(p)
         if not int(base) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return UNSUPPORTED
-        return self._set_mode(int(custom), now_us)
+        return self._set_custom_mode(custom, now_us)
 
     def _cmd_takeoff(self, p: tuple[float, ...], link: int, now_us: int) -> int:
+        if self.personality.fly_from_ground:
+            self.counters["unsupported_commands"] += 1
+            return UNSUPPORTED  # PX4's AUTO.TAKEOFF is not modelled: OFFBOARD climbs on setpoints
         alt = _num(p[6])
         if self.mode is not CopterMode.GUIDED or not self.armed:
             self._text(M.MAV_SEVERITY_WARNING, "Takeoff: needs GUIDED and armed")
@@ -564,7 +715,7 @@ class Vehicle:
 
     def _on_set_mode(self, msg: Any, link: int, now_us: int) -> None:
         if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            result = self._set_mode(int(msg.custom_mode), now_us)
+            result = self._set_custom_mode(int(msg.custom_mode), now_us)
         else:
             result = UNSUPPORTED
         self._ack(M.MAV_CMD_DO_SET_MODE, result, link, msg)
@@ -582,10 +733,25 @@ class Vehicle:
         vn, ve, vd = _num(msg.vx), _num(msg.vy), _num(msg.vz)
         if not mask & 1024:
             _num(msg.yaw)  # a yaw that is used must be a number, even if model (3) flies the velocity's
+        if self.stream_last_us is None or now_us - self.stream_last_us >= PX4_STREAM_GAP_US:
+            self.stream_since_us = now_us  # a new stream (PX4 counts it before OFFBOARD)
+        self.stream_last_us = now_us
         if self.mode is not CopterMode.GUIDED:
             self.counters["setpoint_not_guided"] += 1
             return
-        if not self.armed or self.landed_state in (M.MAV_LANDED_STATE_ON_GROUND, M.MAV_LANDED_STATE_LANDING):
+        on_ground = self.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+        if self.personality.fly_from_ground and on_ground:
+            # PX4 OFFBOARD: the stream is the controller's answer even on the ground (lockstep joins);
+            # armed, a climb (vz < 0) takes off, anything else stays landed.
+            self.setpoint_stamp_ms = int(msg.time_boot_ms)
+            self._join_lockstep()
+            if not self.armed or vd >= 0.0:
+                self.counters["setpoint_on_ground"] += 1
+                return
+            self.landed_state = M.MAV_LANDED_STATE_TAKEOFF
+            self.armed_on_ground_us = None
+            self._event("takeoff", climb_m_s=-vd)
+        elif not self.armed or self.landed_state in (M.MAV_LANDED_STATE_ON_GROUND, M.MAV_LANDED_STATE_LANDING):
             self.counters["setpoint_on_ground"] += 1
             return
         if self.motion is Motion.TAKEOFF and self.physical.alt_m <= 0.0:
@@ -610,37 +776,40 @@ class Vehicle:
             self.landed_state = M.MAV_LANDED_STATE_IN_AIR  # the climb ends here, as in ArduPilot
             self._event("takeoff_interrupted", alt_m=self.physical.alt_m)
         self.motion = Motion.VELOCITY
+        self._join_lockstep()
+
+    def _join_lockstep(self) -> None:
         if not self.lockstepped:
             self.lockstepped = True
             self._event("lockstep_join")
 
     def _on_param_request_list(self, msg: Any, link: int, now_us: int) -> None:
-        for i in range(len(prm.SPECS)):
+        for i in range(len(self.specs)):
             self.outbox.append((link, self._param_value(i)))
 
     def _param_value(self, index: int) -> Any:
-        spec = prm.SPECS[index]
+        spec = self.specs[index]
         return M.MAVLink_param_value_message(
-            spec.name.encode(), self.params[spec.name], spec.param_type, len(prm.SPECS), index
+            spec.name.encode(), self.params[spec.name], spec.param_type, len(self.specs), index
         )
 
     def _on_param_request_read(self, msg: Any, link: int, now_us: int) -> None:
         index = int(msg.param_index)
         if index < 0:
-            index = prm.INDEX.get(_text(msg.param_id), -1)
-        if not 0 <= index < len(prm.SPECS):
+            index = self.spec_index.get(_text(msg.param_id), -1)
+        if not 0 <= index < len(self.specs):
             self.counters["unknown_params"] += 1
             return
         self.outbox.append((link, self._param_value(index)))
 
     def _on_param_set(self, msg: Any, link: int, now_us: int) -> None:
         name = _text(msg.param_id)
-        index = prm.INDEX.get(name)
+        index = self.spec_index.get(name)
         if index is None:
             self.counters["unknown_params"] += 1
             return  # ArduPilot does not answer an unknown name either
         value = _num(msg.param_value)
-        spec = prm.SPECS[index]
+        spec = self.specs[index]
         try:
             new = prm.checked(name, value)
         except prm.ParamError:
@@ -677,21 +846,20 @@ class Vehicle:
     # -- telemetry -------------------------------------------------------------------------------
 
     def base_mode(self) -> int:
-        base: int = (
-            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-            | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        )
-        if self.mode in GUIDED_LIKE:
-            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        base: int = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.personality.classic_base_flags:
+            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            if self.mode in GUIDED_LIKE:
+                base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         return base
 
     def heartbeat(self) -> Any:
         status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+        pers = self.personality
         return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, self.base_mode(), int(self.mode), status, 3
+            M.MAV_TYPE_QUADROTOR, pers.autopilot, self.base_mode(), pers.wire[self.mode], status, 3
         )
 
     def message(self, msg_id: int, pose: Pose, now_us: int, site_lat_lon: tuple[float, float]) -> Any:
@@ -746,7 +914,7 @@ class Vehicle:
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return M.MAVLink_autopilot_version_message(
                 CAPABILITIES,
-                FLIGHT_SW_VERSION,
+                self.personality.version,
                 0,
                 0,
                 0,

@@ -9,11 +9,13 @@ when to call it from the wall time it is passed:
   most 50 ms, so step boundaries fall on ticks) paced at ``speedup`` x real time. When the process cannot
   keep up it runs as fast as it can (simulated time then lags; ``overruns`` counts it);
 - **lockstep**: while no vehicle is lockstepped (boot, EKF warm-up, arming, takeoff) the same fine ticks
-  paced at ``speedup`` (the bring-up pace, default 5x there). A vehicle is lockstepped from its first accepted velocity
-  setpoint (GUIDED, in the air) until it leaves GUIDED, lands, is disarmed or its setpoints time out
-  (GUID_TIMEOUT). While any vehicle is, the world stops at every step boundary t_k (k T) and integrates
-  the whole step k -> k+1 at once (``dt = T``, model (3) exactly) as soon as every lockstepped vehicle
-  has received a SET_POSITION_TARGET_LOCAL_NED whose ``time_boot_ms`` is >= t_k in ms, or when
+  paced at ``speedup`` (the bring-up pace, default 5x there). A vehicle is lockstepped from its first
+  accepted velocity setpoint (GUIDED, in the air; PX4: OFFBOARD, on the ground too) until it leaves
+  GUIDED, lands, is disarmed or its setpoints time out (GUID_TIMEOUT; PX4: COM_OF_LOSS_T). PX4's
+  setpoints before OFFBOARD do not lockstep: the world runs paced then. While any vehicle is
+  lockstepped, the world stops at every step boundary t_k (k T) and integrates the whole step k -> k+1
+  at once (``dt = T``, model (3) exactly) as soon as every lockstepped vehicle has received a
+  SET_POSITION_TARGET_LOCAL_NED whose ``time_boot_ms`` is >= t_k in ms, or when
   ``lockstep_timeout_s`` of wall time has passed (counted: ``lockstep_timeouts``, and a
   ``lockstep_timeout`` event naming the vehicles that were late; they fly their last setpoint). While a
   vehicle is armed on the ground, lockstep steps are paced at ``speedup`` too: DISARM_DELAY (10 s) must
@@ -42,7 +44,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot_stub import dynamics, sensors
 from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed
 from autopilot_stub.truth import CollisionTracker, TruthLog
-from autopilot_stub.vehicle import HOME_AMSL_M, US, Physical, Pose, Vehicle
+from autopilot_stub.vehicle import HOME_AMSL_M, PERSONALITIES, US, Physical, Pose, Vehicle
 from swarm import frames
 from swarm.geometry import pairs_within, wrap
 from swarm.law import roles
@@ -83,6 +85,7 @@ class WorldConfig:
     params: dict[str, float]
     boot_unix_us: int = 0  # SYSTEM_TIME.time_unix_usec = this + simulated time
     lockstep: bool = True  # only for the events log: lockstep_join / lockstep_leave mean nothing otherwise
+    autopilot: str = "ardupilot"  # the vehicles' personality: "ardupilot" or "px4"
 
 
 class World:
@@ -102,6 +105,7 @@ class World:
         self.counters: Counter[str] = Counter()
         self.beams = mission.beams
         starts = mission.uavs[:n]
+        personality = PERSONALITIES[config.autopilot]
         self.vehicles = [
             Vehicle(
                 index=i,
@@ -112,6 +116,7 @@ class World:
                 beams=self.beams,
                 boot_unix_us=config.boot_unix_us,
                 param_values=config.params,
+                personality=personality,
             )
             for i, s in enumerate(starts)
         ]

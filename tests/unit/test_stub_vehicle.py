@@ -462,3 +462,98 @@ def test_lockstep_steps_are_paced_while_a_vehicle_is_armed_on_the_ground(regular
     b.velocity(0, 0.0, 0.0, stamp_ms=w.now_us // 1000)
     sched.run_due(wall)  # taking off: as fast as the answers again
     assert w.now_us == t + w.period_us
+
+
+# -- the PX4 personality -------------------------------------------------------------------------
+
+
+def _px4_setpoint(b: Bench, vn: float = 0.0, ve: float = 0.0, vd: float = 0.0) -> None:
+    stamp = b.world.now_us // 1000
+    b.tx(0, M.MAVLink_set_position_target_local_ned_message(stamp, 1, 1, 1, 2503, 0, 0, 0, vn, ve, vd, 0, 0, 0, 0, 0))
+
+
+def _px4_mode(b: Bench) -> tuple[int, int, int]:
+    hb = b.world.vehicles[0].heartbeat()
+    return hb.autopilot, (hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF
+
+
+def test_px4_offboard_needs_a_stream_then_arms_climbs_and_holds_on_loss(regular: Mission) -> None:
+    b = Bench(regular, 1, autopilot="px4")
+    v = b.world.vehicles[0]
+    b.tx(0, M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+    b.run(4.0)
+    (hb,) = b.rx(0, kind="HEARTBEAT")[-1:]
+    assert (hb.type, hb.autopilot, hb.custom_mode) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 3 << 16)  # POSCTL
+    assert hb.base_mode == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    # OFFBOARD before any setpoint, and after only 0.6 s of them: denied, with a reason.
+    b.command(0, M.MAV_CMD_DO_SET_MODE, 1, 6, math.nan)
+    msgs = b.rx(0)
+    assert [m.result for m in msgs if m.get_type() == "COMMAND_ACK"] == [M.MAV_RESULT_DENIED]
+    assert any("Offboard" in m.text for m in msgs if m.get_type() == "STATUSTEXT")
+    for _ in range(6):
+        _px4_setpoint(b)
+        b.run(0.1)
+    b.command(0, M.MAV_CMD_DO_SET_MODE, 1, 6, math.nan)
+    assert b.ack(0, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_DENIED
+    assert not v.lockstepped  # setpoints before OFFBOARD do not hold the world
+    for _ in range(6):
+        _px4_setpoint(b)
+        b.run(0.1)
+    _px4_setpoint(b)  # 1.2 s at 10 Hz
+    b.command(0, M.MAV_CMD_DO_SET_MODE, 129, 6, 0)
+    assert b.ack(0, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
+    assert _px4_mode(b) == (M.MAV_AUTOPILOT_PX4, 6, 0)
+    # In OFFBOARD a setpoint answers the step, on the ground too; disarmed or vz >= 0 it stays landed.
+    _px4_setpoint(b, vd=-1.0)
+    assert v.lockstepped and v.answered(b.world.now_us // 1000)
+    b.command(0, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert b.ack(0, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
+    assert v.heartbeat().base_mode == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
+    for _ in range(3):
+        _px4_setpoint(b, vd=0.0)
+        b.run(0.1)
+    assert v.landed_state == M.MAV_LANDED_STATE_ON_GROUND and v.physical.alt_m == 0.0
+    # vz < 0 climbs from the ground: airborne above a small height.
+    for _ in range(10):
+        _px4_setpoint(b, vd=-2.0)
+        b.run(0.1)
+    assert v.landed_state == M.MAV_LANDED_STATE_IN_AIR and v.physical.alt_m == pytest.approx(2.0)
+    x0, y0 = v.physical.x_m, v.physical.y_m
+    for _ in range(10):
+        _px4_setpoint(b, vn=1.0)
+        b.run(0.1)
+    assert math.hypot(v.physical.x_m - x0, v.physical.y_m - y0) == pytest.approx(1.0, abs=0.05)
+    assert v.physical.alt_m == pytest.approx(2.0)
+    # The stream stops: after COM_OF_LOSS_T (1 s) AUTO.LOITER, out of lockstep, holding the altitude.
+    b.rx()
+    b.run(0.9)
+    assert _px4_mode(b)[1:] == (6, 0) and v.lockstepped
+    b.run(0.3)
+    assert _px4_mode(b)[1:] == (4, 3)
+    assert not v.lockstepped and v.counters["offboard_losses"] == 1
+    assert any("Offboard control lost" in m.text for m in b.rx(0, kind="STATUSTEXT"))
+    b.run(3.0)
+    assert v.landed_state == M.MAV_LANDED_STATE_IN_AIR and v.physical.alt_m == pytest.approx(2.0)
+    assert v.physical.speed_m_s == 0.0
+
+
+def test_px4_modes_on_the_wire_and_its_parameters(regular: Mission) -> None:
+    b = Bench(regular, 1, autopilot="px4")
+    b.run(4.0)
+    b.command(0, M.MAV_CMD_DO_SET_MODE, 1, 4, 6)  # AUTO.LAND
+    assert b.ack(0, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
+    assert _px4_mode(b)[1:] == (4, 6)
+    b.tx(0, M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (4 << 16) | (3 << 24)))
+    assert b.ack(0, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
+    assert _px4_mode(b)[1:] == (4, 3)
+    b.command(0, M.MAV_CMD_DO_SET_MODE, 1, 17, 0)  # ArduPilot's BRAKE means nothing here
+    assert b.ack(0, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_FAILED
+    b.command(0, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 10)
+    assert b.ack(0, M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_UNSUPPORTED
+    b.tx(0, M.MAVLink_param_request_list_message(1, 1))
+    names = {_name(m.param_id) for m in b.rx(0, kind="PARAM_VALUE")}
+    assert "COM_OF_LOSS_T" in names and "GUID_TIMEOUT" not in names
+
+
+def _name(param_id: Any) -> str:
+    return param_id.decode() if isinstance(param_id, bytes) else str(param_id)
