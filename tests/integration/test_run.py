@@ -246,3 +246,39 @@ def test_a_vehicles_mission_flies_given_endpoints_on_the_wall_clock(tmp_path: Pa
     moved = traj.x_m[-1] - traj.x_m[0]
     assert all(3.0 < float(v) < 8 * 2.5 for v in moved)
     assert float(truth.x_m[-1].max()) >= float(traj.x_m[-1].max()) - 1.0
+
+
+def test_a_cut_autopilot_link_is_noticed_and_recovered(tmp_path: Path) -> None:
+    d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    d["duration_s"] = 40
+    path = tmp_path / "cut.yaml"
+    path.write_text(yaml.safe_dump(d))
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [
+            SWARM,
+            "run",
+            str(path),
+            "--out",
+            str(out),
+            "--no-recording",
+            "--no-figure",
+            "--cut-link",
+            "3@10+5",
+            "--min-coverage",
+            "0",
+            "--timeout",
+            "200",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=260,
+        check=False,
+    )
+    res = json.loads((out / "result.json").read_text())
+    assert res["ended"] == "completed", proc.stdout[-1500:]
+    relay = next(e for e in res["injected"] if e["event"] == "relay")["counts"]
+    assert relay["cut_down"] > 0 and relay["down"] > relay["cut_down"]
+    events = [json.loads(x)["event"] for x in (out / "controller-3.jsonl").read_text().splitlines()]
+    assert "autopilot_lost" in events and "autopilot_back" in events
+    assert events.index("autopilot_lost") < events.index("autopilot_back") < events.index("done")
