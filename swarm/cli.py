@@ -279,7 +279,10 @@ def cmd_controller(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=args.fault_seed, own=args.uav)
+    seed = args.fault_seed
+    if faults is None:  # the command line overrides the mission's faults section
+        faults, seed = m.peer_faults, m.fault_seed
+    peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=seed, own=args.uav)
     mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud)
     try:
         ctl = controller.Controller(cfg, mav, peer_io)

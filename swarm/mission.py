@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 from swarm import expr
+from swarm.faults import LinkFaults
 from swarm.frames import Site
 from swarm.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder, Valley, cross_sections, polyline_from
 from swarm.heading import HeadingMode, HeadingPlan, ScheduledHeading
@@ -108,6 +109,8 @@ class Mission:
     baseline: Baseline | None = None  # fly this formation instead of the law (a comparison)
     coverage_to_x_m: float | None = None  # None: the smallest final x (a valley that is a function of x)
     coverage_of: CoverageOf = CoverageOf.VALLEY
+    peer_faults: LinkFaults | None = None  # fault injection on the peer links (`faults.peer`)
+    fault_seed: int = 0
 
     @property
     def n(self) -> int:
@@ -414,6 +417,36 @@ def _uavs(reader: _Reader) -> tuple[UavStart, ...]:
     return tuple(out)
 
 
+def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int]:
+    """The optional ``faults:`` section: seeded fault injection on the peer links."""
+    if top.raw("faults", None) is None:
+        return None, 0
+    f = top.section("faults")
+    seed = f.number("seed", 0, check=lambda s: s == int(s) and s >= 0, expected="a whole number >= 0")
+    faults = None
+    if f.raw("peer", None) is not None:
+        p = f.section("peer")
+
+        def prob(key: str) -> float:
+            return p.number(key, 0.0, check=lambda v: 0 <= v <= 1, expected="a probability in [0, 1]")
+
+        def secs(key: str) -> float:
+            return p.number(key, 0.0, check=lambda v: v >= 0, expected="seconds >= 0")
+
+        faults = LinkFaults(
+            loss=prob("loss"),
+            burst_s=secs("burst_s"),
+            delay_s=secs("delay_s"),
+            jitter_s=secs("jitter_s"),
+            duplicate=prob("duplicate"),
+            reorder=prob("reorder"),
+            period_s=period_s,
+        )
+        p.done()
+    f.done()
+    return (faults if faults is not None and faults.active else None), int(seed)
+
+
 def _strings(reader: _Reader, key: str, n: int, what: str) -> tuple[str, ...]:
     """An optional list of exactly ``n`` non-empty strings, one per UAV."""
     value = reader.raw(key, None)
@@ -509,6 +542,9 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         own_border_term=lw.choice("own_border_term", OwnBorderTerm, OwnBorderTerm.SPRING),
         cruise_direction=lw.choice("cruise_direction", CruiseDirection, CruiseDirection.HEADING),
         timing=lw.choice("timing", Timing, Timing.IMMEDIATE),
+        reverse_deadband_rad=lw.number(
+            "reverse_deadband_rad", 0.05, check=lambda a: 0 <= a < math.pi / 2, expected="an angle in [0, pi/2)"
+        ),
     )
     if repulsion >= sensing:
         raise lw.error(lw.sub("repulsion_radius"), f"r_m below sensing_radius ({sensing})", repulsion)
@@ -551,6 +587,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         if _host_port(addr) is None:
             raise net.error(f"{net.sub('peers')}[{k}]", "a peer address HOST:PORT", addr)
     net.done()
+    peer_faults, fault_seed = _faults(top, period)
     duration = top.positive("duration_s")
     if duration / period > 10_000_000:
         raise top.error("duration_s", "at most 10,000,000 control periods", duration)
@@ -601,6 +638,8 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         border_source=border_source,
         vehicles=vehicles,
         peers=peers,
+        peer_faults=peer_faults,
+        fault_seed=fault_seed,
         beams=int(beams),
         site=site,
         uavs=uavs,

@@ -195,3 +195,17 @@ def test_mutated_missions_fail_cleanly(key: str, value: object) -> None:
         mission.from_dict(variant({key: value}), "mut.yaml")
     except mission.MissionError as exc:
         assert str(exc).startswith("mut.yaml: ")
+
+
+def test_faults_section() -> None:
+    m = mission.from_dict(variant({"faults": {"seed": 4, "peer": {"loss": 0.3, "delay_s": 0.25, "jitter_s": 0.1}}}))
+    assert m.fault_seed == 4 and m.peer_faults is not None
+    assert (m.peer_faults.loss, m.peer_faults.delay_s, m.peer_faults.period_s) == (0.3, 0.25, 0.5)
+    assert mission.from_dict(variant({"faults": {"peer": {}}})).peer_faults is None
+    assert "faults.peer.loss: expected a probability in [0, 1]" in error_of(variant({"faults": {"peer": {"loss": 2}}}))
+    assert "faults.peer.lag: unknown key" in error_of(variant({"faults": {"peer": {"lag": 2}}}))
+
+
+def test_reverse_deadband_is_a_law_option() -> None:
+    assert mission.from_dict(variant({"law.reverse_deadband_rad": 0.0})).law.reverse_deadband_rad == 0.0
+    assert "law.reverse_deadband_rad: expected an angle" in error_of(variant({"law.reverse_deadband_rad": 2}))
