@@ -48,6 +48,9 @@ HEARTBEAT_PERIOD_S = 1.0
 RETRY_S = 1.0
 CONNECT_TIMEOUT_S = 60.0
 AUTOPILOT_LOST_S = 3.0
+# PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
+# autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
+PX4_STREAM_PERIOD_S = 0.1
 
 
 class Phase(enum.StrEnum):
@@ -256,7 +259,7 @@ class Controller:
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
-        age = self.cfg.peer_max_age_s if self.cfg.peer_max_age_s is not None else max(4 * m.period_s, 2.0)
+        age = self.cfg.peer_max_age_s if self.cfg.peer_max_age_s is not None else max(2 * m.period_s, 1.0)
         # Silent this long, a peer has vanished (its neighbours re-link); shorter gaps are dead-reckoned.
         self.vanished_after_s = max(10 * m.period_s, 2.5 * age)
         self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=age)
@@ -334,7 +337,8 @@ class Controller:
         # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
         # on two cores must not spin).
         deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
-        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING, Phase.STREAMING, Phase.CLIMBING):
+        streaming = (Phase.HOVER, Phase.FLYING, Phase.STREAMING, Phase.ARMING, Phase.CLIMBING)
+        if not self.cfg.lockstep and self.phase in streaming:
             deadlines.append(self.next_tick_s)
         if self.pending_ms is not None:
             deadlines.append(self.pending_deadline_s)
@@ -362,8 +366,8 @@ class Controller:
         self.watch_autopilot(now_s)
         self.bring_up(now_s)
         # ArduPilot climbs on its own after NAV_TAKEOFF (a velocity setpoint would cut the takeoff short);
-        # PX4 climbs on our setpoints.
-        climbing_by_setpoints = self.phase is Phase.CLIMBING and self.tel.is_px4
+        # PX4 climbs on our setpoints, and needs them while it arms too (or OFFBOARD is lost).
+        climbing_by_setpoints = self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
         if self.phase in (Phase.STREAMING, Phase.HOVER, Phase.FLYING) or climbing_by_setpoints:
             self.control(now_s)
 
@@ -401,8 +405,13 @@ class Controller:
                 link.set_mode(COPTER_MODES["GUIDED"])
         elif self.phase is Phase.STREAMING:
             # PX4 refuses OFFBOARD until setpoints have streamed for a while; control() streams them.
+            position = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+            if retry and self.cfg.lockstep:
+                link.request_interval(position, min(m.period_s, PX4_STREAM_PERIOD_S))
             if now_s - self.phase_since_s > 1.2:
                 if (tel.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD:
+                    if self.cfg.lockstep:
+                        link.request_interval(position, m.period_s)  # one report a step again
                     self.set_phase(Phase.ARMING, now_s)
                 elif retry:
                     link.set_mode(PX4_MAIN_MODE_OFFBOARD)
@@ -429,14 +438,15 @@ class Controller:
         if self.cfg.lockstep:
             if t == self.last_step_ms:
                 return None
-            if self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR and not self.tel.ring_complete(t):
+            ring = self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR
+            if ring and self.phase is not Phase.STREAMING and not self.tel.ring_complete(t):
                 return None
             return t
         if now_s < self.next_tick_s:
             return None
         period = self.cfg.mission.period_s / self.cfg.speedup
         if self.phase is Phase.STREAMING:
-            period = min(period, 0.1)
+            period = min(period, PX4_STREAM_PERIOD_S / self.cfg.speedup)
         if self.phase is Phase.FLYING and self.next_tick_s > 0.0:
             self.table.counts["ticks"] += 1
             # Late by more than a tenth of a period: the autopilot flew the old setpoint that much longer.
@@ -615,7 +625,7 @@ class Controller:
             return
         # Hold: zero horizontal velocity, the current yaw; PX4 climbs to the mission altitude this way.
         yaw = self.tel.yaw_rad if math.isfinite(self.tel.yaw_rad) else 0.0
-        vd = self.climb_rate() if self.phase is not Phase.STREAMING else 0.0
+        vd = self.climb_rate() if self.phase not in (Phase.STREAMING, Phase.ARMING) else 0.0
         self.link.velocity((0.0, 0.0, vd), yaw, time_ms)
 
     def climb_rate(self) -> float:
