@@ -39,15 +39,17 @@ Behaviour (ArduPilot Copter's, unless said otherwise):
   0 or 1 are ignored and counted (``other_target``).
 
 The PX4 personality (``Personality``: a table of what differs, the rest is shared) answers as PX4 does:
-MAV_AUTOPILOT_PX4; custom_mode main mode in bits 16-23, sub mode in 24-31 (POSCTL 3, AUTO 4 with
-LOITER 3 / RTL 5 / LAND 6, OFFBOARD 6), base mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when armed; boots in
+MAV_AUTOPILOT_PX4; custom_mode main mode in bits 16-23, sub mode in 24-31 (POSCTL 3, AUTO 4 with LOITER
+3 / RTL 5 / LAND 6, OFFBOARD 6), base mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when armed; boots in
 POSCTL. DO_SET_MODE param2 main mode, param3 sub mode (NaN fine outside AUTO). OFFBOARD (the GUIDED
 behaviour) only while SET_POSITION_TARGET_LOCAL_NED streams at more than 2 Hz (gaps < 0.5 s) for more
-than 1 s of simulated time, else MAV_RESULT_DENIED and a STATUSTEXT. Arming as ArduPilot (ready first;
-POSCTL, OFFBOARD, AUTO.LOITER). In OFFBOARD every setpoint answers the step (lockstep joins, on the
-ground too); armed on the ground, vz < 0 takes off (landed state TAKEOFF, IN_AIR above PX4_LIFTOFF_M),
-vz >= 0 stays landed; in the air as ArduPilot's GUIDED. No setpoint for COM_OF_LOSS_T s in OFFBOARD:
-AUTO.LOITER (hold), out of lockstep. NAV_TAKEOFF (AUTO.TAKEOFF) is not modelled: UNSUPPORTED.
+than 1 s of simulated time, else MAV_RESULT_DENIED and a STATUSTEXT (while a lockstepped world steps
+whole periods, a setpoint every step is the fastest a lockstepped controller can stream: it counts).
+Arming as ArduPilot (ready first; POSCTL, OFFBOARD, AUTO.LOITER). In OFFBOARD every setpoint answers the
+step (lockstep joins, on the ground too); armed on the ground, vz < 0 takes off (landed state TAKEOFF,
+IN_AIR above PX4_LIFTOFF_M), vz >= 0 stays landed; in the air as ArduPilot's GUIDED. No setpoint for
+COM_OF_LOSS_T s in OFFBOARD: AUTO.LOITER (hold), out of lockstep. NAV_TAKEOFF (AUTO.TAKEOFF) is not
+modelled: UNSUPPORTED.
 """
 
 from __future__ import annotations
@@ -378,6 +380,7 @@ class Vehicle:
         self.last_setpoint_us: int | None = None
         self.stream_since_us: int | None = None  # PX4: since when setpoints stream at > 2 Hz
         self.stream_last_us: int | None = None  # the last well-formed setpoint, any mode
+        self.stream_gap_us = PX4_STREAM_GAP_US  # the world widens it to a step while it steps whole steps
         self.setpoint_stamp_ms: int | None = None  # time_boot_ms of the last accepted setpoint
         self.lockstepped = False
         self.armed_on_ground_us: int | None = None
@@ -402,7 +405,7 @@ class Vehicle:
         since, last = self.stream_since_us, self.stream_last_us
         if since is None or last is None:
             return False
-        return now_us - last < PX4_STREAM_GAP_US and now_us - since > PX4_STREAM_FOR_US
+        return now_us - last < self.stream_gap_us and now_us - since > PX4_STREAM_FOR_US
 
     def answered(self, step_ms: int) -> bool:
         """Lockstep: has the controller sent a setpoint for the telemetry of ``step_ms``?"""
@@ -733,7 +736,7 @@ class Vehicle:
         vn, ve, vd = _num(msg.vx), _num(msg.vy), _num(msg.vz)
         if not mask & 1024:
             _num(msg.yaw)  # a yaw that is used must be a number, even if model (3) flies the velocity's
-        if self.stream_last_us is None or now_us - self.stream_last_us >= PX4_STREAM_GAP_US:
+        if self.stream_last_us is None or now_us - self.stream_last_us >= self.stream_gap_us:
             self.stream_since_us = now_us  # a new stream (PX4 counts it before OFFBOARD)
         self.stream_last_us = now_us
         if self.mode is not CopterMode.GUIDED:

@@ -12,7 +12,8 @@ when to call it from the wall time it is passed:
   paced at ``speedup`` (the bring-up pace, default 5x there). A vehicle is lockstepped from its first
   accepted velocity setpoint (GUIDED, in the air; PX4: OFFBOARD, on the ground too) until it leaves
   GUIDED, lands, is disarmed or its setpoints time out (GUID_TIMEOUT; PX4: COM_OF_LOSS_T). PX4's
-  setpoints before OFFBOARD do not lockstep: the world runs paced then. While any vehicle is
+  setpoints before OFFBOARD do not lockstep: the world runs paced then (and while it steps whole steps
+  for another vehicle, a setpoint every step counts as PX4's stream). While any vehicle is
   lockstepped, the world stops at every step boundary t_k (k T) and integrates the whole step k -> k+1
   at once (``dt = T``, model (3) exactly) as soon as every lockstepped vehicle has received a
   SET_POSITION_TARGET_LOCAL_NED whose ``time_boot_ms`` is >= t_k in ms, or when
@@ -44,7 +45,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot_stub import dynamics, sensors
 from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed
 from autopilot_stub.truth import CollisionTracker, TruthLog
-from autopilot_stub.vehicle import HOME_AMSL_M, PERSONALITIES, US, Physical, Pose, Vehicle
+from autopilot_stub.vehicle import HOME_AMSL_M, PERSONALITIES, PX4_STREAM_GAP_US, US, Physical, Pose, Vehicle
 from swarm import frames
 from swarm.geometry import pairs_within, wrap
 from swarm.law import roles
@@ -189,6 +190,10 @@ class World:
             return False
         if new_link:
             self.open_link(vehicle, link)
+        # While the world steps whole periods (lockstep, a vehicle lockstepped) a controller answering
+        # every step streams as fast as it can: PX4's "more than 2 Hz" then means "every step".
+        whole_steps = self.lockstep and any(x.lockstepped for x in self.vehicles)
+        v.stream_gap_us = max(PX4_STREAM_GAP_US, self.period_us + 1) if whole_steps else PX4_STREAM_GAP_US
         for msg in msgs:
             v.handle(msg, link, self.now_us)
         self._drain(v)

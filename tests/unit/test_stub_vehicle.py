@@ -557,3 +557,38 @@ def test_px4_modes_on_the_wire_and_its_parameters(regular: Mission) -> None:
 
 def _name(param_id: Any) -> str:
     return param_id.decode() if isinstance(param_id, bytes) else str(param_id)
+
+
+def test_px4_stream_at_one_setpoint_a_step_counts_only_while_the_world_steps_whole_steps(regular: Mission) -> None:
+    b = Bench(regular, 2, autopilot="px4")
+    b.run(4.0)
+    v0, v1 = b.world.vehicles
+    period = b.world.period_us
+
+    def one_per_step(vehicles: tuple[int, ...], steps: int) -> None:
+        for _ in range(steps):
+            stamp = b.world.now_us // 1000
+            for i in vehicles:
+                msg = M.MAVLink_set_position_target_local_ned_message(
+                    stamp, i + 1, 1, 1, 2503, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+                )
+                b.tx(i, msg)
+            b.world.advance(period)
+
+    # 2 Hz on fine ticks: not "more than 2 Hz".
+    one_per_step((1,), 4)
+    b.command(1, M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    assert b.ack(1, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_DENIED
+    # Vehicle 0 streams at 10 Hz, takes OFFBOARD and locksteps the world: whole steps from then on.
+    for _ in range(12):
+        _px4_setpoint(b)
+        b.run(0.1)
+    b.command(0, M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    assert b.ack(0, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
+    _px4_setpoint(b)
+    assert v0.lockstepped
+    # Now a setpoint every step is the stream a lockstepped controller can give: vehicle 1 gets OFFBOARD.
+    one_per_step((0, 1), 4)  # vehicle 0 answers every step too
+    b.command(1, M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    assert b.ack(1, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
+    assert v1.mode is CopterMode.GUIDED
