@@ -337,8 +337,8 @@ class Controller:
         # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
         # on two cores must not spin).
         deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
-        streaming = (Phase.HOVER, Phase.FLYING, Phase.STREAMING, Phase.ARMING, Phase.CLIMBING)
-        if not self.cfg.lockstep and self.phase in streaming:
+        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.STREAMING, Phase.CLIMBING)
+        if not self.cfg.lockstep and (ticking or (self.phase is Phase.ARMING and self.tel.is_px4)):
             deadlines.append(self.next_tick_s)
         if self.pending_ms is not None:
             deadlines.append(self.pending_deadline_s)
