@@ -1,5 +1,6 @@
 """Our controller's PX4 bring-up (setpoint stream, OFFBOARD, arm, climb on setpoints) against the
-autopilot stub's PX4 personality: two real processes over real MAVLink/UDP sockets, in lockstep."""
+autopilot stub's PX4 personality: two real processes over real MAVLink/UDP sockets, in lockstep and on
+the wall clock at 5x."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 
 from swarm import results
@@ -19,7 +21,9 @@ from tests.conftest import MISSIONS
 SWARM = str(Path(sys.executable).with_name("swarm"))
 
 
-def test_our_controller_brings_up_and_flies_a_px4_vehicle(tmp_path: Path) -> None:
+@pytest.mark.parametrize("clock", ["lockstep", "realtime-x5"])
+def test_our_controller_brings_up_and_flies_a_px4_vehicle(tmp_path: Path, clock: str) -> None:
+    timing = ["--lockstep"] if clock == "lockstep" else ["--speedup", "5"]
     d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
     d["duration_s"] = 10
     path = tmp_path / "short.yaml"
@@ -36,7 +40,7 @@ def test_our_controller_brings_up_and_flies_a_px4_vehicle(tmp_path: Path) -> Non
             "px4",
             "--vehicles",
             "1",
-            "--lockstep",
+            *timing,
             "--base-port",
             str(port),
             "--truth",
@@ -60,7 +64,7 @@ def test_our_controller_brings_up_and_flies_a_px4_vehicle(tmp_path: Path) -> Non
                 "1",
                 "--mavlink",
                 f"udpout:127.0.0.1:{port}",
-                "--lockstep",
+                *timing,
                 "--start-step",
                 "0",
                 "--peers",
@@ -88,8 +92,16 @@ def test_our_controller_brings_up_and_flies_a_px4_vehicle(tmp_path: Path) -> Non
     time.sleep(0.1)
     stub_events = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
     flow = [e["event"] for e in stub_events if e["event"] not in ("start", "param", "end")]
+    if "offboard_loss" in flow:  # only once our controller was done and gone (the stub outlives it)
+        (liftoff,) = [e for e in stub_events if e["event"] == "liftoff"]
+        (loss,) = [e for e in stub_events if e["event"] == "offboard_loss"]
+        assert loss["step"] > liftoff["step"] + 20
+        flow = flow[: flow.index("offboard_loss")]
     # OFFBOARD once the stream stood, then lockstepped from the ground; never lost, never waited for.
-    assert flow == ["mode", "lockstep_join", "arm", "takeoff", "liftoff"], flow
+    expected = ["mode", "lockstep_join", "arm", "takeoff", "liftoff"]
+    if clock != "lockstep":
+        expected.remove("lockstep_join")  # not logged on the wall clock
+    assert flow == expected, flow
     assert [e["mode"] for e in stub_events if e["event"] == "mode"] == ["OFFBOARD"]
     (end,) = [e for e in stub_events if e["event"] == "end"]
     assert "lockstep_timeouts" not in end["counters"]["world"]
