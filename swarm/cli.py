@@ -387,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--tlog", help="write the MAVLink telemetry received to this .tlog")
     k.add_argument("--start-step", type=int, help="start the law at this step instead of agreeing on one")
     k.add_argument(
-        "--peer-max-age", type=float, help="seconds after which a peer's state is stale (default max(4T, 2))"
+        "--peer-max-age", type=float, help="seconds after which a peer's state is stale (default max(2T, 1))"
     )
     _add_fault_flags(k)
     k.set_defaults(func=cmd_controller)
