@@ -282,3 +282,39 @@ def test_a_cut_autopilot_link_is_noticed_and_recovered(tmp_path: Path) -> None:
     events = [json.loads(x)["event"] for x in (out / "controller-3.jsonl").read_text().splitlines()]
     assert "autopilot_lost" in events and "autopilot_back" in events
     assert events.index("autopilot_lost") < events.index("autopilot_back") < events.index("done")
+
+
+@pytest.mark.parametrize(
+    ("name", "extra", "why"),
+    [
+        ("extreme.yaml", [], "collisions"),  # it starts outside the valley: collisions from the first step
+        ("regular.yaml", ["--min-coverage", "1.01"], "coverage"),
+    ],
+)
+def test_run_exits_1_when_the_flight_falls_short(tmp_path: Path, name: str, extra: list[str], why: str) -> None:
+    d = yaml.safe_load((MISSIONS / name).read_text())
+    d["duration_s"] = 5
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(d))
+    proc = subprocess.run(
+        [
+            SWARM,
+            "run",
+            str(path),
+            "--out",
+            str(tmp_path / "run"),
+            "--no-recording",
+            "--no-figure",
+            "--timeout",
+            "120",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=200,
+        check=False,
+    )
+    assert proc.returncode == 1, proc.stdout[-1500:]
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert res["ended"] == "completed"
+    assert res["collisions"] > 0 if why == "collisions" else res["coverage"] < 1.01
