@@ -337,8 +337,12 @@ class Controller:
         # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
         # on two cores must not spin).
         deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
-        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.STREAMING, Phase.CLIMBING)
-        if not self.cfg.lockstep and (ticking or (self.phase is Phase.ARMING and self.tel.is_px4)):
+        # The phases in which control() ticks: an ArduPilot controller does not tick while it arms or
+        # climbs (its next tick would stay in the past and we would spin).
+        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.STREAMING) or (
+            self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
+        )
+        if not self.cfg.lockstep and ticking:
             deadlines.append(self.next_tick_s)
         if self.pending_ms is not None:
             deadlines.append(self.pending_deadline_s)
