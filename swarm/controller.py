@@ -533,6 +533,7 @@ class Controller:
                 float(self.command.heading_rad[0]),
                 float(self.command.speed_m_s[0]),
                 flags,
+                self.tel.system_id or 0,
             )
         )
         self.seq += 1
@@ -545,15 +546,10 @@ class Controller:
         else:
             borders = borders_from_beams(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
         site = m.site
-        heard: dict[int, tuple[float, float]] = {}
-        k = self.step_index(self.tel.position_time_ms or 0)
-        for j in range(1, m.n + 1):
-            st = self.table.fresh(j, self.peer_clock(now_s)) if j != self.cfg.uav else None
-            if st is not None:
-                heard[j] = predicted(st, self.peer_age_s(st, k))
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
         sensed: list[tuple[float, float]] = []
+        seen: dict[int, tuple[float, float]] = {}  # moving vehicles, by ICAO address (its system id)
         for icao, tr in self.tel.traffic.items():
             if icao == self.tel.system_id or tr.position_seq < self.tel.position_seq - 1:
                 continue
@@ -561,6 +557,24 @@ class Controller:
             tx, ty = (float(v) for v in frames.ned_to_valley(site, n, e))
             if math.hypot(tx - x, ty - y) <= m.sensing_radius_m:
                 sensed.append((tx, ty))
+                # A vehicle flying the law never goes slower than v_min; one that hovers has lost its
+                # controller and is an obstacle, not a neighbour.
+                if not tr.speed_m_s < 0.5 * m.law.speed_min_m_s:
+                    seen[icao] = (tx, ty)
+        heard: dict[int, tuple[float, float]] = {}
+        k = self.step_index(self.tel.position_time_ms or 0)
+        for j in range(1, m.n + 1):
+            last = self.table.newest(j) if j != self.cfg.uav else None
+            if last is None:
+                continue
+            if self.peer_age_s(last, k) > 0 and last.autopilot_sysid in seen:
+                # Its message of this step is late or lost (or it fell silent), but the sensor shows its
+                # vehicle now (peers say their autopilot's system id): the sensor's position, not a guess.
+                heard[j] = seen[last.autopilot_sysid]
+                continue
+            st = self.table.fresh(j, self.peer_clock(now_s))
+            if st is not None:
+                heard[j] = predicted(st, self.peer_age_s(st, k))
         # Then the network: peers within R_s that the sensor does not show (no ADS-B on board, say).
         for pos in heard.values():
             close = math.hypot(pos[0] - x, pos[1] - y) <= m.sensing_radius_m

@@ -60,6 +60,7 @@ class Traffic:
     lon_deg: float
     received_s: float
     position_seq: int  # our vehicle's position reports before it; the current burst's traffic has seq - 1
+    speed_m_s: float = math.nan  # horizontal speed, when the report has a valid one
 
 
 def beam_yaw_offset(orientation: int, quaternion: Any) -> float | None:
@@ -151,7 +152,12 @@ class Telemetry:
         elif kind == "ADSB_VEHICLE":
             if msg.flags & mavlink.ADSB_FLAGS_VALID_COORDS:
                 self.traffic[int(msg.ICAO_address)] = Traffic(
-                    int(msg.ICAO_address), msg.lat * 1e-7, msg.lon * 1e-7, now_s, self.position_seq
+                    int(msg.ICAO_address),
+                    msg.lat * 1e-7,
+                    msg.lon * 1e-7,
+                    now_s,
+                    self.position_seq,
+                    msg.hor_velocity / 100.0 if msg.flags & mavlink.ADSB_FLAGS_VALID_VELOCITY else math.nan,
                 )
         elif kind == "COMMAND_ACK":
             self.acks[int(msg.command)] = int(msg.result)

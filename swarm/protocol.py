@@ -16,7 +16,8 @@ message authentication code (MAC). All integers little-endian.
 
 STATE body (40 bytes): step u32, time_s f64 (the sender's clock: simulated time in lockstep, wall time
 in the field), x_m f64, y_m f64 (valley frame), heading_rad f32, speed_m_s f32, state flags u16,
-reserved u16 (0).
+autopilot system id u16 (0: unknown; what the sender's autopilot is called on MAVLink, so that a peer can
+tell it among its barrier sensor's ADSB_VEHICLE reports).
 
 Decoding never raises anything but :class:`DecodeError`, whose ``reason`` is a short stable word for
 counters. A receiver without a key accepts messages with or without a MAC; one with a key requires a
@@ -75,6 +76,7 @@ class PeerState:
     heading_rad: float
     speed_m_s: float
     flags: StateFlags = StateFlags.NONE
+    autopilot_sysid: int = 0  # the sender's vehicle on MAVLink (the ICAO of its traffic reports), 0 unknown
 
     def to_bytes(self, key: bytes | None = None) -> bytes:
         """The datagram; with ``key``, followed by its MAC."""
@@ -89,7 +91,7 @@ class PeerState:
             self.heading_rad,
             self.speed_m_s,
             int(self.flags) & 0xFFFF,
-            0,
+            self.autopilot_sysid & 0xFFFF,
         )
         data = head + body
         return data + mac(key, data) if key else data
@@ -133,13 +135,13 @@ def decode(data: bytes, key: bytes | None = None) -> PeerState:
             raise DecodeError("mac")
     if sender == 0:
         raise DecodeError("sender", "0")
-    step, time_s, x, y, heading, speed, flags, _r = _STATE.unpack_from(data, _HEADER.size)
+    step, time_s, x, y, heading, speed, flags, sysid = _STATE.unpack_from(data, _HEADER.size)
     values = (time_s, x, y, heading, speed)
     if not all(math.isfinite(v) for v in values):
         raise DecodeError("value", "not finite")
     if abs(heading) > 4 * math.pi or speed < 0 or speed > 1000 or abs(x) > 1e9 or abs(y) > 1e9:
         raise DecodeError("value", "out of range")
-    return PeerState(sender, seq, step, time_s, x, y, heading, speed, StateFlags(flags & _KNOWN_FLAGS))
+    return PeerState(sender, seq, step, time_s, x, y, heading, speed, StateFlags(flags & _KNOWN_FLAGS), sysid)
 
 
 _KNOWN_FLAGS = int(

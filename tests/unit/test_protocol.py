@@ -154,3 +154,9 @@ def test_a_restarted_sender_is_heard_again_but_a_replay_is_not() -> None:
     assert t.ingest(state(seq=1, time_s=140.0), 0.3) is Verdict.ACCEPTED  # a repeat within the step
     assert t.ingest(state(seq=5, time_s=140.5), 0.4) is Verdict.ACCEPTED
     assert t.counts["lost"] == 3
+
+
+def test_the_autopilot_system_id_travels_with_the_state() -> None:
+    s = PeerState(3, 1, 2, 1.0, 0.0, 0.0, 0.0, 1.0, StateFlags.NONE, autopilot_sysid=42)
+    assert PeerState.from_bytes(s.to_bytes(KEY), KEY).autopilot_sysid == 42
+    assert PeerState.from_bytes(state().to_bytes()).autopilot_sysid == 0  # unknown
