@@ -17,6 +17,7 @@ import yaml
 from swarm import metrics, mission, results, sim
 from swarm.runner import free_udp_ports
 from tests.conftest import MISSIONS
+from tests.integration import one_vehicle
 from tests.integration.test_record import entities, rerun_cli
 
 SWARM = str(Path(sys.executable).with_name("swarm"))
@@ -93,73 +94,20 @@ def short_mission(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("transport", ["udpout", "udpin", "tcp"])
 def test_one_controller_flies_a_separately_started_stub(tmp_path: Path, transport: str) -> None:
-    path = short_mission(tmp_path)
+    path = one_vehicle.short_mission(tmp_path)
     port = free_udp_ports(1, contiguous=True)[0]
-    stub_args = [
-        sys.executable,
-        "-m",
-        "autopilot_stub",
-        str(path),
-        "--vehicles",
-        "1",
-        "--lockstep",
-        "--truth",
-        str(tmp_path / "truth.csv"),
-    ]
     if transport == "tcp":
-        stub_args += ["--tcp", "--base-port", str(port)]
-        url = f"tcp:127.0.0.1:{port}"
+        stub_args, url = ["--tcp", "--base-port", str(port)], f"tcp:127.0.0.1:{port}"
     elif transport == "udpin":
         base = free_udp_ports(1, contiguous=True)[0]
-        stub_args += ["--base-port", str(base), "--udp-out-base-port", str(port)]
+        stub_args = ["--base-port", str(base), "--udp-out-base-port", str(port)]
         url = f"udpin:127.0.0.1:{port}"
     else:
-        stub_args += ["--base-port", str(port)]
-        url = f"udpout:127.0.0.1:{port}"
-    env = dict(os.environ, MAVLINK20="1")
-    stub = subprocess.Popen(stub_args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        assert stub.stdout is not None
-        line = stub.stdout.readline()
-        assert line.startswith("vehicle 1 sysid 1 url "), line
-        ctl = subprocess.run(
-            [
-                SWARM,
-                "controller",
-                str(path),
-                "--uav",
-                "1",
-                "--mavlink",
-                url,
-                "--lockstep",
-                "--start-step",
-                "0",
-                "--peers",
-                "",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            check=False,
-            env=env,
-        )
-        assert ctl.returncode == 0, ctl.stderr[-2000:]
-        events = [json.loads(x) for x in ctl.stdout.splitlines()]
-        assert [e["event"] for e in events if e["event"] in ("connected", "law_start", "done")] == [
-            "connected",
-            "law_start",
-            "done",
-        ]
-        (done,) = [e for e in events if e["event"] == "done"]
-        assert done["flown"] == 20
-    finally:
-        stub.terminate()
-        stub.wait(10)
-    time.sleep(0.1)
-    truth = results.read_trajectory_csv(tmp_path / "truth.csv")
+        stub_args, url = ["--base-port", str(port)], f"udpout:127.0.0.1:{port}"
+    with one_vehicle.stub(path, tmp_path, "--lockstep", *stub_args):
+        one_vehicle.fly_one(path, url, "--lockstep")
     # UAV 1 flew the law: along the valley, at about v0x, near its border.
-    moved = truth.x_m[-1, 0] - truth.x_m[0, 0]
-    assert 8.0 < moved < 20 * 0.5 * 2.5
+    assert 8.0 < one_vehicle.moved_along_x_m(tmp_path) < 20 * 0.5 * 2.5
 
 
 def test_a_run_stopped_with_sigterm_still_leaves_its_results(tmp_path: Path) -> None:
