@@ -34,12 +34,13 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from swarm import frames, law, protocol
+from swarm import baseline, frames, law, plan, planned, protocol
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.law import Command, Role
 from swarm.link import COPTER_MODES, PX4_MAIN_MODE_OFFBOARD, WANTED, MavLink, Telemetry, mavlink
 from swarm.mission import BorderSource, Mission
 from swarm.peers import PeerTable
+from swarm.plan import Beacon, PlannerState
 from swarm.protocol import PeerState, StateFlags
 from swarm.sensing import Beam, BorderPoints, borders_from_beams
 
@@ -98,7 +99,11 @@ class View:
     uavs: list[tuple[float, float]]  # other UAVs it senses
     prev: tuple[float, float] | None  # chain neighbours, as heard
     next: tuple[float, float] | None
-    partner_x_m: float | None  # the other extreme UAV, while linked
+    partner: tuple[float, float] | None  # the other extreme UAV, while linked
+
+    @property
+    def partner_x_m(self) -> float | None:
+        return None if self.partner is None else self.partner[0]
 
 
 def observation_for(view: View, role: Role, previous: Command) -> law.Observation:
@@ -144,15 +149,28 @@ def beams_in_valley_frame(tel: Telemetry, heading_rad: float) -> list[Beam]:
     return [Beam(heading_rad - b.yaw_offset_rad, b.distance_m) for _, b in sorted(tel.beams.items())]
 
 
-def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
-    """Barrier-sensor readings synthesised from borders known in advance (``sensing.borders: map``)."""
+def map_borders(mission: Mission, x_m: float, y_m: float, frame_rad: float | None = None) -> BorderPoints:
+    """Barrier-sensor readings synthesised from borders known in advance (``sensing.borders: map``).
+    With ``frame_rad`` (a planned mission) split as the ring's are: ``upper`` the nearest point to the
+    left of that main heading, ``lower`` to its right."""
     r = mission.sensing_radius_m
     pts = []
     for border in (mission.valley.upper, mission.valley.lower):
         near = border.nearest(np.array([x_m]), np.array([y_m]), r)
         ok = bool(np.isfinite(near.distance_m[0]))
-        pts.append((float(near.x_m[0]), float(near.y_m[0])) if ok else None)
-    return BorderPoints(pts[0], pts[1])
+        pts.append((float(near.x_m[0]), float(near.y_m[0]), float(near.distance_m[0])) if ok else None)
+    if frame_rad is None:
+        return BorderPoints(*((p[0], p[1]) if p else None for p in pts))
+    left: tuple[float, float, float] | None = None
+    right: tuple[float, float, float] | None = None
+    for q in pts:
+        if q is None:
+            continue
+        if (q[0] - x_m) * -math.sin(frame_rad) + (q[1] - y_m) * math.cos(frame_rad) > 0.0:
+            left = q if left is None or q[2] < left[2] else left
+        else:
+            right = q if right is None or q[2] < right[2] else right
+    return BorderPoints(*((p[0], p[1]) if p else None for p in (left, right)))
 
 
 class PeerSocket:
@@ -256,6 +274,9 @@ class Controller:
     lost: bool = False
     links: tuple[int | None, int | None] = (None, None)  # the chain neighbours the law used last
     vanished_after_s: float = 5.0
+    planner: PlannerState | None = None  # missions with a plan: this UAV's share of it
+    beacon: Beacon | None = None  # what it decided last period, sent with its next states
+    inbox: list[Beacon] = field(default_factory=list)  # peers' beacons not taken in yet
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -266,6 +287,9 @@ class Controller:
         start = m.uavs[self.cfg.uav - 1]
         self.command = Command(np.array([start.heading_rad]), np.array([start.speed_m_s]))
         self.start_step = self.cfg.start_step
+        if not m.plan.plain:
+            self.planner = plan.initial_state(m.plan)
+            self.beacon = Beacon(self.cfg.uav, -1, self.planner.heading.agreed, self.planner.law_on)
 
     # -- helpers --------------------------------------------------------------------------------
 
@@ -362,8 +386,12 @@ class Controller:
         self.link.poll(now_s)
         clock = self.peer_clock(now_s)
         for msg in self.peer_io.receive(clock):
-            if self.table.ingest(msg, clock).value == "accepted" and msg.flags & StateFlags.AIRBORNE:
+            if self.table.ingest(msg, clock).value != "accepted":
+                continue
+            if msg.flags & StateFlags.AIRBORNE:
                 self.airborne_since.setdefault(msg.sender, msg.step)
+            if msg.beacon is not None and self.planner is not None:
+                self.inbox.append(msg.beacon)
         if now_s >= self.next_heartbeat_s:
             self.link.heartbeat()
             self.next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
@@ -490,9 +518,21 @@ class Controller:
         self.act(t, now_s)
 
     def neighbours_in(self, time_ms: int) -> bool:
-        """Has every chain neighbour's state of this step arrived?"""
+        """Has the state of this step arrived from every UAV the law waits for: the chain neighbours, and
+        with a plan every UAV that has not vanished (their beacons carry the main heading and UAV n's
+        border samples; in lockstep the run is then the same whatever the packets' timing)."""
         k = self.step_index(time_ms)
-        return all(self.peer_io.arrived.get(j, -1) >= k for j in self.chain_neighbours())
+        return all(self.peer_io.arrived.get(j, -1) >= k for j in self.waited_for())
+
+    def waited_for(self) -> list[int]:
+        if self.planner is None:
+            return self.chain_neighbours()
+        clock = self.peer_clock(self.clock())
+        return [
+            j
+            for j in range(1, self.cfg.mission.n + 1)
+            if j != self.cfg.uav and (self.table.newest(j) is None or self.table.age(j, clock) <= self.vanished_after_s)
+        ]
 
     def chain_neighbours(self) -> list[int]:
         if self.cfg.role is not Role.MIDDLE:
@@ -534,6 +574,7 @@ class Controller:
                 float(self.command.speed_m_s[0]),
                 flags,
                 self.tel.system_id or 0,
+                self.beacon,
             )
         )
         self.seq += 1
@@ -541,10 +582,13 @@ class Controller:
     def view(self, now_s: float) -> View:
         m = self.cfg.mission
         x, y = self.position()
+        # With a plan the borders are told apart by the side of the main heading they lie on.
+        frame = None if self.planner is None else self.planner.frame_rad
         if m.border_source is BorderSource.MAP:
-            borders = map_borders(m, x, y)
+            borders = map_borders(m, x, y, frame)
         else:
-            borders = borders_from_beams(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
+            beams = beams_in_valley_frame(self.tel, self.heading())
+            borders = borders_from_beams(x, y, beams, m.sensing_radius_m, frame or 0.0)
         site = m.site
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
@@ -584,7 +628,7 @@ class Controller:
         if self.cfg.role is not Role.MIDDLE:
             other = m.n if self.cfg.uav == 1 else 1
             if other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m:
-                partner = heard[other][0]
+                partner = heard[other]
         prev_j, next_j = (self.linked(-1), self.linked(+1)) if self.cfg.role is Role.MIDDLE else (None, None)
         if (prev_j, next_j) != self.links:
             if self.links != (None, None) or (prev_j, next_j) != (self.cfg.uav - 1, self.cfg.uav + 1):
@@ -612,11 +656,66 @@ class Controller:
             return max(0.0, (step - st.step) * self.cfg.mission.period_s)
         return min(max(0.0, time.time() - st.time_s), 5.0)
 
+    def steer(self, step: int, now_s: float) -> View:
+        """This period's command (into ``self.command``), and the view it came from."""
+        m = self.cfg.mission
+        if self.planner is not None:
+            # As the engine: the peers' beacons of the last period first, then sense in the frame that gives.
+            self.planner = plan.receive(self.planner, m.plan, self.inbox, step)
+            self.inbox = []
+        v = self.view(now_s)
+        if m.baseline is not None:
+            self.command = baseline.command(1, m.plan.heading.initial_rad, m.baseline.speed_m_s)
+        elif self.planner is None:
+            self.command = law.step(observation_for(v, self.cfg.role, self.command), m.law)
+        else:
+            self.command = self.planned_command(v, step)
+        return v
+
+    def planned_command(self, v: View, step: int) -> Command:
+        m = self.cfg.mission
+        assert self.planner is not None
+        was = self.planner
+        bv = planned.border_view(m, was, x_m=v.x_m, y_m=v.y_m, left=v.borders.upper, right=v.borders.lower)
+        nan = (math.nan, math.nan)
+        prev, nxt, partner = v.prev or nan, v.next or nan, v.partner or nan
+        nb = planned.Neighbours(
+            np.array([prev[0]]),
+            np.array([prev[1]]),
+            np.array([nxt[0]]),
+            np.array([nxt[1]]),
+            np.array([partner[0]]),
+            np.array([partner[1]]),
+            np.zeros(len(v.uavs), dtype=np.intp),
+            np.array([u[0] for u in v.uavs], dtype=float),
+            np.array([u[1] for u in v.uavs], dtype=float),
+        )
+        (self.planner,), (self.beacon,), command, guarded = planned.period(
+            [was],
+            m,
+            step=step,
+            uav=[self.cfg.uav],
+            x_m=np.array([v.x_m]),
+            y_m=np.array([v.y_m]),
+            heading_rad=self.command.heading_rad,
+            speed_m_s=self.command.speed_m_s,
+            view=bv,
+            neighbours=nb,
+        )
+        now = self.planner
+        if now.heading.agreed != was.heading.agreed:
+            h = now.heading.agreed
+            self.emit("main_heading", step=step, epoch=h.epoch, heading_rad=h.heading_rad, proposer=h.proposer)
+        if now.law_on and not was.law_on:
+            self.emit("plan_law_on", step=step)
+        if bool(guarded[0]):
+            self.table.counts["guarded"] += 1
+        return command
+
     def act(self, time_ms: int, now_s: float) -> None:
         m = self.cfg.mission
         if self.phase is Phase.FLYING:
-            v = self.view(now_s)
-            self.command = law.step(observation_for(v, self.cfg.role, self.command), m.law)
+            v = self.steer(self.step_index(time_ms), now_s)
             heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
             vn, ve = frames.velocity_ned(m.site, heading, speed)
             yaw = float(frames.heading_to_yaw(m.site, heading))

@@ -8,10 +8,11 @@ valley frame:
 2. the nearest point of a border lies where its distance function has a minimum along the ring; we take
    the nearest hit and refine it by projecting the UAV onto the two segments joining that hit to its
    neighbours' hits (exact for a straight border, off by curvature x spacing^2 otherwise);
-3. the refined point is the *upper* border's when it lies to the +y side of the UAV, the *lower* one's
-   otherwise. Only local minima of the range along the ring count, so one border seen by many beams
-   gives one point. Inside a valley whose borders are less steep than 45 degrees the normal from a UAV to
-   a border always points that way.
+3. the refined point is the *upper* border's when it lies to the left of the swarm's main heading
+   (the +y side of the UAV in the valley frame; in a valley that turns, the +y' side of the heading frame
+   the law runs in), the *lower* one's otherwise. Only local minima of the range along the ring count, so
+   one border seen by many beams gives one point. Inside a valley whose borders are less steep than 45
+   degrees to the main heading the normal from a UAV to a border always points that way.
 
 Pure functions, valley frame, metres and radians.
 """
@@ -95,8 +96,12 @@ def _refined(x: float, y: float, hits: list[tuple[float, float] | None], k: int)
     return best
 
 
-def borders_from_beams(x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float) -> BorderPoints:
-    """The nearest point of each border that the ring of ``beams`` (in ring order) shows."""
+def borders_from_beams(
+    x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float, frame_rad: float = 0.0
+) -> BorderPoints:
+    """The nearest point of each border that the ring of ``beams`` (in ring order) shows; ``upper`` is
+    the one to the left of main heading ``frame_rad``."""
+    left_x, left_y = -math.sin(frame_rad), math.cos(frame_rad)
     hits: list[tuple[float, float] | None] = []
     for beam in beams:
         d = beam.distance_m
@@ -115,7 +120,8 @@ def borders_from_beams(x_m: float, y_m: float, beams: Sequence[Beam], max_range_
             continue
         q = _refined(x_m, y_m, hits, k)
         dq = math.hypot(q[0] - x_m, q[1] - y_m)
-        side_up = q[1] > y_m if abs(q[1] - y_m) > 1e-9 else h[1] > y_m
+        side_q = (q[0] - x_m) * left_x + (q[1] - y_m) * left_y
+        side_up = side_q > 0.0 if abs(side_q) > 1e-9 else (h[0] - x_m) * left_x + (h[1] - y_m) * left_y > 0.0
         cand = (min(d, dq), q[0], q[1])
         if side_up:
             if up is None or cand[0] < up[0]:

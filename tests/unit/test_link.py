@@ -103,7 +103,7 @@ def test_observation_matches_what_the_engine_builds() -> None:
         uavs=[(12.0, 3.0)],
         prev=(8.0, 7.0),
         next=(9.0, -3.0),
-        partner_x_m=None,
+        partner=None,
     )
     previous = Command(np.array([0.1]), np.array([1.0]))
     obs = controller.observation_for(view, Role.MIDDLE, previous)
