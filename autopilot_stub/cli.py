@@ -9,6 +9,7 @@ Exit codes: 0 stopped, 1 a port is taken or cannot be bound, 2 a bad mission fil
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 import time
@@ -19,6 +20,7 @@ from autopilot_stub import params as prm
 from autopilot_stub.endpoints import EndpointConfig, PortError
 from autopilot_stub.stub import DEFAULT_LOCKSTEP_TIMEOUT_S, DEFAULT_WARMUP_SPEEDUP, Stub, StubConfig
 from swarm import mission as mission_mod
+from swarm.wind import Wind
 
 DEFAULT_BASE_PORT = 14560
 MAX_VEHICLES = 244  # system ids 1..244: MAVSDK's ground station is 245, ground stations use 255
@@ -94,6 +96,21 @@ def _parser() -> argparse.ArgumentParser:
         help="answer as ArduPilot Copter (default) or as PX4 (OFFBOARD after a setpoint stream, COM_OF_LOSS_T)",
     )
     ap.add_argument("--max-time", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+    ap.add_argument(
+        "--wind-sigma",
+        type=float,
+        default=None,
+        metavar="M_S",
+        help="wind gusts: a Gaussian velocity per control period, this sigma per axis, m/s (overrides the "
+        "mission's faults.wind.sigma_m_s; 0: only the mission's mean wind)",
+    )
+    ap.add_argument(
+        "--wind-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="seed of the gusts (default: the mission's faults.seed)",
+    )
     return ap
 
 
@@ -122,6 +139,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(f"--speedup: expected a number > 0, got {args.speedup:g}")
     if not args.lockstep_timeout > 0:
         return fail(f"--lockstep-timeout: expected a number > 0, got {args.lockstep_timeout:g}")
+    wind = mission.wind or Wind()
+    if args.wind_sigma is not None:
+        wind = dataclasses.replace(wind, sigma_m_s=args.wind_sigma)
+    if (problem := wind.problem()) is not None:
+        return fail(f"--wind-sigma: {problem}")
+    wind_seed = mission.fault_seed if args.wind_seed is None else args.wind_seed
+    if wind_seed < 0:
+        return fail(f"--wind-seed: expected a whole number >= 0, got {wind_seed}")
     try:
         values = dict(prm.parse_assignment(a) for a in args.param)
     except prm.ParamError as exc:
@@ -153,6 +178,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         events=events,
         max_time_s=args.max_time,
         autopilot=args.autopilot,
+        wind=wind if wind.active else None,
+        wind_seed=wind_seed,
     )
     try:
         stub = Stub(mission, config)
@@ -176,7 +203,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"truth {truth}")
             print(f"events {events}")
         mode = "lockstep" if args.lockstep else f"real time x{config.pace:g}"
-        print(f"ready {n} vehicles, {mode}, period {mission.period_s:g} s")
+        extra = ""
+        if config.wind is not None:
+            w = config.wind
+            extra = (
+                f", wind sigma {w.sigma_m_s:g} m/s mean north {w.mean_north_m_s:g} east {w.mean_east_m_s:g} m/s"
+                f" seed {wind_seed}"
+            )
+        print(f"ready {n} vehicles, {mode}, period {mission.period_s:g} s{extra}")
         sys.stdout.flush()
         reason = stub.run()
     finally:

@@ -16,6 +16,9 @@ whole vehicle (a copter) whose horizontal motion in GUIDED velocity control *is*
   gradual change: a constant deceleration ``brake_m_s2`` along the heading, which it keeps;
 - the vertical axis is the copter's own (takeoff, climb and descent rates, landing); the paper's
   model is planar.
+
+:func:`wind_velocity` and :func:`drift` are the stub's wind (``faults.wind``): a velocity per control
+period, drawn from the generator passed in, that carries the airborne vehicles' positions beyond model (3).
 """
 
 from __future__ import annotations
@@ -212,4 +215,29 @@ def _step(s: State, sp: Setpoint, dt: float, lim: Limits) -> State:
         speed_m_s=new_speed,
         alt_m=new_alt,
         climb_m_s=(new_alt - alt) / dt,
+    )
+
+
+def wind_velocity(
+    rng: np.random.Generator, n: int, sigma_m_s: float, mean_x_m_s: float = 0.0, mean_y_m_s: float = 0.0
+) -> tuple[FloatArray, FloatArray]:
+    """The wind at each of ``n`` vehicles during one control period (valley frame, m/s): the mean plus an
+    isotropic Gaussian gust, ``sigma_m_s`` per axis. Always draws 2 n numbers, whatever the vehicles do, so
+    the gust of step k depends on the seed and k alone."""
+    g = rng.standard_normal((2, n))
+    return mean_x_m_s + sigma_m_s * g[0], mean_y_m_s + sigma_m_s * g[1]
+
+
+def drift(state: State, wind_x_m_s: FloatArray, wind_y_m_s: FloatArray, dt_s: float) -> State:
+    """``state`` carried by the wind for ``dt_s``: the airborne vehicles' positions move by wind * dt.
+    Heading and speed stay model (3)'s (the vehicle's own motion through the air); on the ground nothing
+    moves. Pure."""
+    airborne = state.alt_m > 0.0
+    return State(
+        x_m=np.where(airborne, state.x_m + wind_x_m_s * dt_s, state.x_m),
+        y_m=np.where(airborne, state.y_m + wind_y_m_s * dt_s, state.y_m),
+        heading_rad=state.heading_rad,
+        speed_m_s=state.speed_m_s,
+        alt_m=state.alt_m,
+        climb_m_s=state.climb_m_s,
     )

@@ -19,6 +19,7 @@ from autopilot_stub.endpoints import EndpointConfig, Endpoints, VehicleUrls
 from autopilot_stub.truth import TruthLog
 from autopilot_stub.world import Scheduler, World, WorldConfig
 from swarm.mission import Mission
+from swarm.wind import Wind
 
 DEFAULT_LOCKSTEP_TIMEOUT_S = 1.0
 # Lockstep: the pace of the bring-up (while no vehicle is lockstepped, or one is armed on the ground).
@@ -39,6 +40,8 @@ class StubConfig:
     events: Path | None = None
     max_time_s: float | None = None  # stop after this much simulated time
     autopilot: str = "ardupilot"  # the vehicles' personality ("ardupilot", "px4")
+    wind: Wind | None = None  # the world's wind (None: none)
+    wind_seed: int = 0
 
     @property
     def pace(self) -> float:
@@ -67,6 +70,8 @@ class Stub:
                 "lockstep_timeout_s": config.lockstep_timeout_s,
                 "params": config.params,
                 "autopilot": config.autopilot,
+                "wind": None if config.wind is None or not config.wind.active else vars(config.wind),
+                "wind_seed": config.wind_seed,
             }
         )
         self.endpoints: Endpoints | None = None
@@ -78,6 +83,8 @@ class Stub:
                 boot_unix_us=time.time_ns() // 1000,
                 lockstep=config.lockstep,
                 autopilot=config.autopilot,
+                wind=config.wind,
+                wind_seed=config.wind_seed,
             ),
             self._send,
             self.truth,

@@ -50,6 +50,7 @@ from swarm import frames
 from swarm.geometry import pairs_within, wrap
 from swarm.law import roles
 from swarm.mission import BorderRange, Mission
+from swarm.wind import Wind, seed_sequence
 
 FloatArray = npt.NDArray[np.float64]
 M = mavlink
@@ -87,6 +88,8 @@ class WorldConfig:
     boot_unix_us: int = 0  # SYSTEM_TIME.time_unix_usec = this + simulated time
     lockstep: bool = True  # only for the events log: lockstep_join / lockstep_leave mean nothing otherwise
     autopilot: str = "ardupilot"  # the vehicles' personality: "ardupilot" or "px4"
+    wind: Wind | None = None  # None or inactive: no wind
+    wind_seed: int = 0
 
 
 class World:
@@ -129,6 +132,15 @@ class World:
         self._last_dt_s = mission.period_s
         self._prev_heading = self.state.heading_rad.copy()
         self._limits = self._build_limits()
+        self.wind = config.wind if config.wind is not None and config.wind.active else None
+        self._wind_rng = np.random.default_rng(seed_sequence(config.wind_seed))
+        mean_x, mean_y = (
+            frames.ned_to_valley(self.site, self.wind.mean_north_m_s, self.wind.mean_east_m_s)  # a vector: rotated
+            if self.wind is not None
+            else (0.0, 0.0)
+        )
+        self._wind_mean = (float(mean_x), float(mean_y))
+        self._gust: tuple[FloatArray, FloatArray] = (np.zeros(n), np.zeros(n))
         r_s = mission.sensing_radius_m
         self.range_m = np.full(n, r_s)
         if mission.extreme_border_range is BorderRange.UNLIMITED and n == mission.n:
@@ -281,6 +293,12 @@ class World:
         dt_s = dt_us / US if dt_us != self.period_us else self.mission.period_s
         self._prev_heading = self.state.heading_rad
         self.state = dynamics.step(self.state, sp, dt_s, self._limits)
+        if self.wind is not None:
+            # One gust per control period, drawn as the period begins: a step flown in fine ticks or at
+            # once draws the same numbers, so the seed alone decides the wind of every step.
+            if self.at_boundary:
+                self._gust = dynamics.wind_velocity(self._wind_rng, self.n, self.wind.sigma_m_s, *self._wind_mean)
+            self.state = dynamics.drift(self.state, *self._gust, dt_s)
         self._last_dt_s = dt_s
         self.now_us += dt_us
         s = self.state

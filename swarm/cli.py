@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import math
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -139,6 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         recording=not args.no_recording,
         timeout_s=args.timeout,
         controller_args=tuple(_fault_argv(args)),
+        stub_args=tuple(_stub_argv(args)),
         kill=_kill(args.kill_controller),
         link_cut=_cut(args.cut_link),
     )
@@ -182,7 +184,9 @@ def _add_fault_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("fault injection on the peer links (seeded, on the receiving side)")
     for flag, (_, help_text) in FAULT_FLAGS.items():
         g.add_argument(flag, type=float, default=0.0, help=help_text)
-    g.add_argument("--fault-seed", type=int, default=0, help="seed of the fault generators (default 0)")
+    g.add_argument(
+        "--fault-seed", type=int, default=None, help="seed of the fault generators (default 0, or the mission's)"
+    )
 
 
 def _peer_faults(args: argparse.Namespace, period_s: float) -> LinkFaults | None:
@@ -198,7 +202,19 @@ def _fault_argv(args: argparse.Namespace) -> list[str]:
         value = getattr(args, flag[2:].replace("-", "_"))
         if value:
             out += [flag, f"{value:g}"]
-    return [*out, "--fault-seed", str(args.fault_seed)] if out else out
+    return [*out, "--fault-seed", str(args.fault_seed or 0)] if out else out
+
+
+def _stub_argv(args: argparse.Namespace) -> list[str]:
+    """What `swarm run` passes on to the autopilot stub: the wind (the stub reads the rest from the mission)."""
+    out = []
+    if args.wind is not None:
+        if not (math.isfinite(args.wind) and args.wind >= 0):
+            raise mission.MissionError(f"--wind: expected a gust sigma >= 0 (m/s), got {args.wind}")
+        out += ["--wind-sigma", repr(args.wind)]
+    if args.fault_seed is not None:
+        out += ["--wind-seed", str(args.fault_seed)]
+    return out
 
 
 def _kill(text: str | None) -> tuple[int, float] | None:
@@ -279,7 +295,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    seed = args.fault_seed
+    seed = args.fault_seed or 0
     if faults is None:  # the command line overrides the mission's faults section
         faults, seed = m.peer_faults, m.fault_seed
     peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=seed, own=args.uav)
@@ -369,6 +385,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--kill-controller", metavar="I@T", help="fault injection: SIGKILL UAV I's controller T s into the law"
+    )
+    r.add_argument(
+        "--wind",
+        type=float,
+        metavar="SIGMA",
+        help="wind gusts in the stub: sigma m/s per axis and control period (overrides faults.wind.sigma_m_s)",
     )
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("view", help="open the Rerun viewer on a run directory (or a .rrd file)")

@@ -25,6 +25,7 @@ from swarm.heading import HeadingMode, HeadingPlan, ScheduledHeading
 from swarm.law import CruiseDirection, LawParams, OwnBorderTerm, Timing
 from swarm.plan import LawStart, Plan
 from swarm.virtual import VirtualPlan
+from swarm.wind import Wind
 
 MISSION_TYPE = "valley-sweep-mission"
 SUPPORTED_VERSIONS = (1,)
@@ -111,6 +112,7 @@ class Mission:
     coverage_of: CoverageOf = CoverageOf.VALLEY
     peer_faults: LinkFaults | None = None  # fault injection on the peer links (`faults.peer`)
     fault_seed: int = 0
+    wind: Wind | None = None  # the stub's wind (`faults.wind`), seeded with fault_seed
 
     @property
     def n(self) -> int:
@@ -417,10 +419,24 @@ def _uavs(reader: _Reader) -> tuple[UavStart, ...]:
     return tuple(out)
 
 
-def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int]:
-    """The optional ``faults:`` section: seeded fault injection on the peer links."""
+def _wind(f: _Reader) -> Wind | None:
+    """``faults.wind``: the stub's wind (swarm.wind)."""
+    if f.raw("wind", None) is None:
+        return None
+    w = f.section("wind")
+    wind = Wind(
+        sigma_m_s=w.number("sigma_m_s", 0.0, check=lambda v: v >= 0, expected="a speed >= 0 (m/s)"),
+        mean_north_m_s=w.number("mean_north_m_s", 0.0, expected="a speed (m/s, towards north)"),
+        mean_east_m_s=w.number("mean_east_m_s", 0.0, expected="a speed (m/s, towards east)"),
+    )
+    w.done()
+    return wind if wind.active else None
+
+
+def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind | None]:
+    """The optional ``faults:`` section: seeded fault injection on the peer links, and wind."""
     if top.raw("faults", None) is None:
-        return None, 0
+        return None, 0, None
     f = top.section("faults")
     seed = f.number("seed", 0, check=lambda s: s == int(s) and s >= 0, expected="a whole number >= 0")
     faults = None
@@ -443,8 +459,9 @@ def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int]:
             period_s=period_s,
         )
         p.done()
+    wind = _wind(f)
     f.done()
-    return (faults if faults is not None and faults.active else None), int(seed)
+    return (faults if faults is not None and faults.active else None), int(seed), wind
 
 
 def _strings(reader: _Reader, key: str, n: int, what: str) -> tuple[str, ...]:
@@ -587,7 +604,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         if _host_port(addr) is None:
             raise net.error(f"{net.sub('peers')}[{k}]", "a peer address HOST:PORT", addr)
     net.done()
-    peer_faults, fault_seed = _faults(top, period)
+    peer_faults, fault_seed, wind = _faults(top, period)
     duration = top.positive("duration_s")
     if duration / period > 10_000_000:
         raise top.error("duration_s", "at most 10,000,000 control periods", duration)
@@ -640,6 +657,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         peers=peers,
         peer_faults=peer_faults,
         fault_seed=fault_seed,
+        wind=wind,
         beams=int(beams),
         site=site,
         uavs=uavs,

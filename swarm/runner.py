@@ -52,6 +52,7 @@ class RunOptions:
     timeout_s: float | None = None  # wall-clock limit for the whole flight
     python: str = sys.executable
     controller_args: tuple[str, ...] = ()  # passed to every controller (fault injection flags)
+    stub_args: tuple[str, ...] = ()  # passed to the autopilot stub (wind)
     kill: tuple[int, float] | None = None  # fault injection: SIGKILL this UAV's controller at this law time
     link_cut: tuple[int, float, float] | None = None  # fault injection: (UAV, law time, seconds) its MAVLink is cut
 
@@ -179,6 +180,7 @@ class Runner:
             str(self.out / "truth.csv"),
             "--events",
             str(self.out / "stub-events.jsonl"),
+            *self.opt.stub_args,
         ]
         # In lockstep the bring-up (EKF warm-up, arming, take-off) runs paced: 10x is fast, yet slow enough
         # that a vehicle armed on the ground does not auto-disarm before its take-off command.

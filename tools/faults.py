@@ -6,7 +6,8 @@ Each row is one `swarm run` with one fault; it prints (and with --json writes as
 keys fault, collisions, coverage, min_separation, recovered, plus detail) what the flight achieved.
 "recovered": the run completed and no collision episode began in the last quarter of the flight.
 Targets: no collision at 30 % peer loss or 0.25 s delay, coverage >= 0.99 there; after a killed
-controller, no collision with the stopped vehicle.
+controller, no collision with the stopped vehicle. Wind (the stub's gusts, one per control period): reported,
+no target.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ ROWS: dict[str, list[str] | None] = {
     "peer duplication 20% + reordering 20%": ["--peer-duplicate", "0.2", "--peer-reorder", "0.2"],
     "controller 3 killed at t = 100 s": ["--kill-controller", "3@100"],
     "autopilot link of UAV 3 cut for 5 s at t = 100 s": ["--cut-link", "3@100+5"],
-    "wind": None,
+    "wind gusts 0.1 m/s": ["--wind", "0.1"],
+    "wind gusts 0.3 m/s": ["--wind", "0.3"],
 }
 
 
@@ -52,6 +54,7 @@ def run_row(name: str, extra: list[str], seed: int, out: Path) -> dict[str, Any]
         recording=False,
         timeout_s=600,
         controller_args=tuple(cli._fault_argv(args)),
+        stub_args=tuple(cli._stub_argv(args)),
         kill=cli._kill(args.kill_controller),
         link_cut=cli._cut(args.cut_link),
     )
