@@ -455,7 +455,7 @@ def plan_summary(run: SimRun, extent_m: tuple[float, float, float, float] | None
     for w in log.virtual_borders:
         pts = np.asarray(getattr(w, "points", ()), dtype=float)
         if pts.size and extent_m is not None:
-            pts = _clip_polyline(pts, extent_m)
+            pts = clip_polyline(pts, extent_m)
         walls.append(pts.tolist())
     return {
         "main_heading_changes": [c.as_dict() for c in heading_changes(run)],
@@ -465,7 +465,7 @@ def plan_summary(run: SimRun, extent_m: tuple[float, float, float, float] | None
     }
 
 
-def _clip_polyline(pts: FloatArray, extent_m: tuple[float, float, float, float]) -> FloatArray:
+def clip_polyline(pts: FloatArray, extent_m: tuple[float, float, float, float]) -> FloatArray:
     """The polyline with its first and last segments shortened to end within the extent."""
     x_lo, x_hi, y_lo, y_hi = extent_m
     out = pts.copy()
