@@ -42,7 +42,7 @@ from swarm.mission import BorderSource, Mission
 from swarm.peers import PeerTable
 from swarm.plan import Beacon, PlannerState
 from swarm.protocol import PeerState, StateFlags
-from swarm.sensing import Beam, BorderPoints, borders_from_beams
+from swarm.sensing import Beam, BorderPoints, border_points, borders_from_beams
 
 START_MARGIN_STEPS = 4
 HEARTBEAT_PERIOD_S = 1.0
@@ -100,6 +100,7 @@ class View:
     prev: tuple[float, float] | None  # chain neighbours, as heard
     next: tuple[float, float] | None
     partner: tuple[float, float] | None  # the other extreme UAV, while linked
+    border_feet: list[tuple[float, float]] = field(default_factory=list)  # every sensed border point, nearest first
 
     @property
     def partner_x_m(self) -> float | None:
@@ -149,28 +150,15 @@ def beams_in_valley_frame(tel: Telemetry, heading_rad: float) -> list[Beam]:
     return [Beam(heading_rad - b.yaw_offset_rad, b.distance_m) for _, b in sorted(tel.beams.items())]
 
 
-def map_borders(mission: Mission, x_m: float, y_m: float, frame_rad: float | None = None) -> BorderPoints:
-    """Barrier-sensor readings synthesised from borders known in advance (``sensing.borders: map``).
-    With ``frame_rad`` (a planned mission) split as the ring's are: ``upper`` the nearest point to the
-    left of that main heading, ``lower`` to its right."""
+def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
+    """Barrier-sensor readings synthesised from borders known in advance (``sensing.borders: map``)."""
     r = mission.sensing_radius_m
     pts = []
     for border in (mission.valley.upper, mission.valley.lower):
         near = border.nearest(np.array([x_m]), np.array([y_m]), r)
         ok = bool(np.isfinite(near.distance_m[0]))
-        pts.append((float(near.x_m[0]), float(near.y_m[0]), float(near.distance_m[0])) if ok else None)
-    if frame_rad is None:
-        return BorderPoints(*((p[0], p[1]) if p else None for p in pts))
-    left: tuple[float, float, float] | None = None
-    right: tuple[float, float, float] | None = None
-    for q in pts:
-        if q is None:
-            continue
-        if (q[0] - x_m) * -math.sin(frame_rad) + (q[1] - y_m) * math.cos(frame_rad) > 0.0:
-            left = q if left is None or q[2] < left[2] else left
-        else:
-            right = q if right is None or q[2] < right[2] else right
-    return BorderPoints(*((p[0], p[1]) if p else None for p in (left, right)))
+        pts.append((float(near.x_m[0]), float(near.y_m[0])) if ok else None)
+    return BorderPoints(pts[0], pts[1])
 
 
 class PeerSocket:
@@ -582,13 +570,15 @@ class Controller:
     def view(self, now_s: float) -> View:
         m = self.cfg.mission
         x, y = self.position()
-        # With a plan the borders are told apart by the side of the main heading they lie on.
-        frame = None if self.planner is None else self.planner.frame_rad
         if m.border_source is BorderSource.MAP:
-            borders = map_borders(m, x, y, frame)
+            borders = map_borders(m, x, y)
+            feet = [p for p in (borders.upper, borders.lower) if p is not None]
+            feet.sort(key=lambda p: math.hypot(p[0] - x, p[1] - y))
         else:
             beams = beams_in_valley_frame(self.tel, self.heading())
-            borders = borders_from_beams(x, y, beams, m.sensing_radius_m, frame or 0.0)
+            borders = borders_from_beams(x, y, beams, m.sensing_radius_m)
+            # With a plan the borders are told apart by where they lie from the main heading (planned.py).
+            feet = border_points(x, y, beams, m.sensing_radius_m) if self.planner is not None else []
         site = m.site
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
@@ -642,6 +632,7 @@ class Controller:
             None if prev_j is None else heard.get(prev_j),
             None if next_j is None else heard.get(next_j),
             partner,
+            feet,
         )
 
     def peer_clock(self, now_s: float) -> float:
@@ -676,7 +667,7 @@ class Controller:
         m = self.cfg.mission
         assert self.planner is not None
         was = self.planner
-        bv = planned.border_view(m, was, x_m=v.x_m, y_m=v.y_m, left=v.borders.upper, right=v.borders.lower)
+        bv = planned.border_view(m, was, uav=self.cfg.uav, x_m=v.x_m, y_m=v.y_m, sensed=v.border_feet)
         nan = (math.nan, math.nan)
         prev, nxt, partner = v.prev or nan, v.next or nan, v.partner or nan
         nb = planned.Neighbours(
@@ -732,11 +723,16 @@ class Controller:
                 )
             if self.steps_flown >= m.steps:
                 self.link.flush_log()
+                extra: dict[str, Any] = {}
+                if self.planner is not None:
+                    walls = plan.virtual_walls(self.planner, m.plan)
+                    extra["virtual_borders"] = [[list(p) for p in getattr(w, "points", ())] for w in walls]
                 self.emit(
                     "done",
                     flown=self.steps_flown,
                     counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
                     link=dict(self.tel.counts),
+                    **extra,
                 )
                 self.set_phase(Phase.DONE, now_s)
             return

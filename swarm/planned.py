@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from swarm import guard, heading, law, plan
+from swarm import guard, heading, law, plan, sensing
 from swarm.geometry import Border
 from swarm.law import Command, Role
 from swarm.mission import Mission
@@ -51,23 +51,31 @@ def _point(px: FloatArray, py: FloatArray, i: int) -> tuple[float, float] | None
     return (float(px[i]), float(py[i])) if math.isfinite(px[i]) and math.isfinite(py[i]) else None
 
 
+AHEAD_SINE = math.sin(math.radians(30.0))  # a border point within 30 degrees of straight ahead or behind
+
+
 def border_view(
     mission: Mission,
     planner: PlannerState,
     *,
+    uav: int,
     x_m: float,
     y_m: float,
-    left: tuple[float, float] | None,
-    right: tuple[float, float] | None,
+    sensed: Sequence[tuple[float, float]],
 ) -> BorderView:
-    """One UAV's :class:`BorderView` from its barrier sensor: ``left`` / ``right`` the nearest sensed
-    point of a real border to the left / right of its main heading (within R_s). A real border is on the
-    left of the heading it is swept along exactly when UAV 1 follows it (the valley's upper border in a
-    plain valley; none in a lane bounded by a virtual border on the left); the virtual borders it knows
-    are known, not sensed: no range limit."""
+    """One UAV's :class:`BorderView` from its barrier sensor: ``sensed`` are the feet of the normals to
+    the real borders it senses within R_s (:func:`swarm.sensing.border_points`), not told apart. A real
+    border on the left of the main heading is the one UAV 1 follows if UAV 1's side has a real border at
+    all (the valley's upper border in a plain valley), else the far border of the last lane, which UAV n
+    follows; a real border on the right is UAV n's. A border straight ahead or behind (an end wall, the
+    corner a lane ends in) is on no side: an extreme UAV takes it as its own, as the border it follows
+    turns into it, and a middle UAV by the sign of its side. Virtual borders are known, not sensed: no
+    range limit."""
     p = mission.plan
     sd = plan.sides(planner, p, mission.valley)
+    role = Role(int(law.roles(mission.n)[uav - 1]))
     r_s = mission.sensing_radius_m
+    frame = planner.frame_rad
     best: dict[str, tuple[float, float, float] | None] = {"upper": None, "lower": None}
     seen: list[tuple[float, float]] = []
 
@@ -81,24 +89,33 @@ def border_view(
         if d <= r_s:
             seen.append(pt)
 
-    # A real border on the left goes to UAV 1's side when that side has a real border at all; otherwise
-    # it is the far border of the last lane, which UAV n follows.
-    offer("upper" if sd.upper_real else "lower", left)
-    offer("lower", right)
+    left_slot = "upper" if sd.upper_real else "lower"
+    fn: tuple[float, float] | None = None
+    for q in sensed:
+        side = sensing.side_of(x_m, y_m, q, frame)
+        if abs(side) < AHEAD_SINE and role is Role.UPPER and sd.upper_real:
+            slot = "upper"
+        elif abs(side) < AHEAD_SINE and role is Role.LOWER:
+            slot = "lower"
+        else:
+            slot = left_slot if side > 0.0 else "lower"
+        if side <= 0.0 and fn is None:
+            fn = q
+        offer(slot, q)
     for slot, walls in (("upper", sd.upper_virtual), ("lower", sd.lower_virtual)):
         for wall in walls:
             near = wall.nearest(np.array([x_m]), np.array([y_m]), math.inf)
             offer(slot, _point(near.x_m, near.y_m, 0))
     nan = (math.nan, math.nan, math.nan)
     up, low = best["upper"] or nan, best["lower"] or nan
-    fn = right or (math.nan, math.nan)
+    fn_xy = fn or (math.nan, math.nan)
     return BorderView(
         np.array([up[1]]),
         np.array([up[2]]),
         np.array([low[1]]),
         np.array([low[2]]),
-        np.array([fn[0]]),
-        np.array([fn[1]]),
+        np.array([fn_xy[0]]),
+        np.array([fn_xy[1]]),
         np.zeros(len(seen), dtype=np.intp),
         np.array([s[0] for s in seen], dtype=float),
         np.array([s[1] for s in seen], dtype=float),

@@ -32,7 +32,7 @@ from typing import IO, Any, TextIO
 import numpy as np
 import numpy.typing as npt
 
-from swarm import metrics, results
+from swarm import metrics, results, sim
 from swarm.metrics import Trajectory
 from swarm.mission import Mission
 from swarm.relay import Cut, Relay
@@ -138,6 +138,13 @@ class Runner:
         self.progress = Progress(mission.steps)
         self.law_start: dict[int, int] = {}
         self.law_start_wall: dict[int, float] = {}
+        # Missions with a plan, as the controllers report it: each main-heading epoch's first adoption
+        # (controller step, heading, proposer), when the law came on, the guard's corrections, and the
+        # virtual borders each UAV knew at the end.
+        self.epochs: dict[int, tuple[int, float, int]] = {}
+        self.plan_law_on: dict[int, int] = {}
+        self.guarded: dict[int, int] = {}
+        self.virtual_borders: dict[int, list[list[list[float]]]] = {}
         self.failures: list[str] = []
         self.killed: set[str] = set()  # controllers killed on purpose (fault injection)
         self.relay: Relay | None = None
@@ -291,6 +298,18 @@ class Runner:
         elif kind == "done":
             self.progress.flown[uav] = int(ev.get("flown", 0))
             self.progress.phases[uav] = "done"
+            counts = ev.get("counts")
+            if isinstance(counts, dict):
+                self.guarded[uav] = int(counts.get("guarded", 0))
+            walls = ev.get("virtual_borders")
+            if isinstance(walls, list):
+                self.virtual_borders[uav] = walls
+        elif kind == "main_heading":
+            epoch, step = int(ev["epoch"]), int(ev["step"])
+            if epoch not in self.epochs or step < self.epochs[epoch][0]:
+                self.epochs[epoch] = (step, float(ev["heading_rad"]), int(ev.get("proposer", 0)))
+        elif kind == "plan_law_on":
+            self.plan_law_on[uav] = int(ev["step"])
         elif kind == "error":
             self.failures.append(f"UAV {uav}: {ev.get('reason')}")
 
@@ -407,6 +426,49 @@ class Runner:
                 p.events.close()
 
     # -- judging --------------------------------------------------------------------------------
+
+    def plan_info(self, traj: Trajectory, first_step: int) -> dict[str, Any]:
+        """plan.json of a planned run, from the controllers' reports (steps counted from the law's start,
+        as in the trajectory); the same keys as the in-process engine's."""
+        changes = []
+        for epoch in sorted(self.epochs):
+            if epoch <= 0:
+                continue
+            step, heading_rad, proposer = self.epochs[epoch]
+            k = min(max(step - first_step, 0), traj.steps - 1)
+            changes.append(
+                {
+                    "epoch": epoch,
+                    "step": k,
+                    "t_s": float(traj.t_s[k]),
+                    "heading_deg": math.degrees(heading_rad),
+                    "x_m": float(np.mean(traj.x_m[k])),
+                    "y_m": float(np.mean(traj.y_m[k])),
+                    "proposer_uav": proposer,
+                }
+            )
+        # The law's start: the command of step k was the first flown by the law (sim.PlanLog's reading).
+        on = [k - first_step for k in self.plan_law_on.values()]
+        if self.m.plan.law_start.value == "at_once":
+            start: int | None = 0
+        else:
+            start = max(0, min(on)) if on else None
+        walls = self.virtual_borders.get(1) or next(iter(self.virtual_borders.values()), [])
+        # Their "straight on without end" parts cut to the flight's surroundings, as swarm sim does.
+        margin = 2.0 * self.m.sensing_radius_m
+        extent = (
+            float(traj.x_m.min()) - margin,
+            float(traj.x_m.max()) + margin,
+            float(traj.y_m.min()) - margin,
+            float(traj.y_m.max()) + margin,
+        )
+        walls = [sim.clip_polyline(np.asarray(w, dtype=float), extent).tolist() for w in walls if len(w) >= 2]
+        return {
+            "main_heading_changes": changes,
+            "law_start_step": start,
+            "guard_corrections": sum(self.guarded.values()),
+            "virtual_borders": walls,
+        }
 
     def flight(self) -> tuple[Trajectory, int] | None:
         """The ground truth from the law's first step, at most the mission's duration: the stub's record,
@@ -538,23 +600,24 @@ def run(
     got = runner.flight()
     if got is not None and got[0].steps >= 2:
         traj, first_step = got
-        res |= metrics.evaluate(traj, mission)
+        plan_info = runner.plan_info(traj, first_step) if not mission.plan.plain else {}
+        plan_start = plan_info.get("law_start_step") if mission.plan.law_start.value != "at_once" else None
+        res |= metrics.evaluate(traj, mission, law_start_step=plan_start)
         res["engine"] = "mavlink"
-        res["law_start_step"] = first_step
+        # The autopilots' step (time_boot_ms / T) at which the controllers began to fly: the trajectory's
+        # step 0. (``law_start_step``, as in swarm sim, is a late plan law start in trajectory steps.)
+        res["first_autopilot_step"] = first_step
+        if plan_info:
+            res["main_heading_changes"] = len(plan_info["main_heading_changes"])
+            res["guard_corrections"] = plan_info["guard_corrections"]
+            results.write_json(out / "plan.json", plan_info)
         if traj.steps - 1 < mission.steps and ended == "completed":
             ended = res["ended"] = f"short: {traj.steps - 1} of {mission.steps} steps in the ground truth"
         results.write_atomic(out / "trajectory.csv", results.trajectory_csv(traj))
         if options.figure:
             from swarm import figure
 
-            figure.draw(
-                traj,
-                mission.valley,
-                mission.coverage_radius_m,
-                out / "figure.png",
-                mission.name,
-                [(float(a), float(b)) for a, b in res["uncovered_x"]],
-            )
+            figure.draw_run(traj, mission, res, plan_info, out / "figure.png")
         if options.recording:
             from swarm import record
 

@@ -96,12 +96,9 @@ def _refined(x: float, y: float, hits: list[tuple[float, float] | None], k: int)
     return best
 
 
-def borders_from_beams(
-    x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float, frame_rad: float = 0.0
-) -> BorderPoints:
-    """The nearest point of each border that the ring of ``beams`` (in ring order) shows; ``upper`` is
-    the one to the left of main heading ``frame_rad``."""
-    left_x, left_y = -math.sin(frame_rad), math.cos(frame_rad)
+def border_points(x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float) -> list[tuple[float, float]]:
+    """Every foot of a normal from the UAV to a border that the ring of ``beams`` (in ring order) shows:
+    the refined local minima of the range along the ring, nearest first."""
     hits: list[tuple[float, float] | None] = []
     for beam in beams:
         d = beam.distance_m
@@ -111,8 +108,7 @@ def borders_from_beams(
             hits.append((x_m + d * math.cos(beam.direction_rad), y_m + d * math.sin(beam.direction_rad)))
     ranges = [math.inf if h is None else math.hypot(h[0] - x_m, h[1] - y_m) for h in hits]
     n = len(hits)
-    up: tuple[float, float, float] | None = None  # (distance, x, y)
-    low: tuple[float, float, float] | None = None
+    found: list[tuple[float, float, float]] = []  # (distance, x, y)
     for k, h in enumerate(hits):
         d = ranges[k]
         # Only a local minimum of the range along the ring is the foot of a normal to a border.
@@ -120,15 +116,31 @@ def borders_from_beams(
             continue
         q = _refined(x_m, y_m, hits, k)
         dq = math.hypot(q[0] - x_m, q[1] - y_m)
-        side_q = (q[0] - x_m) * left_x + (q[1] - y_m) * left_y
-        side_up = side_q > 0.0 if abs(side_q) > 1e-9 else (h[0] - x_m) * left_x + (h[1] - y_m) * left_y > 0.0
-        cand = (min(d, dq), q[0], q[1])
-        if side_up:
-            if up is None or cand[0] < up[0]:
-                up = cand
-        elif low is None or cand[0] < low[0]:
-            low = cand
-    return BorderPoints(
-        upper=None if up is None else (up[1], up[2]),
-        lower=None if low is None else (low[1], low[2]),
-    )
+        # A point exactly abreast keeps the side of its beam's hit.
+        found.append((min(d, dq), q[0], q[1]) if dq > 1e-9 else (d, h[0], h[1]))
+    return [(px, py) for _, px, py in sorted(found)]
+
+
+def side_of(x_m: float, y_m: float, point: tuple[float, float], frame_rad: float) -> float:
+    """The sine of the point's bearing from the UAV relative to main heading ``frame_rad``: > 0 to its
+    left, < 0 to its right, near 0 straight ahead or behind."""
+    dx, dy = point[0] - x_m, point[1] - y_m
+    d = math.hypot(dx, dy)
+    if d == 0.0:
+        return 0.0
+    return (dy * math.cos(frame_rad) - dx * math.sin(frame_rad)) / d
+
+
+def borders_from_beams(
+    x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float, frame_rad: float = 0.0
+) -> BorderPoints:
+    """The nearest point of each border that the ring of ``beams`` (in ring order) shows; ``upper`` is
+    the one to the left of main heading ``frame_rad``."""
+    up: tuple[float, float] | None = None
+    low: tuple[float, float] | None = None
+    for q in border_points(x_m, y_m, beams, max_range_m):  # nearest first
+        if side_of(x_m, y_m, q, frame_rad) > 0.0:
+            up = up or q
+        else:
+            low = low or q
+    return BorderPoints(upper=up, lower=low)
