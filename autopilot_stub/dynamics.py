@@ -18,7 +18,9 @@ whole vehicle (a copter) whose horizontal motion in GUIDED velocity control *is*
   model is planar.
 
 :func:`wind_velocity` and :func:`drift` are the stub's wind (``faults.wind``): a velocity per control
-period, drawn from the generator passed in, that carries the airborne vehicles' positions beyond model (3).
+period, drawn from the generator passed in, that carries the positions of the vehicles flying velocity
+commands beyond model (3): the error of the autopilot's velocity tracking in gusts. Position-holding motions
+(hover, takeoff, landing, RTL) hold against it, as a copter's position controller does.
 """
 
 from __future__ import annotations
@@ -222,20 +224,34 @@ def wind_velocity(
     rng: np.random.Generator, n: int, sigma_m_s: float, mean_x_m_s: float = 0.0, mean_y_m_s: float = 0.0
 ) -> tuple[FloatArray, FloatArray]:
     """The wind at each of ``n`` vehicles during one control period (valley frame, m/s): the mean plus an
-    isotropic Gaussian gust, ``sigma_m_s`` per axis. Always draws 2 n numbers, whatever the vehicles do, so
-    the gust of step k depends on the seed and k alone."""
+    isotropic Gaussian gust, ``sigma_m_s`` per axis. Draws 2 n numbers from ``rng`` whatever sigma is, so
+    the draws that follow do not depend on it."""
     g = rng.standard_normal((2, n))
     return mean_x_m_s + sigma_m_s * g[0], mean_y_m_s + sigma_m_s * g[1]
 
 
-def drift(state: State, wind_x_m_s: FloatArray, wind_y_m_s: FloatArray, dt_s: float) -> State:
-    """``state`` carried by the wind for ``dt_s``: the airborne vehicles' positions move by wind * dt.
-    Heading and speed stay model (3)'s (the vehicle's own motion through the air); on the ground nothing
-    moves. Pure."""
-    airborne = state.alt_m > 0.0
+def velocity_flight(setpoint: Setpoint, limits: Limits) -> npt.NDArray[np.bool_]:
+    """Which vehicles fly a velocity command (VELOCITY, a finite speed of at least ``hold_below_m_s``): the
+    ones the wind carries. Every other motion holds a position (hover, takeoff, landing) or flies to one
+    (RTL), and a copter's position controller holds it against the wind."""
+    cmd_speed = np.hypot(setpoint.vel_x_m_s, setpoint.vel_y_m_s)
+    with np.errstate(invalid="ignore"):
+        flying: npt.NDArray[np.bool_] = (
+            (setpoint.motion == Motion.VELOCITY) & (cmd_speed >= limits.hold_below_m_s) & (cmd_speed < math.inf)
+        )
+    return flying
+
+
+def drift(
+    state: State, wind_x_m_s: FloatArray, wind_y_m_s: FloatArray, dt_s: float, carried: npt.NDArray[np.bool_]
+) -> State:
+    """``state`` carried by the wind for ``dt_s``: the positions of the ``carried`` vehicles that are in the
+    air move by wind * dt. Heading and speed stay model (3)'s (the vehicle's own motion through the air).
+    Pure."""
+    moved = carried & (state.alt_m > 0.0)
     return State(
-        x_m=np.where(airborne, state.x_m + wind_x_m_s * dt_s, state.x_m),
-        y_m=np.where(airborne, state.y_m + wind_y_m_s * dt_s, state.y_m),
+        x_m=np.where(moved, state.x_m + wind_x_m_s * dt_s, state.x_m),
+        y_m=np.where(moved, state.y_m + wind_y_m_s * dt_s, state.y_m),
         heading_rad=state.heading_rad,
         speed_m_s=state.speed_m_s,
         alt_m=state.alt_m,

@@ -133,14 +133,14 @@ class World:
         self._prev_heading = self.state.heading_rad.copy()
         self._limits = self._build_limits()
         self.wind = config.wind if config.wind is not None and config.wind.active else None
-        self._wind_rng = np.random.default_rng(seed_sequence(config.wind_seed))
+        self._wind_rngs = [np.random.default_rng(seed_sequence(config.wind_seed, i)) for i in range(n)]
         mean_x, mean_y = (
             frames.ned_to_valley(self.site, self.wind.mean_north_m_s, self.wind.mean_east_m_s)  # a vector: rotated
             if self.wind is not None
             else (0.0, 0.0)
         )
         self._wind_mean = (float(mean_x), float(mean_y))
-        self._gust: tuple[FloatArray, FloatArray] = (np.zeros(n), np.zeros(n))
+        self._gust_x_m_s, self._gust_y_m_s = np.full(n, self._wind_mean[0]), np.full(n, self._wind_mean[1])
         r_s = mission.sensing_radius_m
         self.range_m = np.full(n, r_s)
         if mission.extreme_border_range is BorderRange.UNLIMITED and n == mission.n:
@@ -294,11 +294,7 @@ class World:
         self._prev_heading = self.state.heading_rad
         self.state = dynamics.step(self.state, sp, dt_s, self._limits)
         if self.wind is not None:
-            # One gust per control period, drawn as the period begins: a step flown in fine ticks or at
-            # once draws the same numbers, so the seed alone decides the wind of every step.
-            if self.at_boundary:
-                self._gust = dynamics.wind_velocity(self._wind_rng, self.n, self.wind.sigma_m_s, *self._wind_mean)
-            self.state = dynamics.drift(self.state, *self._gust, dt_s)
+            self._blow(sp, dt_s)
         self._last_dt_s = dt_s
         self.now_us += dt_us
         s = self.state
@@ -320,6 +316,20 @@ class World:
             self._record_step()
         self.counters["ticks"] += 1
         self.telemetry()
+
+    def _blow(self, sp: dynamics.Setpoint, dt_s: float) -> None:
+        """The wind over this advance. A gust per control period, drawn as the period begins for each
+        vehicle flying a velocity then, from that vehicle's own stream: a step flown in fine ticks or at
+        once meets the same gust, and a vehicle's k-th velocity step the same one whenever it comes. A
+        vehicle that starts flying a velocity within a period meets the mean wind until the next."""
+        assert self.wind is not None
+        carried = dynamics.velocity_flight(sp, self._limits)
+        if self.at_boundary:
+            self._gust_x_m_s[:], self._gust_y_m_s[:] = self._wind_mean
+            for i in np.flatnonzero(carried).tolist():
+                gx, gy = dynamics.wind_velocity(self._wind_rngs[i], 1, self.wind.sigma_m_s, *self._wind_mean)
+                self._gust_x_m_s[i], self._gust_y_m_s[i] = float(gx[0]), float(gy[0])
+        self.state = dynamics.drift(self.state, self._gust_x_m_s, self._gust_y_m_s, dt_s, carried)
 
     def _record_step(self) -> None:
         s = self.state

@@ -4,7 +4,11 @@ The mission's ``faults.wind`` section, ``swarm run --wind SIGMA`` and the stub's
 :class:`Wind`: a constant mean wind (north, east) plus a gust per control period drawn, for every vehicle
 and each horizontal axis, from a Gaussian of standard deviation ``sigma_m_s``. The gusts are drawn from a
 generator seeded with ``faults.seed`` (or ``--wind-seed``): the same mission with the same seed is pushed
-the same way.
+the same way. The wind carries the vehicles that fly velocity commands (the autopilot's velocity tracking
+errs in gusts); a vehicle holding a position (hover, takeoff, landing, RTL) holds it against the wind, as a
+copter's position controller does. So a swarm's bring-up, whose timing follows the wall clock, is not
+disturbed, and in lockstep the same seed gives the same flight from the law's first step, whichever step
+that is.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ class Wind:
         return None
 
 
-def seed_sequence(seed: int) -> list[int]:
-    """The entropy of the wind's generator (numpy's ``default_rng`` takes it) for a fault seed."""
-    return [seed, WIND_STREAM]
+def seed_sequence(seed: int, vehicle: int) -> list[int]:
+    """The entropy of one vehicle's gust generator (numpy's ``default_rng`` takes it) for a fault seed.
+    Each vehicle draws from its own stream, one gust per control period it flies a velocity: its k-th such
+    period gets the same gust whenever it comes, so a law that starts a step later meets the same wind."""
+    return [seed, WIND_STREAM, vehicle]

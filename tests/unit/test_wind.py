@@ -45,25 +45,35 @@ def test_wind_velocity_is_the_mean_plus_a_gaussian_gust_of_sigma_per_axis() -> N
     assert r0.random() == r1.random()
 
 
-def test_drift_carries_only_airborne_vehicles_and_keeps_model_3_state() -> None:
+def test_drift_carries_only_vehicles_in_the_air_flying_velocity_commands() -> None:
     s = dynamics.state_of(
-        np.array([0.0, 10.0, 20.0]),
-        np.array([1.0, 2.0, 3.0]),
-        np.array([0.1, 0.2, 0.3]),
-        speed_m_s=np.array([1.0, 0.0, 2.0]),
-        alt_m=np.array([10.0, 0.0, 0.5]),
+        np.array([0.0, 10.0, 20.0, 30.0]),
+        np.array([1.0, 2.0, 3.0, 4.0]),
+        np.array([0.1, 0.2, 0.3, 0.4]),
+        speed_m_s=np.array([1.0, 0.0, 2.0, 1.0]),
+        alt_m=np.array([10.0, 0.0, 0.5, 10.0]),
     )
-    out = dynamics.drift(s, np.array([0.4, 0.4, -0.2]), np.array([0.0, 1.0, 0.6]), 0.5)
-    assert out.x_m.tolist() == [0.2, 10.0, 19.9]
-    assert out.y_m.tolist() == [1.0, 2.0, 3.3]
+    carried = np.array([True, True, True, False])
+    out = dynamics.drift(s, np.array([0.4, 0.4, -0.2, 1.0]), np.array([0.0, 1.0, 0.6, 1.0]), 0.5, carried)
+    assert out.x_m.tolist() == [0.2, 10.0, 19.9, 30.0]  # the second is on the ground, the last holds
+    assert out.y_m.tolist() == [1.0, 2.0, 3.3, 4.0]
     for name in ("heading_rad", "speed_m_s", "alt_m", "climb_m_s"):
         assert np.array_equal(getattr(out, name), getattr(s, name))
-    assert s.x_m.tolist() == [0.0, 10.0, 20.0]  # pure: the input is untouched
+    assert s.x_m.tolist() == [0.0, 10.0, 20.0, 30.0]  # pure: the input is untouched
 
 
-def _fly(m: Mission, tmp: Path, wind: Wind | None, seed: int, steps: int = 40) -> bytes:
-    """One vehicle brought up and flown in whole steps (as in lockstep) by a deterministic client; the
-    world's truth.csv."""
+def test_only_velocity_commands_are_carried(regular: Mission) -> None:
+    p = regular.law
+    limits = dynamics.Limits(p.speed_min_m_s, p.speed_max_m_s, p.max_turn_rad, regular.period_s)
+    sp = dynamics.velocity_setpoint(np.array([1.0, 0.0, 0.005, math.nan, 1.0]), np.array([0.0, 0.0, 0.0, 0.0, 0.0]))
+    sp.motion[4] = dynamics.Motion.HOLD
+    # a command, a zero (hold), below 1 cm/s (hold), NaN (hold), a hover
+    assert dynamics.velocity_flight(sp, limits).tolist() == [True, False, False, False, False]
+
+
+def _fly(m: Mission, tmp: Path, wind: Wind | None, seed: int, steps: int = 40, hover: int = 2) -> bytes:
+    """One vehicle brought up, hovered for ``hover`` steps, then flown in whole steps (as in lockstep) by a
+    deterministic client; the world's truth.csv."""
     truth = TruthLog(tmp / "truth.csv", None)
     world = World(m, WorldConfig(2, {"STUB_READY_S": 0.0}, wind=wind, wind_seed=seed), lambda *_: None, truth)
     client = M.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -84,8 +94,8 @@ def _fly(m: Mission, tmp: Path, wind: Wind | None, seed: int, steps: int = 40) -
     for _ in range(round(5.0 / (world.tick_us / 1e6))):  # the climb, in fine ticks
         world.advance(world.tick_us)
     assert world.vehicles[0].landed_state == M.MAV_LANDED_STATE_IN_AIR
-    for k in range(steps):
-        vn = 1.0 if k < steps // 2 else 0.0  # fly on, then hold: the wind carries a hovering vehicle too
+    for k in range(-hover, steps):
+        vn = 1.0 if 0 <= k < steps // 2 else 0.0  # fly on, then hover (which holds against the wind)
         tx(
             M.MAVLink_set_position_target_local_ned_message(
                 world.now_us // 1000, 1, 1, M.MAV_FRAME_LOCAL_NED, 2503, 0, 0, 0, vn, 0, 0, 0, 0, 0, 0, 0
@@ -108,11 +118,27 @@ def test_the_same_seed_gives_the_same_truth_byte_for_byte(regular: Mission, tmp_
     assert a != c and a != calm
     assert zero == calm  # sigma 0 (no mean) is no wind at all
     # Only the flown, airborne vehicle drifts; the one on the ground stays where it booted.
-    rows = [ln.split(",") for ln in a.decode().splitlines()[1:]]
-    parked = {(r[3], r[4]) for r in rows if r[2] == "2"}
-    assert len(parked) == 1
-    hover = [(float(r[3]), float(r[4])) for r in rows if r[2] == "1"][-10:]
-    assert len(set(hover)) == 10  # held still, yet carried step by step
+    assert len(set(_rows(a, 2))) == 1
+    ours, theirs = _rows(a, 1), _rows(calm, 1)
+    assert len(set(ours[-10:])) == 1  # hovering: held against the wind
+    assert ours[-1] != theirs[-1] and ours[-1][1] != theirs[-1][1]  # carried off model (3)'s path, across it too
+
+
+def _rows(truth: bytes, uav: int) -> list[tuple[str, ...]]:
+    """One UAV's (x, y, heading, speed) at every step, as written."""
+    rows = [ln.split(",") for ln in truth.decode().splitlines()[1:]]
+    return [tuple(r[3:]) for r in rows if r[2] == str(uav)]
+
+
+def test_a_flight_that_starts_later_meets_the_same_wind(regular: Mission, tmp_path: Path) -> None:
+    """Each vehicle's k-th step of velocity flight gets the same gust whenever it comes: a law that starts
+    some steps later (a bring-up's timing follows the wall clock) flies the same path."""
+    gusty = Wind(sigma_m_s=0.2)
+    early = _rows(_fly(regular, tmp_path / "early", gusty, seed=3, hover=2), 1)
+    late = _rows(_fly(regular, tmp_path / "late", gusty, seed=3, hover=7), 1)
+    assert len(late) == len(early) + 5
+    assert early[-40:] == late[-40:] and early[-41] == late[-41]  # every flown step, and where it began
+    assert len(set(early[-41:-19])) == 22  # it did fly
 
 
 def test_faults_wind_in_the_mission(tmp_path: Path) -> None:
@@ -137,7 +163,7 @@ def test_faults_wind_in_the_mission(tmp_path: Path) -> None:
         assert str(err.value).startswith(message), str(err.value)
 
 
-def test_the_seed_sequence_separates_wind_from_other_faults() -> None:
-    assert seed_sequence(1) != seed_sequence(2)
-    wind = np.random.default_rng(seed_sequence(1)).random()
-    assert wind != np.random.default_rng(1).random()
+def test_the_seed_sequence_separates_vehicles_and_wind_from_other_faults() -> None:
+    draws = {np.random.default_rng(seed_sequence(s, i)).random() for s in (1, 2) for i in (0, 1)}
+    assert len(draws) == 4
+    assert np.random.default_rng(seed_sequence(1, 0)).random() != np.random.default_rng(1).random()
