@@ -113,6 +113,7 @@ class Mission:
     peer_faults: LinkFaults | None = None  # fault injection on the peer links (`faults.peer`)
     fault_seed: int = 0
     wind: Wind | None = None  # the stub's wind (`faults.wind`), seeded with fault_seed
+    secrets_file: Path | None = None  # `secrets:`, the run's keys (swarm.keys), relative to the mission file
 
     @property
     def n(self) -> int:
@@ -520,8 +521,43 @@ def loads(text: str, file: str = "<mission>") -> Mission:
     return from_dict(data, file)
 
 
+_KEY_MATERIAL = "key material does not belong in a mission (missions are shared, copied and logged): put it in a "
+_KEY_MATERIAL += "secrets file and name that file with `secrets: FILE` (see swarm/keys.py)"
+_HEX = frozenset("0123456789abcdefABCDEF")
+
+
+def _refuse_key_material(file: str, data: object) -> None:
+    """No key in a mission: no key named like one, anywhere, and no value that looks like a MAVLink key.
+    (A walk with a stack of its own: a deeply nested file must not exhaust Python's.)"""
+    todo: list[tuple[str, object]] = [("", data)]
+    while todo:
+        path, value = todo.pop()
+        if isinstance(value, dict):
+            for k, v in value.items():
+                sub = f"{path}.{k}" if path else str(k)
+                if "key" in str(k).lower():
+                    raise MissionError(f"{file}: {sub}: {_KEY_MATERIAL}")
+                todo.append((sub, v))
+        elif isinstance(value, list):
+            todo.extend((f"{path}[{k}]", v) for k, v in enumerate(value))
+        elif isinstance(value, str) and len(text := value.strip()) == 64 and all(c in _HEX for c in text):
+            raise MissionError(f"{file}: {path}: this looks like a 32-byte key in hex; {_KEY_MATERIAL}")
+
+
+def _secrets(top: _Reader) -> Path | None:
+    """``secrets: FILE``: where the run's keys are (never the keys themselves)."""
+    value = top.raw("secrets", None)
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip():
+        expected = "the path of a secrets file, relative to the mission file (the keys themselves never in the mission)"
+        raise top.error("secrets", expected, value)
+    return Path(top.file).parent / value
+
+
 def from_dict(data: object, file: str = "<mission>") -> Mission:
     top = _Reader(file, "", data)
+    _refuse_key_material(file, data)
     kind = top.raw("type")
     if kind != MISSION_TYPE:
         raise top.error("type", repr(MISSION_TYPE), kind)
@@ -637,6 +673,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         bl.done()
         if not the_plan.plain:
             raise top.error("baseline", "no plan beside it (the baseline flies no law)", "a plan too")
+    secrets_file = _secrets(top)
     top.done()
     if x_range is None:
         x_range = (min(cov_from, min(u.x_m for u in uavs)), start_x + v0x * duration)
@@ -668,6 +705,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         baseline=baseline,
         coverage_to_x_m=cov_to,
         coverage_of=coverage_of,
+        secrets_file=secrets_file,
     )
 
 
