@@ -9,8 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm import protocol
+from swarm.heading import HeadingEpoch
+from swarm.plan import Beacon
 from swarm.peers import PeerTable, Verdict
 from swarm.protocol import DecodeError, PeerState, StateFlags
+from swarm.virtual import BorderSample
 
 KEY = bytes(range(32))
 
@@ -113,6 +116,63 @@ def test_any_state_round_trips(
 ) -> None:
     s = PeerState(sender, seq, step, t, x, y, h, v, StateFlags.AIRBORNE)
     assert PeerState.from_bytes(s.to_bytes(KEY), KEY) == s
+
+
+# -- STATE_PLAN: a state with its sender's plan beacon --------------------------------------------
+
+
+def beacon(sample: bool = True) -> Beacon:
+    return Beacon(
+        sender=3,
+        step=24,
+        heading=HeadingEpoch(2, 1.25, 1),
+        law_on=True,
+        sample=BorderSample(3, 24, 0, 10.5, -1.25, 10.5, -6.0) if sample else None,
+    )
+
+
+@pytest.mark.parametrize("sample", [True, False])
+def test_a_plan_beacon_round_trips_after_the_state(sample: bool) -> None:
+    s = state(beacon=beacon(sample))
+    data = s.to_bytes(KEY)
+    assert data[3] == protocol.Kind.STATE_PLAN and len(data) == 12 + 40 + 60 + protocol.MAC_SIZE
+    plain = state().to_bytes(KEY)
+    assert data[:52] == plain[:3] + b"\x02" + plain[4:52]  # the STATE part as in a STATE
+    assert protocol.decode(data, KEY) == s
+
+
+@pytest.mark.parametrize(
+    ("offset", "value", "detail"),
+    [
+        (12 + 40 + 18, struct.pack("<H", 0x80), "flags"),  # unknown plan flag
+        (12 + 40 + 8, struct.pack("<d", math.inf), "main heading"),
+        (12 + 40 + 4, struct.pack("<I", 5_000_000), "main heading"),  # an absurd epoch
+        (12 + 40 + 16, struct.pack("<H", 0), "proposer"),  # a changed heading nobody proposed
+        (12 + 40 + 28, struct.pack("<d", math.nan), "border sample"),
+    ],
+)
+def test_bad_plan_beacons_are_typed_errors(offset: int, value: bytes, detail: str) -> None:
+    data = bytearray(state(beacon=beacon()).to_bytes())
+    data[offset : offset + len(value)] = value
+    with pytest.raises(DecodeError, match=detail) as info:
+        protocol.decode(bytes(data))
+    assert info.value.reason == "plan"
+
+
+def test_a_state_plan_cut_to_a_state_is_rejected() -> None:
+    data = state(beacon=beacon()).to_bytes()
+    with pytest.raises(DecodeError, match="length"):
+        protocol.decode(data[:52])
+
+
+@settings(max_examples=1000, deadline=None)
+@given(st.integers(0, 112 - 1), st.integers(0, 255))
+def test_mutated_plan_datagrams_never_raise_anything_but_decode_error(pos: int, value: int) -> None:
+    data = bytearray(state(beacon=beacon()).to_bytes())
+    data[pos] = value
+    with contextlib.suppress(DecodeError):
+        got = protocol.decode(bytes(data))
+        assert got.beacon is None or got.beacon.sender == got.sender
 
 
 # -- the peer table ------------------------------------------------------------------------------

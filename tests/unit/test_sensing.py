@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarm.sensing import Beam, borders_from_beams
+from swarm.sensing import Beam, border_points, borders_from_beams, side_of
 
 
 def ring(
@@ -63,3 +63,18 @@ def test_a_narrow_passage_shows_both_borders(s_up: float, s_low: float, g_up: fl
     assert got.upper is not None and got.lower is not None
     assert math.hypot(*got.upper) == pytest.approx(g_up / math.sqrt(1 + s_up**2), abs=1e-6)
     assert math.hypot(*got.lower) == pytest.approx(g_low / math.sqrt(1 + s_low**2), abs=1e-6)
+
+
+def test_border_points_lists_every_border_nearest_first() -> None:
+    pts = border_points(0.0, 0.0, ring(0.0, 0.0, [(3.0, 0.0), (-2.0, 0.0)]), 7.0)
+    assert [round(p[1], 9) for p in pts] == [-2.0, 3.0]
+
+
+def test_the_sides_follow_the_main_heading() -> None:
+    beams = ring(0.0, 0.0, [(3.0, 0.0), (-2.0, 0.0)])
+    # Swept westwards (main heading pi), the border at y = +3 is on the right: UAV n's.
+    got = borders_from_beams(0.0, 0.0, beams, 7.0, frame_rad=math.pi)
+    assert got.lower is not None and got.lower[1] == pytest.approx(3.0)
+    assert got.upper is not None and got.upper[1] == pytest.approx(-2.0)
+    assert side_of(0.0, 0.0, (5.0, 0.1), 0.0) == pytest.approx(0.1 / math.hypot(5.0, 0.1))
+    assert side_of(0.0, 0.0, (0.0, 2.0), math.pi / 2) == pytest.approx(0.0, abs=1e-12)
