@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from swarm import protocol
 from swarm.heading import HeadingEpoch
-from swarm.plan import Beacon
 from swarm.peers import PeerTable, Verdict
+from swarm.plan import Beacon
 from swarm.protocol import DecodeError, PeerState, StateFlags
 from swarm.virtual import BorderSample
 
