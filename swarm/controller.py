@@ -34,7 +34,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from swarm import baseline, frames, law, plan, planned, protocol
+from swarm import baseline, frames, guard, law, plan, planned, protocol
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.law import Command, Role
 from swarm.link import COPTER_MODES, PX4_MAIN_MODE_OFFBOARD, WANTED, MavLink, Telemetry, mavlink
@@ -101,6 +101,7 @@ class View:
     next: tuple[float, float] | None
     partner: tuple[float, float] | None  # the other extreme UAV, while linked
     border_feet: list[tuple[float, float]] = field(default_factory=list)  # every sensed border point, nearest first
+    stopped: list[tuple[float, float]] = field(default_factory=list)  # sensed vehicles that hover: obstacles
 
     @property
     def partner_x_m(self) -> float | None:
@@ -584,6 +585,7 @@ class Controller:
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
         sensed: list[tuple[float, float]] = []
         seen: dict[int, tuple[float, float]] = {}  # moving vehicles, by ICAO address (its system id)
+        stopped: list[tuple[float, float]] = []
         for icao, tr in self.tel.traffic.items():
             if icao == self.tel.system_id or tr.position_seq < self.tel.position_seq - 1:
                 continue
@@ -595,6 +597,8 @@ class Controller:
                 # controller and is an obstacle, not a neighbour.
                 if not tr.speed_m_s < 0.5 * m.law.speed_min_m_s:
                     seen[icao] = (tx, ty)
+                else:
+                    stopped.append((tx, ty))
         heard: dict[int, tuple[float, float]] = {}
         k = self.step_index(self.tel.position_time_ms or 0)
         for j in range(1, m.n + 1):
@@ -633,6 +637,7 @@ class Controller:
             None if next_j is None else heard.get(next_j),
             partner,
             feet,
+            stopped,
         )
 
     def peer_clock(self, now_s: float) -> float:
@@ -706,7 +711,23 @@ class Controller:
     def act(self, time_ms: int, now_s: float) -> None:
         m = self.cfg.mission
         if self.phase is Phase.FLYING:
+            before = self.command
             v = self.steer(self.step_index(time_ms), now_s)
+            if v.stopped:
+                frame = m.plan.heading.initial_rad if self.planner is None else self.planner.frame_rad
+                self.command, avoided = guard.avoid_stopped(
+                    x_m=v.x_m,
+                    y_m=v.y_m,
+                    before=before,
+                    command=self.command,
+                    frame_rad=frame,
+                    stopped=v.stopped,
+                    law=m.law,
+                    safety_radius_m=m.safety_radius_m,
+                    period_s=m.period_s,
+                )
+                if avoided:
+                    self.table.counts["avoided_stopped"] += 1
             heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
             vn, ve = frames.velocity_ned(m.site, heading, speed)
             yaw = float(frames.heading_to_yaw(m.site, heading))

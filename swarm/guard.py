@@ -20,12 +20,13 @@ Pure and vectorised over UAVs, like the law; border points are given as (owner, 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-from swarm.law import Command
+from swarm.law import Command, LawParams
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -115,3 +116,38 @@ def guard(
     changed = unsafe
     wrapped = np.remainder(h_new + math.pi, 2 * math.pi) - math.pi
     return Command(np.where(unsafe, wrapped, h_cmd), v_new), changed
+
+
+def avoid_stopped(
+    *,
+    x_m: float,
+    y_m: float,
+    before: Command,
+    command: Command,
+    frame_rad: float,
+    stopped: Sequence[tuple[float, float]],
+    law: LawParams,
+    safety_radius_m: float,
+    period_s: float,
+) -> tuple[Command, bool]:
+    """Beyond the paper: one UAV's command kept clear of vehicles that hover (their controller is gone,
+    their autopilot's GUIDED timeout has stopped them; the barrier sensor reports them). The law flies
+    every UAV at v_min or faster and within 90 degrees of the main heading, so it can only pass such an
+    obstacle, not wait; its collision factor (13) alone let a chain neighbour pass within 1.7 m (< 2 R_p).
+    The guard above, with each stopped vehicle as a point obstacle and a clearance of 2.5 R_p, keeps every
+    step's end outside 2 R_p of it. ``before`` is the UAV's last command (the turn limit counts from it)."""
+    if not stopped:
+        return command, False
+    pts = np.asarray(stopped, dtype=float).reshape(-1, 2)
+    out, changed = guard(
+        x_m=np.array([x_m]),
+        y_m=np.array([y_m]),
+        heading_rad=np.asarray(before.heading_rad, dtype=float),
+        frame_rad=np.array([frame_rad]),
+        command=command,
+        owner=np.zeros(pts.shape[0], dtype=np.intp),
+        border_x_m=pts[:, 0],
+        border_y_m=pts[:, 1],
+        params=GuardParams(2.5 * safety_radius_m, law.max_turn_rad, law.speed_min_m_s, period_s),
+    )
+    return out, bool(changed[0])

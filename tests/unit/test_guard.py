@@ -84,3 +84,41 @@ def test_the_guard_keeps_clear_or_keeps_the_most_room(
     dy = cmd.speed_m_s[0] * P.period_s * math.sin(cmd.heading_rad[0])
     room = distance + dx * nx + dy * ny
     assert room >= P.clearance_m - 1e-9 or room >= distance - P.speed_min_m_s * P.period_s - 1e-9
+
+
+def test_a_hovering_vehicle_ahead_is_passed_outside_2_r_p() -> None:
+    from swarm.guard import avoid_stopped
+    from swarm.law import LawParams
+
+    law = LawParams(5.0, 3.5, 0.5, 2.5, 1.2, math.pi / 4)
+    before = Command(np.array([0.0]), np.array([2.5]))
+    # Straight at a vehicle 3 m ahead at 2.5 m/s: the step would end 1.75 m from it (< 2 R_p = 2).
+    cmd, changed = avoid_stopped(
+        x_m=0.0,
+        y_m=0.0,
+        before=before,
+        command=before,
+        frame_rad=0.0,
+        stopped=[(3.0, 0.0)],
+        law=law,
+        safety_radius_m=1.0,
+        period_s=0.5,
+    )
+    assert changed
+    h, v = float(cmd.heading_rad[0]), float(cmd.speed_m_s[0])
+    end = (v * 0.5 * math.cos(h), v * 0.5 * math.sin(h))
+    assert math.hypot(end[0] - 3.0, end[1]) >= 2.0
+    assert abs(h) <= math.pi / 4 + 1e-12 and 0.5 <= v <= 2.5
+    # Nothing stopped nearby, or one behind: the command is flown unchanged.
+    same, changed = avoid_stopped(
+        x_m=0.0,
+        y_m=0.0,
+        before=before,
+        command=before,
+        frame_rad=0.0,
+        stopped=[(-3.0, 0.0)],
+        law=law,
+        safety_radius_m=1.0,
+        period_s=0.5,
+    )
+    assert not changed and same == before
