@@ -24,7 +24,7 @@ FloatArray = npt.NDArray[np.float64]
 Num = FloatArray | float
 # A jet: value, first and second derivative with respect to x.
 Jet = tuple[FloatArray, Num, Num]
-_JetFn = Callable[[FloatArray], Jet]
+JetFn = Callable[[FloatArray], Jet]
 
 FUNCTIONS = ("sin", "cos", "exp", "sqrt")
 CONSTANTS = {"pi": math.pi, "e": math.e}
@@ -43,19 +43,59 @@ class _Const:
 
 @dataclass(frozen=True)
 class _Var:
-    fn: _JetFn
+    """A sub-tree in x, as ``scale * tree + offset``. The tree is a builder that is handed its outer affine
+    map when the expression is compiled, so constant factors and offsets fold into the leaves and into the
+    float factors of the derivatives instead of costing array operations of their own:
+    ``15*cos(0.04*x) + 12`` costs 7 array operations per jet, not 11. On the few points of a small
+    swarm an array operation costs far more than its arithmetic, so their count is the cost."""
+
+    build: Callable[[float, float], JetFn]
+    scale: float = 1.0
+    offset: float = 0.0
+
+    def then(self, scale: float, offset: float) -> _Var:
+        """``scale * self + offset``, still one tree."""
+        return _Var(self.build, scale * self.scale, scale * self.offset + offset)
+
+    def compile(self) -> JetFn:
+        return self.build(self.scale, self.offset)
 
 
 _Node = _Const | _Var
 
 
-def _x_jet(x: FloatArray) -> Jet:
-    return x, 1.0, 0.0
+def _affine(v: FloatArray, scale: float, offset: float) -> FloatArray:
+    """scale * v + offset, skipping what is the identity."""
+    if scale != 1.0:
+        v = scale * v
+    return v + offset if offset != 0.0 else v
 
 
-def _lift(node: _Node) -> _JetFn:
+def _scaled(d: Num, scale: float) -> Num:
+    return d if scale == 1.0 else scale * d
+
+
+def _times(a: FloatArray, k: float, w: Num) -> Num:
+    """a * k * w, the float factors multiplied first: one array operation when w is a float."""
+    if isinstance(w, float):
+        return a * (k * w)
+    return _scaled(a * w, k)
+
+
+def _apply(j: Jet, scale: float, offset: float) -> Jet:
+    """scale * j + offset for a jet (the offset moves the value only)."""
+    return _affine(j[0], scale, offset), _scaled(j[1], scale), _scaled(j[2], scale)
+
+
+def _x(scale: float, offset: float) -> JetFn:
+    if scale == 1.0 and offset == 0.0:
+        return lambda x: (x, 1.0, 0.0)
+    return lambda x: (_affine(x, scale, offset), scale, 0.0)
+
+
+def _lift(node: _Node) -> JetFn:
     if isinstance(node, _Var):
-        return node.fn
+        return node.compile()
     value = node.value
     return lambda x: (np.full_like(x, value), 0.0, 0.0)
 
@@ -64,42 +104,45 @@ def _add(a: _Node, b: _Node, sign: float) -> _Node:
     if isinstance(a, _Const) and isinstance(b, _Const):
         return _Const(a.value + sign * b.value)
     if isinstance(b, _Const):
-        fa, cb = a.fn, sign * b.value  # type: ignore[union-attr]
-        return _Var(lambda x: _shift(fa(x), cb))
+        assert isinstance(a, _Var)
+        return a.then(1.0, sign * b.value)
     if isinstance(a, _Const):
-        fb, ca = b.fn, a.value
-        return _Var(lambda x: _shift(_scale(fb(x), sign), ca))
-    fa2, fb2 = a.fn, b.fn
+        return b.then(sign, a.value)
+    u, v = a, b
 
-    def add(x: FloatArray) -> Jet:
-        (u, u1, u2), (v, v1, v2) = fa2(x), fb2(x)
-        return u + sign * v, u1 + sign * v1, u2 + sign * v2
+    def build(scale: float, offset: float) -> JetFn:
+        # scale * (u + sign v) + offset = (scale u + offset) + (scale sign) v
+        fu, fv = u.then(scale, offset).compile(), v.then(scale * sign, 0.0).compile()
 
-    return _Var(add)
+        def add(x: FloatArray) -> Jet:
+            (u0, u1, u2), (v0, v1, v2) = fu(x), fv(x)
+            return u0 + v0, u1 + v1, u2 + v2
 
+        return add
 
-def _shift(j: Jet, c: float) -> Jet:
-    return j[0] + c, j[1], j[2]
-
-
-def _scale(j: Jet, c: float) -> Jet:
-    return c * j[0], c * j[1], c * j[2]
+    return _Var(build)
 
 
 def _mul(a: _Node, b: _Node) -> _Node:
     if isinstance(a, _Const) and isinstance(b, _Const):
         return _Const(a.value * b.value)
-    if isinstance(a, _Const) or isinstance(b, _Const):
-        c, v = (a, b) if isinstance(a, _Const) else (b, a)
-        fv, cv = v.fn, c.value  # type: ignore[union-attr]
-        return _Var(lambda x: _scale(fv(x), cv))
-    fa, fb = a.fn, b.fn
+    if isinstance(a, _Const):
+        assert isinstance(b, _Var)
+        return b.then(a.value, 0.0)
+    if isinstance(b, _Const):
+        return a.then(b.value, 0.0)
+    u, v = a, b
 
-    def mul(x: FloatArray) -> Jet:
-        (u, u1, u2), (v, v1, v2) = fa(x), fb(x)
-        return u * v, u1 * v + u * v1, u2 * v + 2.0 * u1 * v1 + u * v2
+    def build(scale: float, offset: float) -> JetFn:
+        fu, fv = u.then(scale, 0.0).compile(), v.compile()
 
-    return _Var(mul)
+        def mul(x: FloatArray) -> Jet:
+            (u0, u1, u2), (v0, v1, v2) = fu(x), fv(x)
+            return _affine(u0 * v0, 1.0, offset), u1 * v0 + u0 * v1, u2 * v0 + 2.0 * u1 * v1 + u0 * v2
+
+        return mul
+
+    return _Var(build)
 
 
 def _reciprocal(j: Jet) -> Jet:
@@ -109,13 +152,32 @@ def _reciprocal(j: Jet) -> Jet:
     return r, -u1 * r2, (2.0 * u1 * u1 * r - u2) * r2
 
 
+def _power(j: Jet, p: float) -> Jet:
+    u, u1, u2 = j
+    if p == 2.0:
+        return u * u, 2.0 * u * u1, 2.0 * (u1 * u1 + u * u2)
+    d0 = np.power(u, p)
+    d1 = p * np.power(u, p - 1.0)
+    d2 = p * (p - 1.0) * np.power(u, p - 2.0)
+    return d0, d1 * u1, d2 * u1 * u1 + d1 * u2
+
+
+def _unary(a: _Var, fn: Callable[[Jet], Jet]) -> _Var:
+    """fn of the sub-tree a, then its outer affine map."""
+
+    def build(scale: float, offset: float) -> JetFn:
+        fa = a.compile()
+        return lambda x: _apply(fn(fa(x)), scale, offset)
+
+    return _Var(build)
+
+
 def _div(a: _Node, b: _Node) -> _Node:
     if isinstance(b, _Const):
         if b.value == 0.0:
             raise ExpressionError("division by zero")
         return _mul(a, _Const(1.0 / b.value))
-    fb = b.fn
-    return _mul(a, _Var(lambda x: _reciprocal(fb(x))))
+    return _mul(a, _unary(b, _reciprocal))
 
 
 def _pow(a: _Node, b: _Node) -> _Node:
@@ -127,18 +189,7 @@ def _pow(a: _Node, b: _Node) -> _Node:
             return _Const(float(math.pow(a.value, p)))
         except (OverflowError, ValueError) as exc:
             raise ExpressionError(f"{a.value} ** {p} is not a real number") from exc
-    fa = a.fn
-
-    def power(x: FloatArray) -> Jet:
-        u, u1, u2 = fa(x)
-        if p == 2.0:
-            return u * u, 2.0 * u * u1, 2.0 * (u1 * u1 + u * u2)
-        d0 = np.power(u, p)
-        d1 = p * np.power(u, p - 1.0)
-        d2 = p * (p - 1.0) * np.power(u, p - 2.0)
-        return d0, d1 * u1, d2 * u1 * u1 + d1 * u2
-
-    return _Var(power)
+    return _unary(a, lambda j: _power(j, p))
 
 
 def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node:
@@ -149,28 +200,39 @@ def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node
         if not math.isfinite(value):
             raise ExpressionError(f"{name}({a.value}) is not a real number")
         return _Const(value)
-    fa = a.fn
-    return _Var(lambda x: _chain(name, fa(x)))
+    arg = a
+
+    def build(scale: float, offset: float) -> JetFn:
+        fa = arg.compile()
+        return lambda x: _chain(name, fa(x), scale, offset)
+
+    return _Var(build)
 
 
-def _chain(name: str, j: Jet) -> Jet:
+def _chain(name: str, j: Jet, scale: float, offset: float) -> Jet:
+    """scale * f(u) + offset and its derivatives f'(u) u' and f''(u) u'^2 + f'(u) u''. f' and f'' are
+    held as an array times a float (cos' = -1 * sin), so a float u' or u'' (an argument linear in x)
+    joins the float and each derivative costs one array operation."""
     u, u1, u2 = j
     if name == "sin":
         s, c = np.sin(u), np.cos(u)
-        f0, f1, f2 = s, c, -s
+        f0, b1, k1, b2, k2 = s, c, 1.0, s, -1.0
     elif name == "cos":
         s, c = np.sin(u), np.cos(u)
-        f0, f1, f2 = c, -s, -c
+        f0, b1, k1, b2, k2 = c, s, -1.0, c, -1.0
     elif name == "exp":
         f0 = np.exp(u)
-        f1 = f2 = f0
+        b1, k1, b2, k2 = f0, 1.0, f0, 1.0
     else:  # sqrt
         f0 = np.sqrt(u)
-        f1 = 0.5 / f0
-        f2 = -0.5 * f1 / u
+        b1 = 0.5 / f0
+        b2, k1, k2 = b1 / u, 1.0, -0.5
+    first = _times(b1, k1 * scale, u1)
+    second = _times(b2, k2 * scale, u1 * u1)
     # u2 is 0.0 for every argument linear in x: skip its term then.
-    second = f2 * (u1 * u1) if isinstance(u2, float) and u2 == 0.0 else f2 * (u1 * u1) + f1 * u2
-    return f0, f1 * u1, second
+    if not (isinstance(u2, float) and u2 == 0.0):
+        second = second + _times(b1, k1 * scale, u2)
+    return _affine(f0, scale, offset), first, second
 
 
 _SCALAR = {"sin": np.sin, "cos": np.cos, "exp": np.exp, "sqrt": np.sqrt}
@@ -190,7 +252,7 @@ def _build(node: ast.AST, depth: int) -> _Node:
         return _Const(value)
     if isinstance(node, ast.Name):
         if node.id == "x":
-            return _Var(_x_jet)
+            return _Var(_x)
         if node.id in CONSTANTS:
             return _Const(CONSTANTS[node.id])
         raise ExpressionError(f"unknown name {node.id!r} (only x, pi and e)")
@@ -225,7 +287,7 @@ class Expression:
     """A parsed function of x: ``jet(x)`` gives value, slope and curvature term."""
 
     text: str
-    _fn: _JetFn
+    _fn: JetFn
 
     def jet(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Value, first and second derivative at each x (NaN/inf where undefined, never a warning)."""

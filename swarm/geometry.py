@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from swarm.expr import Expression
+from swarm.expr import Expression, Jet, JetFn, Num
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -31,6 +31,8 @@ _GRID_SAMPLES = 33
 _GRID_SPACING_M = 0.5
 _GRID_MAX_SAMPLES = 4097
 _NEWTON_ITERATIONS = 8
+# Newton stops once a step moves no point further than this; see FunctionBorder.nearest.
+_NEWTON_TOLERANCE_M = 1e-6
 _STEPS = np.linspace(-1.0, 1.0, _GRID_SAMPLES)[None, :]
 
 
@@ -60,11 +62,11 @@ class Border(Protocol):
 
 
 def _masked(nx: FloatArray, ny: FloatArray, d: FloatArray, max_range_m: float) -> Nearest:
-    out = d > max_range_m
-    if out.any():
-        nx, ny, d = nx.copy(), ny.copy(), d.copy()
-        nx[out] = ny[out] = d[out] = np.nan
-    return Nearest(nx, ny, d)
+    if max_range_m == math.inf:
+        return Nearest(nx, ny, d)
+    # NaN added where out of range, 0.0 elsewhere: four array operations, whatever is out.
+    gone = np.where(d > max_range_m, np.nan, 0.0)
+    return Nearest(nx + gone, ny + gone, d + gone)
 
 
 @dataclass(frozen=True)
@@ -82,57 +84,98 @@ class FunctionBorder:
         return float(np.nanmax(np.abs(self.expression.jet(xs)[1])))
 
     def nearest(self, x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> Nearest:
-        px = np.asarray(x_m, dtype=float)
-        py = np.asarray(y_m, dtype=float)
-        if px.size == 0:
-            return Nearest(px.copy(), px.copy(), px.copy())
-        f = self.expression.raw_jet
-        with np.errstate(all="ignore"):
-            # The point straight above/below is at the vertical distance, so the nearest point lies
-            # within that many metres in x; so does any point within range.
-            half = np.minimum(np.abs(f(px)[0] - py), max_range_m)
-            half = np.where(np.isfinite(half), half, 0.0)
-            widest = float(half.max())
-            samples = _GRID_SAMPLES
-            if widest > _GRID_SPACING_M * (_GRID_SAMPLES - 1) / 2:
-                samples = min(_GRID_MAX_SAMPLES, 2 * math.ceil(widest / _GRID_SPACING_M) + 1)
-            steps = _STEPS if samples == _GRID_SAMPLES else np.linspace(-1.0, 1.0, samples)[None, :]
-            grid = px[:, None] + half[:, None] * steps
-            gy = f(grid)[0]
-            d2 = (grid - px[:, None]) ** 2 + (gy - py[:, None]) ** 2
-            d2 = np.where(np.isnan(d2), np.inf, d2)
-            best = np.argmin(d2, axis=1)
-            rows = np.arange(px.size)
-            t0 = grid[rows, best]
-            h = half * (2.0 / (samples - 1))
-            lo, hi = t0 - h, t0 + h
-            t = t0
-            # Newton on the stationarity condition g(t) = (t - px) + (f(t) - py) f'(t) = 0, kept
-            # inside the bracket around the best sample; it converges in 2-4 steps from there.
-            for k in range(_NEWTON_ITERATIONS):
+        return _function_nearest(
+            [self.expression.raw_jet], np.asarray(x_m, dtype=float), [np.asarray(y_m, dtype=float)], max_range_m
+        )
+
+
+def _function_nearest(
+    jets: Sequence[JetFn], px: FloatArray, py_each: Sequence[FloatArray], max_range_m: float
+) -> Nearest:
+    """Nearest points of (px, py_each[k]) on the border y = f_k(x) whose jet is jets[k], for every k in
+    one batch; the result holds the k borders' points one after the other."""
+    n = px.size
+    if n == 0:
+        return Nearest(px.copy(), px.copy(), px.copy())
+    if len(jets) == 1:
+        f, py = jets[0], py_each[0]
+    else:
+        f, py, px = _stacked(jets, n), np.concatenate(py_each), np.concatenate([px] * len(jets))
+        n = px.size
+    with np.errstate(all="ignore"):
+        # The point straight above/below is at the vertical distance, so the nearest point lies
+        # within that many metres in x; so does any point within range.
+        half = np.minimum(np.abs(f(px)[0] - py), max_range_m)
+        half = np.where(np.isfinite(half), half, 0.0)
+        widest = float(half.max())
+        samples = _GRID_SAMPLES
+        if widest > _GRID_SPACING_M * (_GRID_SAMPLES - 1) / 2:
+            samples = min(_GRID_MAX_SAMPLES, 2 * math.ceil(widest / _GRID_SPACING_M) + 1)
+        steps = _STEPS if samples == _GRID_SAMPLES else np.linspace(-1.0, 1.0, samples)[None, :]
+        dx = half[:, None] * steps
+        grid = px[:, None] + dx
+        g0, g1, g2 = f(grid)
+        # fmin drops NaN (a border undefined there): such a sample is never the best.
+        d2 = np.fmin(dx * dx + (g0 - py[:, None]) ** 2, np.inf)
+        # The best sample of each row as an index into the flattened grid (2-D indexing costs 5 times more).
+        best = d2.argmin(axis=1) + np.arange(0, n * samples, samples)
+        t0, d2_best = grid.ravel()[best], d2.ravel()[best]
+        h = half * (2.0 / (samples - 1))
+        lo, hi = t0 - h, t0 + h
+        # Newton on the stationarity condition g(t) = (t - px) + (f(t) - py) f'(t) = 0, kept inside the
+        # bracket around the best sample. The first step starts from the jet the grid already has there.
+        t, f0, f1, f2 = t0, g0.ravel()[best], _pick(g1, best), _pick(g2, best)
+        for k in range(_NEWTON_ITERATIONS):
+            if k:
                 f0, f1, f2 = f(t)
-                r = f0 - py
-                g = (t - px) + r * f1
-                dg = 1.0 + f1 * f1 + r * f2
-                # Where g' <= 0 (a maximum nearby) the huge step just lands on the bracket's edge.
-                t_new = np.minimum(np.maximum(t - g / np.maximum(dg, 1e-12), lo), hi)
-                # From within half a grid step Newton needs about three steps: check only after those.
-                if k >= 2:
-                    moved = np.fmax.reduce(np.abs(t_new - t))
-                    if not moved > 1e-12 * (1.0 + np.fmax.reduce(np.abs(t_new))):
-                        t = t_new
-                        break
-                t = t_new
+            r = f0 - py
+            g = (t - px) + r * f1
+            dg = 1.0 + f1 * f1 + r * f2
+            # Where g' <= 0 (a maximum nearby) the huge step just lands on the bracket's edge.
+            dt = np.minimum(np.maximum(t - g / np.maximum(dg, 1e-12), lo), hi) - t
+            t = t + dt
+            # Convergence is quadratic: once no step moves further than the tolerance, the point after this
+            # step is off by about its square. So take this step along the tangent (off the border by
+            # f'' dt^2 / 2) rather than pay for one more jet. From the grid that is after the third step.
+            if k and not np.fmax.reduce(np.abs(dt)) > _NEWTON_TOLERANCE_M:
+                qy = f0 + f1 * dt
+                break
+        else:
             qy = f(t)[0]
-            d = np.hypot(t - px, qy - py)
-            # Newton can only improve on the best sample; keep the sample where it did not.
-            gd = np.sqrt(d2[rows, best])
-            worse = ~(d <= gd)
-            if worse.any():
-                t = np.where(worse, t0, t)
-                qy = np.where(worse, gy[rows, best], qy)
-                d = np.where(worse, gd, d)
-        return _masked(t, qy, d, max_range_m)
+        d = np.hypot(t - px, qy - py)
+        # Newton can only improve on the best sample; keep the sample where it did not.
+        worse = ~(d * d <= d2_best)
+        if worse.any():
+            t = np.where(worse, t0, t)
+            qy = np.where(worse, g0.ravel()[best], qy)
+            d = np.where(worse, np.sqrt(d2_best), d)
+    return _masked(t, qy, d, max_range_m)
+
+
+def _stacked(jets: Sequence[JetFn], n: int) -> JetFn:
+    """One jet for rows [k n, (k + 1) n) evaluated by jets[k]: several borders' points in one array."""
+
+    def jet(x: FloatArray) -> Jet:
+        parts = [fn(x[k * n : (k + 1) * n]) for k, fn in enumerate(jets)]
+        values = [p[0] for p in parts]
+        return np.concatenate(values), _joined([p[1] for p in parts], values), _joined([p[2] for p in parts], values)
+
+    return jet
+
+
+def _joined(derivatives: Sequence[Num], values: Sequence[FloatArray]) -> Num:
+    """The stacked derivative; a float if it is the same float for every part."""
+    first = derivatives[0]
+    if isinstance(first, float) and all(isinstance(d, float) and d == first for d in derivatives):
+        return first
+    return np.concatenate(
+        [np.full_like(v, d) if isinstance(d, float) else d for d, v in zip(derivatives, values, strict=True)]
+    )
+
+
+def _pick(a: Num, flat_index: IntArray) -> Num:
+    """Elements of a 2-D jet array at flat indices; a derivative that is a float stays one."""
+    return a if isinstance(a, float) else a.ravel()[flat_index]
 
 
 @dataclass(frozen=True)
@@ -208,6 +251,34 @@ class OffsetBorder:
     def nearest(self, x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> Nearest:
         n = self.base.nearest(x_m, np.asarray(y_m, dtype=float) - self.offset_m, max_range_m)
         return Nearest(n.x_m, n.y_m + self.offset_m, n.distance_m)
+
+
+def nearest_each(borders: Sequence[Border], x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> list[Nearest]:
+    """``[b.nearest(x_m, y_m, max_range_m) for b in borders]``, with every function border and every border
+    shifted from one searched in one batch: on a few UAVs the search costs per array operation, not per
+    point, so both borders of a valley cost little more than one."""
+    px = np.asarray(x_m, dtype=float)
+    py = np.asarray(y_m, dtype=float)
+    found: list[Nearest | None] = [None] * len(borders)
+    batch: list[tuple[int, JetFn, float]] = []
+    for i, b in enumerate(borders):
+        root, offset_m = b, 0.0
+        while isinstance(root, OffsetBorder):
+            offset_m += root.offset_m
+            root = root.base
+        if isinstance(root, FunctionBorder):
+            batch.append((i, root.expression.raw_jet, offset_m))
+        else:
+            found[i] = b.nearest(px, py, max_range_m)
+    if batch:
+        # As OffsetBorder.nearest: the base border's nearest point to the point shifted back.
+        both = _function_nearest([j for _, j, _ in batch], px, [py - o if o else py for _, _, o in batch], max_range_m)
+        n = px.size
+        for k, (i, _, offset_m) in enumerate(batch):
+            rows = slice(k * n, (k + 1) * n)
+            ny = both.y_m[rows]
+            found[i] = Nearest(both.x_m[rows], ny + offset_m if offset_m else ny, both.distance_m[rows])
+    return [f for f in found if f is not None]
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from autopilot_stub import dynamics
 from swarm import baseline, guard, heading, law, plan
-from swarm.geometry import Border, pairs_within
+from swarm.geometry import Border, nearest_each, pairs_within
 from swarm.law import Command, Observation, Role
 from swarm.metrics import Trajectory
 from swarm.mission import BorderRange, Mission
@@ -73,11 +73,10 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
     r_s = mission.sensing_radius_m
     unlimited = mission.extreme_border_range is BorderRange.UNLIMITED
     borders = {}
-    for name, border, own in (
-        ("upper", mission.valley.upper, Role.UPPER),
-        ("lower", mission.valley.lower, Role.LOWER),
-    ):
-        near = border.nearest(x, y, math.inf if unlimited else r_s)
+    valley = mission.valley
+    # Both borders in one batch: on a small swarm that costs little more than one.
+    nearest = nearest_each((valley.upper, valley.lower), x, y, math.inf if unlimited else r_s)
+    for name, near, own in (("upper", nearest[0], Role.UPPER), ("lower", nearest[1], Role.LOWER)):
         if unlimited:
             # Only the extreme UAV that follows this border sees it beyond R_s.
             far = (near.distance_m > r_s) & (role != own)
@@ -152,7 +151,13 @@ def _sense_borders(x: FloatArray, y: FloatArray, planners: Sequence[PlannerState
     r_s = mission.sensing_radius_m
     unlimited = mission.extreme_border_range is BorderRange.UNLIMITED
     valley = mission.valley
-    real = {id(b): b.nearest(x, y, math.inf) for b in (valley.upper, valley.lower)}
+    real = dict(
+        zip(
+            (id(valley.upper), id(valley.lower)),
+            nearest_each((valley.upper, valley.lower), x, y, math.inf),
+            strict=True,
+        )
+    )
     groups: dict[object, list[int]] = {}
     for i, ps in enumerate(planners):
         groups.setdefault(None if ps.virtual is None else ps.virtual.key, []).append(i)
