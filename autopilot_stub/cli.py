@@ -19,6 +19,7 @@ from pathlib import Path
 from autopilot_stub import params as prm
 from autopilot_stub.endpoints import EndpointConfig, PortError
 from autopilot_stub.stub import DEFAULT_LOCKSTEP_TIMEOUT_S, DEFAULT_WARMUP_SPEEDUP, Stub, StubConfig
+from swarm import keys
 from swarm import mission as mission_mod
 from swarm.wind import Wind
 
@@ -105,6 +106,13 @@ def _parser() -> argparse.ArgumentParser:
         "mission's faults.wind.sigma_m_s; 0: only the mission's mean wind)",
     )
     ap.add_argument(
+        "--signing-key-file",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: the 32-byte key (32 raw bytes or 64 hex digits); sign everything sent, accept only "
+        "validly signed frames (default: the mission's secrets file's, if any)",
+    )
+    ap.add_argument(
         "--wind-seed",
         type=int,
         default=None,
@@ -148,6 +156,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if wind_seed < 0:
         return fail(f"--wind-seed: expected a whole number >= 0, got {wind_seed}")
     try:
+        signing_key = keys.resolve_signing_key(args.signing_key_file, mission.secrets_file)
+    except keys.KeyFileError as exc:
+        return fail(str(exc))
+    try:
         values = dict(prm.parse_assignment(a) for a in args.param)
     except prm.ParamError as exc:
         return fail(f"--param: {exc}")
@@ -180,6 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         autopilot=args.autopilot,
         wind=wind if wind.active else None,
         wind_seed=wind_seed,
+        signing_key=signing_key,
     )
     try:
         stub = Stub(mission, config)
@@ -210,7 +223,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f", wind sigma {w.sigma_m_s:g} m/s mean north {w.mean_north_m_s:g} east {w.mean_east_m_s:g} m/s"
                 f" seed {wind_seed}"
             )
-        print(f"ready {n} vehicles, {mode}, period {mission.period_s:g} s{extra}")
+        signed = ", signed" if signing_key is not None else ""
+        print(f"ready {n} vehicles, {mode}, period {mission.period_s:g} s{signed}{extra}")
         sys.stdout.flush()
         reason = stub.run()
     finally:

@@ -4,6 +4,12 @@ Only the generated ``pymavlink.dialects.v20.ardupilotmega`` classes are used (no
 ``MAVLink`` object parses (with robust parsing, so bad input comes back as BAD_DATA instead of an
 exception) and packs. A datagram is self-contained: whatever is left of it unparsed is a truncated
 frame, counted and dropped, never glued to the next datagram (which may come from another sender).
+
+With a signing key (``--signing-key-file``) every well-formed frame must also carry a valid MAVLink 2
+signature (swarm.signing.Verifier, one per vehicle): unsigned, wrongly signed, replayed and stale frames are
+dropped and counted by reason (``signing_unsigned``, ``signing_bad_signature``, ``signing_replayed``,
+``signing_stale_timestamp``). pymavlink itself is given no key: it would check signatures in a way one
+forged frame can turn against the real sender (see swarm.signing).
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from swarm.signing import REJECT_REASONS, Verifier, signature_block
+
 # Malformed-input counters (each also counts towards "malformed").
 BAD_CRC = "bad_crc"
 BAD_PREFIX = "bad_prefix"  # bytes that do not start a frame (random bytes)
@@ -25,6 +33,8 @@ UNKNOWN_ID = "unknown_id"
 NAN_PARAMS = "nan_params"  # counted by the vehicle: NaN or inf where it needs a number
 MALFORMED = (BAD_CRC, BAD_PREFIX, BAD_LENGTH, BAD_FRAME, TRUNCATED, UNKNOWN_ID, NAN_PARAMS)
 
+SIGNING_REJECTED = tuple(f"signing_{reason}" for reason in REJECT_REASONS)
+
 MAX_BUFFER = 1 << 16  # a stream parser never holds more than this undecoded
 
 
@@ -32,11 +42,16 @@ def malformed(counters: Counter[str]) -> int:
     return sum(counters[k] for k in MALFORMED)
 
 
+def signing_rejected(counters: Counter[str]) -> int:
+    return sum(counters[k] for k in SIGNING_REJECTED)
+
+
 class Decoder:
     """Turns the bytes of one input (a vehicle's UDP socket, or one TCP connection) into messages."""
 
-    def __init__(self, counters: Counter[str]) -> None:
+    def __init__(self, counters: Counter[str], verifier: Verifier | None = None) -> None:
         self.counters = counters
+        self.verifier = verifier  # shared by every input of one vehicle: its streams' timestamps are one set
         self._mav = mavlink.MAVLink(None)
         self._mav.robust_parsing = True
 
@@ -58,6 +73,11 @@ class Decoder:
             return out
         for m in msgs:
             kind = m.get_type()
+            if kind != "BAD_DATA" and self.verifier is not None:
+                reason = self.verifier.check(bytes(m.get_msgbuf()))
+                if reason is not None:
+                    self.counters[f"signing_{reason}"] += 1
+                    continue
             if kind == "BAD_DATA":
                 reason = str(getattr(m, "reason", ""))
                 if "CRC" in reason:
@@ -91,8 +111,8 @@ def _crc(data: bytes) -> int:
 
 class DistanceSensorPacker:
     """DISTANCE_SENSOR frames of a whole ring, byte for byte what pymavlink's ``pack`` makes (MAVLink 2,
-    trailing zeros of the payload trimmed, unsigned), from the generated class's own layout and CRC
-    extra, without a message object per beam: the ring is most of what the stub sends."""
+    trailing zeros of the payload trimmed, signed when ``mav`` signs), from the generated class's own layout
+    and CRC extra, without a message object per beam: the ring is most of what the stub sends."""
 
     def __init__(self) -> None:
         cls = mavlink.MAVLink_distance_sensor_message
@@ -113,8 +133,10 @@ class DistanceSensorPacker:
         quaternions: Sequence[Sequence[float]],
         signal_quality: int,
     ) -> list[bytes]:
-        """One frame per beam (id = index), consuming the sequence numbers of ``mav``."""
+        """One frame per beam (id = index), consuming the sequence numbers (and signing timestamps) of ``mav``."""
         out = []
+        signing = mav.signing
+        signed = bool(signing.sign_outgoing)
         seq = int(mav.seq)
         system, component = int(mav.srcSystem), int(mav.srcComponent)
         lo, hi = self._msgid & 0xFFFF, self._msgid >> 16
@@ -140,8 +162,12 @@ class DistanceSensorPacker:
                 ).rstrip(b"\0")
                 or b"\0"
             )
-            frame = _V2_HEADER.pack(253, len(payload), 0, 0, seq, system, component, lo, hi) + payload
-            out.append(frame + _crc(frame[1:] + self._crc_extra).to_bytes(2, "little"))
+            frame = _V2_HEADER.pack(253, len(payload), int(signed), 0, seq, system, component, lo, hi) + payload
+            frame += _crc(frame[1:] + self._crc_extra).to_bytes(2, "little")
+            if signed:
+                frame += signature_block(signing.secret_key, frame, int(signing.link_id), int(signing.timestamp))
+                signing.timestamp += 1
+            out.append(frame)
             seq = (seq + 1) % 256
         mav.seq = seq
         return out

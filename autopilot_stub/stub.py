@@ -19,6 +19,7 @@ from autopilot_stub.endpoints import EndpointConfig, Endpoints, VehicleUrls
 from autopilot_stub.truth import TruthLog
 from autopilot_stub.world import Scheduler, World, WorldConfig
 from swarm.mission import Mission
+from swarm.signing import timestamp_now
 from swarm.wind import Wind
 
 DEFAULT_LOCKSTEP_TIMEOUT_S = 1.0
@@ -42,6 +43,7 @@ class StubConfig:
     autopilot: str = "ardupilot"  # the vehicles' personality ("ardupilot", "px4")
     wind: Wind | None = None  # the world's wind (None: none)
     wind_seed: int = 0
+    signing_key: bytes | None = None  # MAVLink 2 signing on every link
 
     @property
     def pace(self) -> float:
@@ -72,6 +74,7 @@ class Stub:
                 "autopilot": config.autopilot,
                 "wind": None if config.wind is None or not config.wind.active else vars(config.wind),
                 "wind_seed": config.wind_seed,
+                "signing": config.signing_key is not None,  # never the key itself
             }
         )
         self.endpoints: Endpoints | None = None
@@ -85,6 +88,7 @@ class Stub:
                 autopilot=config.autopilot,
                 wind=config.wind,
                 wind_seed=config.wind_seed,
+                signing_key=config.signing_key,
             ),
             self._send,
             self.truth,
@@ -153,6 +157,7 @@ class Stub:
             now = self.clock()
             if now - last_expire > 1.0:
                 ep.expire_peers()
+                self.world.signing_time(timestamp_now())
                 last_expire = now
             ep.poll(min(wait, 0.25))
             ep.flush()

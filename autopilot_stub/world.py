@@ -43,13 +43,14 @@ import numpy.typing as npt
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_stub import dynamics, sensors
-from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed
+from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed, signing_rejected
 from autopilot_stub.truth import CollisionTracker, TruthLog
 from autopilot_stub.vehicle import HOME_AMSL_M, PERSONALITIES, PX4_STREAM_GAP_US, US, Physical, Pose, Vehicle
 from swarm import frames
 from swarm.geometry import pairs_within, wrap
 from swarm.law import roles
 from swarm.mission import BorderRange, Mission
+from swarm.signing import Verifier, timestamp_now
 from swarm.wind import Wind, seed_sequence
 
 FloatArray = npt.NDArray[np.float64]
@@ -90,6 +91,7 @@ class WorldConfig:
     autopilot: str = "ardupilot"  # the vehicles' personality: "ardupilot" or "px4"
     wind: Wind | None = None  # None or inactive: no wind
     wind_seed: int = 0
+    signing_key: bytes | None = None  # MAVLink 2 signing: sign everything sent, accept only signed frames
 
 
 class World:
@@ -147,6 +149,14 @@ class World:
             role = roles(n)
             self.range_m[role != 0] = UNLIMITED_RANGE_M
         self.decoders: dict[object, Decoder] = {}
+        self.verifiers: list[Verifier | None] = [None] * n
+        if config.signing_key is not None:
+            # Signing timestamps start at the wall time of boot (given, so the world stays clock-free).
+            start = timestamp_now(config.boot_unix_us / US)
+            for v in self.vehicles:
+                sign = v.mav.signing
+                sign.secret_key, sign.sign_outgoing, sign.link_id, sign.timestamp = config.signing_key, True, 0, start
+            self.verifiers = [Verifier(config.signing_key, start) for _ in range(n)]
         self._ring_packer = DistanceSensorPacker()
         beams = [sensors.beam_orientation(self.beams, j) for j in range(self.beams)]
         self._orientations = [o for o, _ in beams]
@@ -196,7 +206,7 @@ class World:
         v = self.vehicles[vehicle]
         dec = self.decoders.get(decoder)
         if dec is None:
-            dec = self.decoders[decoder] = Decoder(v.counters)
+            dec = self.decoders[decoder] = Decoder(v.counters, self.verifiers[vehicle])
         msgs = dec.feed(data, datagram=datagram)
         if not msgs:
             return False
@@ -210,6 +220,15 @@ class World:
             v.handle(msg, link, self.now_us)
         self._drain(v)
         return True
+
+    def signing_time(self, timestamp: int) -> None:
+        """The wall time as a signing timestamp (the stub calls this about once a second): MAVLink signing
+        wants timestamps that follow real time, not only one tick per frame sent, or a client that connects
+        a minute later would take every frame for a stale one."""
+        for v, verifier in zip(self.vehicles, self.verifiers, strict=True):
+            if verifier is not None:
+                v.mav.signing.timestamp = max(int(v.mav.signing.timestamp), timestamp)
+                verifier.timestamp = max(verifier.timestamp, timestamp)
 
     def forget_decoder(self, decoder: object) -> None:
         self.decoders.pop(decoder, None)
@@ -489,7 +508,14 @@ class World:
     def summary(self) -> dict[str, Any]:
         return {
             "world": dict(self.counters),
-            "uav": {v.sysid: {**dict(v.counters), "malformed": malformed(v.counters)} for v in self.vehicles},
+            "uav": {
+                v.sysid: {
+                    **dict(v.counters),
+                    "malformed": malformed(v.counters),
+                    "signing_rejected": signing_rejected(v.counters),
+                }
+                for v in self.vehicles
+            },
         }
 
     def close(self, reason: str) -> None:

@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from swarm import metrics, mission, results, sim
+from swarm import keys, metrics, mission, results, sim
 from swarm.faults import LinkFaults
 from swarm.plan import LawStart
 
@@ -139,7 +139,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         figure=not args.no_figure,
         recording=not args.no_recording,
         timeout_s=args.timeout,
-        controller_args=tuple(_fault_argv(args)),
+        controller_args=(*_fault_argv(args), *_key_argv(args, m)),
         stub_args=tuple(_stub_argv(args)),
         kill=_kill(args.kill_controller),
         link_cut=_cut(args.cut_link),
@@ -214,6 +214,23 @@ def _stub_argv(args: argparse.Namespace) -> list[str]:
         out += ["--wind-sigma", repr(args.wind)]
     if args.fault_seed is not None:
         out += ["--wind-seed", str(args.fault_seed)]
+    if getattr(args, "signing_key_file", None):
+        out += ["--signing-key-file", str(Path(args.signing_key_file).resolve())]
+    return out
+
+
+def _key_argv(args: argparse.Namespace, m: mission.Mission) -> list[str]:
+    """What `swarm run` passes on to every controller about keys: key file paths, never keys (a command line
+    is public). Without them the controllers read the mission's secrets file themselves. Checked here first,
+    so a bad key stops the run before anything starts."""
+    try:
+        keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file)
+    except keys.KeyFileError as exc:
+        raise mission.MissionError(str(exc)) from None
+    out = []
+    for flag, path in (("--signing-key-file", args.signing_key_file), ("--peer-key-file", args.peer_key_file)):
+        if path:
+            out += [flag, str(Path(path).resolve())]
     return out
 
 
@@ -269,7 +286,12 @@ def cmd_controller(args: argparse.Namespace) -> int:
     if not url:
         print("error: --mavlink URL is required (or a vehicles: list in the mission)", file=sys.stderr)
         return EXIT_BAD_INPUT
-    key = Path(args.peer_key_file).read_bytes().strip() if args.peer_key_file else None
+    try:
+        secrets = keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file)
+    except keys.KeyFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    key = secrets.peer_key
     cfg = controller.ControllerConfig(
         mission=m,
         uav=args.uav,
@@ -299,7 +321,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     if faults is None:  # the command line overrides the mission's faults section
         faults, seed = m.peer_faults, m.fault_seed
     peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=seed, own=args.uav)
-    mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud)
+    mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud, signing_key=secrets.signing_key)
     try:
         ctl = controller.Controller(cfg, mav, peer_io)
         code = ctl.run(stop=lambda: stopping["now"])
@@ -387,6 +409,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--kill-controller", metavar="I@T", help="fault injection: SIGKILL UAV I's controller T s into the law"
     )
     r.add_argument(
+        "--signing-key-file",
+        help="MAVLink 2 signing on every autopilot link (stub and controllers; default: the mission's secrets file)",
+    )
+    r.add_argument(
+        "--peer-key-file", help="HMAC key of the peer messages of every controller (default: the mission's secrets)"
+    )
+    r.add_argument(
         "--wind",
         type=float,
         metavar="SIGMA",
@@ -403,7 +432,14 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--baud", type=int, default=57600, help="serial baud rate")
     k.add_argument("--peer-bind", help="HOST:PORT of this UAV's peer socket (default: the mission's, or any)")
     k.add_argument("--peers", help="comma-separated HOST:PORT of the other UAVs (default: the mission's)")
-    k.add_argument("--peer-key-file", help="swarm key for peer message authentication")
+    k.add_argument(
+        "--peer-key-file", help="swarm key for peer message authentication (default: the mission's secrets file's)"
+    )
+    k.add_argument(
+        "--signing-key-file",
+        help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign every frame to the autopilot, accept only "
+        "validly signed ones (default: the mission's secrets file's)",
+    )
     k.add_argument("--lockstep", action="store_true", help="the autopilot is a lockstepped simulator")
     k.add_argument("--speedup", type=float, default=1.0, help="the simulator's speed-up on the wall clock")
     k.add_argument("--tlog", help="write the MAVLink telemetry received to this .tlog")

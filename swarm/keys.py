@@ -148,3 +148,10 @@ def resolve(
         signing_key=read_signing_key(signing_key_file) if signing_key_file else secrets.signing_key,
         peer_key=read_peer_key(peer_key_file) if peer_key_file else secrets.peer_key,
     )
+
+
+def resolve_signing_key(signing_key_file: str | Path | None, secrets_file: Path | None) -> bytes | None:
+    """The signing key alone (the autopilot stub's): the key file if given, else the secrets file's."""
+    if signing_key_file:
+        return read_signing_key(signing_key_file)
+    return load_secrets(secrets_file).signing_key if secrets_file is not None else None

@@ -5,6 +5,12 @@ receive time passed in; it never touches a socket. :class:`MavLink` owns the pym
 URL pymavlink accepts: ``udpin:``, ``udpout:``, ``tcp:``, a serial device), filters messages to the one
 vehicle it flies, feeds them to the cache, writes a ``.tlog`` and sends what the controller asks.
 Nothing here assumes the autopilot stub: it speaks to ArduPilot Copter and PX4 as they are.
+
+With a signing key, pymavlink signs every frame sent (MAVLink 2 signing), and only frames with a valid
+signature are taken: unsigned, wrongly signed, replayed and stale ones are dropped and counted
+(``signing_unsigned`` ...; their sum ``signing_rejected``). The check is swarm.signing's, not pymavlink's:
+pymavlink records a stream's timestamp before it checks the signature, so one forged frame could make every
+genuine one look replayed.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: it picks the protocol then
 
 from pymavlink import mavutil
+
+from swarm.signing import Verifier, timestamp_now
 
 __all__ = ["COPTER_MODES", "VELOCITY_YAW_MASK", "WANTED", "MavLink", "Telemetry", "mavlink", "mavutil"]
 
@@ -192,8 +200,13 @@ class MavLink:
         )
         self.telemetry = Telemetry(system_id=target_system)
         self._tlog = open(tlog, "ab") if tlog else None  # noqa: SIM115  # closed in close()
+        self.verifier: Verifier | None = None
         if signing_key is not None:
-            self.conn.setup_signing(signing_key, sign_outgoing=True)
+            # pymavlink signs what we send; what arrives is checked by our verifier in poll(), so pymavlink
+            # must let every frame through to it (its own check can be turned against the real autopilot).
+            # Unsigned frames are not allowed: the verifier rejects them.
+            self.verifier = Verifier(signing_key, timestamp_now())
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=_pass_to_verifier)
 
     def fileno(self) -> int | None:
         fd = getattr(self.conn, "fd", None)
@@ -216,6 +229,12 @@ class MavLink:
             if kind == "BAD_DATA":
                 t.counts["bad_data"] += 1
                 continue
+            if self.verifier is not None:
+                reason = self.verifier.check(bytes(msg.get_msgbuf()))
+                if reason is not None:
+                    t.counts[f"signing_{reason}"] += 1
+                    t.counts["signing_rejected"] += 1
+                    continue
             src = msg.get_srcSystem()
             if t.system_id is None:
                 # Our vehicle is the first autopilot that sends a HEARTBEAT (not a GCS, not us).
@@ -242,6 +261,13 @@ class MavLink:
         return self.telemetry.system_id or 1
 
     def heartbeat(self) -> None:
+        if self.verifier is not None:
+            # Once a second: signing timestamps follow the wall clock, not only one tick per frame sent, or an
+            # autopilot that reboots would take this link's frames for stale ones.
+            now = timestamp_now()
+            sign = self.conn.mav.signing
+            sign.timestamp = max(int(sign.timestamp), now)
+            self.verifier.timestamp = max(self.verifier.timestamp, now)
         self.conn.mav.heartbeat_send(
             mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
         )
@@ -297,6 +323,11 @@ class MavLink:
             self._tlog.close()
             self._tlog = None
         self.conn.close()
+
+
+def _pass_to_verifier(mav: Any, msg_id: int) -> bool:
+    """pymavlink's allow_unsigned_callback: everything reaches MavLink.poll, whose verifier decides."""
+    return True
 
 
 def _tlog_record(msg: Any) -> bytes:
