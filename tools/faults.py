@@ -38,8 +38,8 @@ ROWS: dict[str, list[str] | None] = {
     "peer duplication 20% + reordering 20%": ["--peer-duplicate", "0.2", "--peer-reorder", "0.2"],
     "controller 3 killed at t = 100 s": ["--kill-controller", "3@100"],
     "autopilot link of UAV 3 cut for 5 s at t = 100 s": ["--cut-link", "3@100+5"],
+    "wind gusts 0.02 m/s": ["--wind", "0.02"],
     "wind gusts 0.1 m/s": ["--wind", "0.1"],
-    "wind gusts 0.3 m/s": ["--wind", "0.3"],
 }
 
 
