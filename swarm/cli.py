@@ -131,6 +131,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     m = mission.load(args.mission)
     out = Path(args.out) if args.out else _default_out(m.name)
+    try:
+        mav_faults, mav_uavs = mavlink_faults(args, m)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     options = runner.RunOptions(
         lockstep=args.speedup is None,
         speedup=args.speedup or 1.0,
@@ -143,6 +148,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         stub_args=tuple(_stub_argv(args)),
         kill=_kill(args.kill_controller),
         link_cut=_cut(args.cut_link),
+        mavlink_faults=mav_faults,
+        mavlink_fault_uavs=mav_uavs,
+        fault_seed=args.fault_seed if args.fault_seed is not None else m.fault_seed,
     )
     try:
         _peer_faults(args, m.period_s)
@@ -187,6 +195,46 @@ def _add_fault_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--fault-seed", type=int, default=None, help="seed of the fault generators (default 0, or the mission's)"
     )
+
+
+MAVLINK_FAULT_FLAGS = {
+    "--mavlink-loss": ("loss", "probability that a MAVLink datagram (in lockstep: a step's exchange) is lost"),
+    "--mavlink-burst": ("burst_s", "mean length of a MAVLink loss burst, s of the autopilot's clock"),
+    "--mavlink-delay": ("delay_s", "delay added to every MAVLink datagram, s (the wall clock only: --speedup)"),
+    "--mavlink-jitter": ("jitter_s", "plus a random delay up to this, s (the wall clock only)"),
+    "--mavlink-duplicate": ("duplicate", "probability that a MAVLink datagram arrives twice"),
+    "--mavlink-reorder": ("reorder", "probability that a MAVLink datagram is held back 1.5 periods (wall clock)"),
+}
+
+
+def _add_mavlink_fault_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group(
+        "fault injection on the MAVLink links (a seeded relay per UAV, from the law's start; overrides faults.mavlink)"
+    )
+    for flag, (_, help_text) in MAVLINK_FAULT_FLAGS.items():
+        g.add_argument(flag, type=float, default=0.0, help=help_text)
+    g.add_argument("--mavlink-uavs", metavar="I,J,...", help="only these UAVs' links (default: every UAV's)")
+
+
+def mavlink_faults(args: argparse.Namespace, m: mission.Mission) -> tuple[LinkFaults | None, tuple[int, ...]]:
+    """The MAVLink faults of `swarm run`: the command line's, else the mission's ``faults.mavlink``. Delays
+    need the wall clock: in lockstep the autopilot's clock waits for each step's answer (swarm/relay.py)."""
+    values = {field: getattr(args, flag[2:].replace("-", "_")) for flag, (field, _) in MAVLINK_FAULT_FLAGS.items()}
+    given = LinkFaults(period_s=m.period_s, **values)
+    given.validate()
+    faults = given if given.active else m.mavlink_faults
+    uavs = m.mavlink_fault_uavs
+    if args.mavlink_uavs:
+        parts = [u.strip() for u in args.mavlink_uavs.split(",") if u.strip()]
+        if not all(u.isdigit() and 1 <= int(u) <= m.n for u in parts):
+            raise ValueError(f"--mavlink-uavs: expected UAV numbers from 1 to {m.n}, got {args.mavlink_uavs!r}")
+        uavs = tuple(sorted({int(u) for u in parts}))
+    if faults is not None and faults.delays and args.speedup is None and not m.vehicles:
+        raise ValueError(
+            "MAVLink delay, jitter and reordering need the wall clock (swarm run --speedup S): in lockstep the"
+            " autopilot's clock waits at every step for the step's answer"
+        )
+    return faults, uavs
 
 
 def _peer_faults(args: argparse.Namespace, period_s: float) -> LinkFaults | None:
@@ -402,6 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figure", action="store_true", help="skip figure.png")
     r.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
     _add_fault_flags(r)
+    _add_mavlink_fault_flags(r)
     r.add_argument(
         "--cut-link", metavar="I@T+D", help="fault injection: cut UAV I's MAVLink link T s into the law, for D s"
     )

@@ -1,13 +1,20 @@
 """Seeded fault injection for links: loss (with bursts), delay and jitter, duplication, reordering.
 
-A :class:`FaultyChannel` is pure: datagrams go in with the time they arrived, come out when they are due,
-and every decision is drawn from a generator seeded per link. It sits in the transports (a controller's
-peer receive path), never in the law.
+:class:`FaultModel` is the model, pure: for each datagram (or each unit of a link's traffic) it draws,
+from a generator seeded per link, whether it is lost and otherwise when each copy of it arrives.
+:class:`FaultyChannel` puts the model on a queue: datagrams go in with the time they arrived and come out
+when they are due. Both sit in the transports (a controller's peer receive path, the MAVLink relay of
+``swarm/relay.py``), never in the law.
 
-Faults are applied on the receiving side, after the datagram has really arrived. In lockstep this keeps a
-run repeatable: a controller still waits for the real message of a step, then the channel decides, from
-its seed alone, whether the law sees it, late, twice, or not at all. The effect on the law is the same as
-a faulty radio's.
+Peer faults are applied on the receiving side, after the datagram has really arrived. In lockstep this
+keeps a run repeatable: a controller still waits for the real message of a step, then the channel decides,
+from its seed alone, whether the law sees it, late, twice, or not at all. The effect on the law is the same
+as a faulty radio's.
+
+Loss bursts follow a two-state (Gilbert) chain. It steps once per datagram by default (a peer link carries
+one message per period), or once per *slot* when the caller passes one: a period of the link's clock, so
+that a link carrying many datagrams per period (MAVLink telemetry) has bursts of ``burst_s`` in time, and
+every datagram of a period shares the state.
 """
 
 from __future__ import annotations
@@ -34,6 +41,11 @@ class LinkFaults:
     def active(self) -> bool:
         return any(v > 0.0 for v in (self.loss, self.delay_s, self.jitter_s, self.duplicate, self.reorder))
 
+    @property
+    def delays(self) -> bool:
+        """Does any datagram arrive later than it was sent (delay, jitter, reordering)?"""
+        return self.delay_s > 0.0 or self.jitter_s > 0.0 or self.reorder > 0.0
+
     def validate(self) -> None:
         for name in ("loss", "duplicate", "reorder"):
             v = getattr(self, name)
@@ -47,44 +59,89 @@ class LinkFaults:
             raise ValueError(f"period_s: expected seconds > 0, got {self.period_s}")
 
 
+# Slots further apart than this: the burst chain has forgotten its state; draw it afresh.
+_CHAIN_MEMORY_SLOTS = 1000
+
+
 @dataclass
-class FaultyChannel:
+class FaultModel:
+    """The fault model of one link (one direction), its draws from ``rng`` alone."""
+
     faults: LinkFaults
     rng: np.random.Generator
     counts: Counter[str] = field(default_factory=Counter)
-    _queue: list[tuple[float, int, bytes]] = field(default_factory=list)
-    _order: int = 0
     _in_burst: bool = False
+    _slot: int | None = None
 
-    def _lost(self) -> bool:
+    def _chain(self) -> tuple[float, float]:
+        """The burst chain's (enter, leave) probabilities per step: bursts of mean burst_s / period_s
+        steps, the long-run loss fraction ``loss``."""
+        f = self.faults
+        leave = 1.0 / max(1.0, f.burst_s / f.period_s)
+        enter = min(1.0, f.loss * leave / max(1e-12, 1.0 - f.loss))
+        return enter, leave
+
+    def _step_chain(self) -> None:
+        enter, leave = self._chain()
+        self._in_burst = bool(self.rng.random() < (1.0 - leave if self._in_burst else enter))
+
+    def _lost(self, slot: int | None) -> bool:
         f = self.faults
         if f.loss <= 0.0:
             return False
         if f.burst_s <= 0.0:
             return bool(self.rng.random() < f.loss)
-        # Two-state (Gilbert) model stepped once per datagram: bursts of mean burst_s / period_s datagrams,
-        # the long-run loss fraction f.loss.
-        mean_burst = max(1.0, f.burst_s / f.period_s)
-        leave = 1.0 / mean_burst
-        enter = min(1.0, f.loss * leave / max(1e-12, 1.0 - f.loss))
-        self._in_burst = bool(self.rng.random() < (1.0 - leave if self._in_burst else enter))
+        if slot is None:
+            self._step_chain()
+        elif self._slot is None or slot != self._slot:
+            gap = 1 if self._slot is None else slot - self._slot
+            if not 0 < gap <= _CHAIN_MEMORY_SLOTS:
+                enter, leave = self._chain()
+                self._in_burst = bool(self.rng.random() < enter / (enter + leave))  # the stationary state
+            else:
+                for _ in range(gap):
+                    self._step_chain()
+            self._slot = slot
         return self._in_burst
 
-    def push(self, data: bytes, now_s: float) -> None:
+    def fate(self, slot: int | None = None) -> list[float]:
+        """What happens to the next datagram: the delay of each copy that arrives, in seconds (none: lost,
+        two: duplicated). ``slot``: the period of the link's clock it was sent in (see the module's doc)."""
         self.counts["in"] += 1
-        if self._lost():
+        if self._lost(slot):
             self.counts["lost"] += 1
-            return
+            return []
         f = self.faults
         copies = 2 if f.duplicate > 0.0 and self.rng.random() < f.duplicate else 1
         if copies == 2:
             self.counts["duplicated"] += 1
+        out = []
         for _ in range(copies):
-            due = now_s + f.delay_s + (self.rng.random() * f.jitter_s if f.jitter_s > 0.0 else 0.0)
+            delay = f.delay_s + (self.rng.random() * f.jitter_s if f.jitter_s > 0.0 else 0.0)
             if f.reorder > 0.0 and self.rng.random() < f.reorder:
-                due += 1.5 * f.period_s
+                delay += 1.5 * f.period_s
                 self.counts["reordered"] += 1
-            heapq.heappush(self._queue, (due, self._order, data))
+            out.append(delay)
+        return out
+
+
+@dataclass
+class FaultyChannel:
+    """A :class:`FaultModel` on a queue: ``push`` what arrived, ``pop_due`` what the receiver gets now."""
+
+    faults: LinkFaults
+    rng: np.random.Generator
+    counts: Counter[str] = field(default_factory=Counter)
+    _queue: list[tuple[float, int, bytes]] = field(default_factory=list)
+    _order: int = 0
+    model: FaultModel = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.model = FaultModel(self.faults, self.rng, self.counts)
+
+    def push(self, data: bytes, now_s: float, slot: int | None = None) -> None:
+        for delay in self.model.fate(slot):
+            heapq.heappush(self._queue, (now_s + delay, self._order, data))
             self._order += 1
 
     def pop_due(self, now_s: float) -> list[bytes]:
@@ -93,6 +150,10 @@ class FaultyChannel:
             out.append(heapq.heappop(self._queue)[2])
         self.counts["out"] += len(out)
         return out
+
+    def next_due_s(self) -> float | None:
+        """When the next datagram is due (on the clock of ``push``), or None if none waits."""
+        return self._queue[0][0] if self._queue else None
 
     def pending(self) -> int:
         return len(self._queue)

@@ -110,6 +110,8 @@ class Mission:
     baseline: Baseline | None = None  # fly this formation instead of the law (a comparison)
     coverage_to_x_m: float | None = None  # None: the smallest final x (a valley that is a function of x)
     coverage_of: CoverageOf = CoverageOf.VALLEY
+    mavlink_faults: LinkFaults | None = None  # fault injection on the MAVLink links (`faults.mavlink`)
+    mavlink_fault_uavs: tuple[int, ...] = ()  # the UAVs whose MAVLink link is faulted; empty: all
     peer_faults: LinkFaults | None = None  # fault injection on the peer links (`faults.peer`)
     fault_seed: int = 0
     wind: Wind | None = None  # the stub's wind (`faults.wind`), seeded with fault_seed
@@ -443,26 +445,49 @@ def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind
     faults = None
     if f.raw("peer", None) is not None:
         p = f.section("peer")
-
-        def prob(key: str) -> float:
-            return p.number(key, 0.0, check=lambda v: 0 <= v <= 1, expected="a probability in [0, 1]")
-
-        def secs(key: str) -> float:
-            return p.number(key, 0.0, check=lambda v: v >= 0, expected="seconds >= 0")
-
-        faults = LinkFaults(
-            loss=prob("loss"),
-            burst_s=secs("burst_s"),
-            delay_s=secs("delay_s"),
-            jitter_s=secs("jitter_s"),
-            duplicate=prob("duplicate"),
-            reorder=prob("reorder"),
-            period_s=period_s,
-        )
+        faults = _link_faults(p, period_s)
         p.done()
+    f.raw("mavlink", None)  # read by _mavlink_faults
     wind = _wind(f)
     f.done()
     return (faults if faults is not None and faults.active else None), int(seed), wind
+
+
+def _link_faults(p: _Reader, period_s: float) -> LinkFaults:
+    """The keys of ``faults.peer`` and ``faults.mavlink``."""
+
+    def prob(key: str) -> float:
+        return p.number(key, 0.0, check=lambda v: 0 <= v <= 1, expected="a probability in [0, 1]")
+
+    def secs(key: str) -> float:
+        return p.number(key, 0.0, check=lambda v: v >= 0, expected="seconds >= 0")
+
+    return LinkFaults(
+        loss=prob("loss"),
+        burst_s=secs("burst_s"),
+        delay_s=secs("delay_s"),
+        jitter_s=secs("jitter_s"),
+        duplicate=prob("duplicate"),
+        reorder=prob("reorder"),
+        period_s=period_s,
+    )
+
+
+def _mavlink_faults(file: str, data: object, period_s: float, n: int) -> tuple[LinkFaults | None, tuple[int, ...]]:
+    """``faults.mavlink``: the keys of ``faults.peer`` and ``uavs``, the UAVs whose link is faulted (all)."""
+    section = data.get("mavlink") if isinstance(data, dict) else None
+    if section is None:
+        return None, ()
+    r = _Reader(file, "faults.mavlink", section)
+    faults = _link_faults(r, period_s)
+    uavs = r.raw("uavs", [])
+    expected = f"a list of UAV numbers from 1 to {n}"
+    if not isinstance(uavs, list) or not all(isinstance(u, int) and not isinstance(u, bool) for u in uavs):
+        raise r.error(r.sub("uavs"), expected, uavs)
+    if not all(1 <= u <= n for u in uavs):
+        raise r.error(r.sub("uavs"), expected, uavs)
+    r.done()
+    return (faults if faults.active else None), tuple(sorted(set(uavs)))
 
 
 def _strings(reader: _Reader, key: str, n: int, what: str) -> tuple[str, ...]:
@@ -640,6 +665,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         if _host_port(addr) is None:
             raise net.error(f"{net.sub('peers')}[{k}]", "a peer address HOST:PORT", addr)
     net.done()
+    mavlink_faults, mavlink_uavs = _mavlink_faults(file, top.data.get("faults"), period, len(uavs))
     peer_faults, fault_seed, wind = _faults(top, period)
     duration = top.positive("duration_s")
     if duration / period > 10_000_000:
@@ -692,6 +718,8 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         border_source=border_source,
         vehicles=vehicles,
         peers=peers,
+        mavlink_faults=mavlink_faults,
+        mavlink_fault_uavs=mavlink_uavs,
         peer_faults=peer_faults,
         fault_seed=fault_seed,
         wind=wind,

@@ -33,9 +33,10 @@ import numpy as np
 import numpy.typing as npt
 
 from swarm import metrics, results, sim
+from swarm.faults import LinkFaults
 from swarm.metrics import Trajectory
 from swarm.mission import Mission
-from swarm.relay import Cut, Relay
+from swarm.relay import Cut, FaultyLink, Relay
 
 STUB_START_TIMEOUT_S = 30.0
 CONTROLLER_GRACE_S = 5.0
@@ -55,6 +56,9 @@ class RunOptions:
     stub_args: tuple[str, ...] = ()  # passed to the autopilot stub (wind)
     kill: tuple[int, float] | None = None  # fault injection: SIGKILL this UAV's controller at this law time
     link_cut: tuple[int, float, float] | None = None  # fault injection: (UAV, law time, seconds) its MAVLink is cut
+    mavlink_faults: LinkFaults | None = None  # fault injection on the MAVLink links, in a relay (swarm.relay)
+    mavlink_fault_uavs: tuple[int, ...] = ()  # whose links; empty: every UAV's
+    fault_seed: int = 0
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
@@ -147,7 +151,7 @@ class Runner:
         self.virtual_borders: dict[int, list[list[list[float]]]] = {}
         self.failures: list[str] = []
         self.killed: set[str] = set()  # controllers killed on purpose (fault injection)
-        self.relay: Relay | None = None
+        self.relays: dict[int, Relay] = {}  # UAV -> the relay on its MAVLink link (a cut, faults)
         self.events: list[dict[str, Any]] = []
         self.interrupted = False
         self._truth_pos = 0
@@ -211,12 +215,20 @@ class Runner:
         addrs = [f"127.0.0.1:{p}" for p in peer_ports]
         for i in range(1, n + 1):
             url = urls[i - 1]
-            if self.opt.link_cut is not None and self.opt.link_cut[0] == i:
+            faulted = self.opt.mavlink_faults is not None and i in (self.opt.mavlink_fault_uavs or (i,))
+            if faulted or (self.opt.link_cut is not None and self.opt.link_cut[0] == i):
                 host, _, port = url.partition(":")[2].rpartition(":")
                 if not url.startswith("udpout:") or not port.isdigit():
-                    raise RuntimeError(f"a link cut needs a udpout: vehicle URL, got {url}")
-                self.relay = Relay((host, int(port)))
-                url = self.relay.url
+                    raise RuntimeError(f"a relay (link cut, MAVLink faults) needs a udpout: vehicle URL, got {url}")
+                link = FaultyLink(
+                    self.opt.mavlink_faults if faulted else None,
+                    seed=self.opt.fault_seed,
+                    uav=i,
+                    lockstep=self.opt.lockstep and not self.m.vehicles,
+                    speedup=1.0 if self.m.vehicles else self.opt.speedup,
+                )
+                self.relays[i] = Relay((host, int(port)), link=link, clock=self.clock)
+                url = self.relays[i].url
             argv = [
                 self.opt.python,
                 "-m",
@@ -279,9 +291,9 @@ class Runner:
         elif kind == "law_start":
             self.law_start[uav] = int(ev["step"])
             cut = self.opt.link_cut
-            if self.relay is not None and cut is not None and uav == cut[0]:
+            if cut is not None and uav == cut[0] and uav in self.relays:
                 start_ms = int(ev.get("time_ms", 0))
-                self.relay.cut = Cut(start_ms + round(cut[1] * 1000), round(cut[2] * 1000))
+                self.relays[uav].cut = Cut(start_ms + round(cut[1] * 1000), round(cut[2] * 1000))
                 self.events.append({"event": "link_cut", "uav": uav, "law_time_s": cut[1], "for_s": cut[2]})
             self.law_start_wall[uav] = float(ev.get("wall_time", math.nan))
         elif kind == "progress":
@@ -319,20 +331,24 @@ class Runner:
         for p in controllers:
             assert p.popen.stdout is not None
             sel.register(p.popen.stdout, selectors.EVENT_READ, p)
-        if self.relay is not None:
-            for fd in self.relay.filenos():
-                sel.register(fd, selectors.EVENT_READ, self.relay)
+        for relay in self.relays.values():
+            for fd in relay.filenos():
+                sel.register(fd, selectors.EVENT_READ, relay)
         last_draw = 0.0
         started = self.clock()
         try:
             while not all(p.done for p in controllers):
-                for key, _ in sel.select(0.2):
+                # A relay holding delayed datagrams (the wall clock's MAVLink faults) wakes us when one is due.
+                waits = [w for r in self.relays.values() if (w := r.wait_s()) is not None]
+                for key, _ in sel.select(min([0.2, *waits])):
                     if isinstance(key.data, Relay):
                         key.data.pump()
                         continue
                     proc: Proc = key.data
                     for line in self._lines(proc):
                         self.handle_event(proc, line)
+                for relay in self.relays.values():
+                    relay.flush()
                 for p in controllers:
                     if not p.done and p.popen.poll() is not None:
                         for line in self._lines(p):
@@ -592,9 +608,9 @@ def run(
     else:
         ended = "completed"
     res.update({"ended": ended, "wall_time_s": wall, "lockstep": options.lockstep and not mission.vehicles})
-    if runner.relay is not None:
-        runner.events.append({"event": "relay", "counts": dict(runner.relay.counts)})
-        runner.relay.close()
+    for uav, relay in sorted(runner.relays.items()):
+        runner.events.append({"event": "relay", "uav": uav, "counts": relay.summary()})
+        relay.close()
     if runner.events:
         res["injected"] = runner.events
     got = runner.flight()

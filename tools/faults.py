@@ -38,6 +38,11 @@ ROWS: dict[str, list[str] | None] = {
     "peer duplication 20% + reordering 20%": ["--peer-duplicate", "0.2", "--peer-reorder", "0.2"],
     "controller 3 killed at t = 100 s": ["--kill-controller", "3@100"],
     "autopilot link of UAV 3 cut for 5 s at t = 100 s": ["--cut-link", "3@100+5"],
+    # MAVLink faults (a relay on every UAV's link). Loss in lockstep: per step's exchange. Delays need the
+    # wall clock; its own baseline row first (the wall clock is not repeatable).
+    "mavlink loss 10%": ["--mavlink-loss", "0.1"],
+    "none, wall clock 5x": ["--speedup", "5"],
+    "mavlink delay 0.25s, wall clock 5x": ["--mavlink-delay", "0.25", "--speedup", "5"],
     "wind gusts 0.02 m/s": ["--wind", "0.02"],
     "wind gusts 0.1 m/s": ["--wind", "0.1"],
 }
@@ -48,7 +53,10 @@ def run_row(name: str, extra: list[str], seed: int, out: Path) -> dict[str, Any]
         ["run", str(REGULAR), "--out", str(out), "--no-figure", "--no-recording", "--fault-seed", str(seed), *extra]
     )
     m = mission.load(REGULAR)
+    mav_faults, mav_uavs = cli.mavlink_faults(args, m)
     options = runner.RunOptions(
+        lockstep=args.speedup is None,
+        speedup=args.speedup or 1.0,
         min_coverage=0.0,
         figure=False,
         recording=False,
@@ -57,6 +65,9 @@ def run_row(name: str, extra: list[str], seed: int, out: Path) -> dict[str, Any]
         stub_args=tuple(cli._stub_argv(args)),
         kill=cli._kill(args.kill_controller),
         link_cut=cli._cut(args.cut_link),
+        mavlink_faults=mav_faults,
+        mavlink_fault_uavs=mav_uavs,
+        fault_seed=seed,
     )
     with open("/dev/null", "w") as quiet:
         res, _ = runner.run(m, REGULAR, out, options, progress_out=quiet)
@@ -71,6 +82,9 @@ def run_row(name: str, extra: list[str], seed: int, out: Path) -> dict[str, Any]
         "recovered": res.get("ended") == "completed" and not late,
         "ended": res.get("ended"),
     }
+    relays = [e["counts"] for e in res.get("injected", []) if e["event"] == "relay"]
+    if relays and mav_faults is not None:  # what the MAVLink relays did, summed over the UAVs
+        row["relays"] = {k: sum(c.get(k, 0) for c in relays) for k in ("dropped_down", "dropped_up", "answered_last")}
     if args.kill_controller:
         dead = cli._kill(args.kill_controller)
         assert dead is not None

@@ -206,6 +206,19 @@ def test_faults_section() -> None:
     assert "faults.peer.lag: unknown key" in error_of(variant({"faults": {"peer": {"lag": 2}}}))
 
 
+def test_faults_mavlink_section() -> None:
+    m = mission.from_dict(variant({"faults": {"mavlink": {"loss": 0.1, "burst_s": 1, "uavs": [3, 1]}}}))
+    assert m.mavlink_faults is not None and (m.mavlink_faults.loss, m.mavlink_faults.burst_s) == (0.1, 1.0)
+    assert m.mavlink_fault_uavs == (1, 3) and m.peer_faults is None
+    assert mission.from_dict(variant({"faults": {"mavlink": {"delay_s": 0.25}}})).mavlink_fault_uavs == ()
+    assert mission.from_dict(variant({"faults": {"mavlink": {}}})).mavlink_faults is None
+    assert "faults.mavlink.uavs: expected a list of UAV numbers from 1 to 6" in error_of(
+        variant({"faults": {"mavlink": {"loss": 0.1, "uavs": [7]}}})
+    )
+    assert "faults.mavlink.loss: expected a probability" in error_of(variant({"faults": {"mavlink": {"loss": -1}}}))
+    assert "faults.mavlink.lag: unknown key" in error_of(variant({"faults": {"mavlink": {"lag": 2}}}))
+
+
 def test_reverse_deadband_is_a_law_option() -> None:
     assert mission.from_dict(variant({"law.reverse_deadband_rad": 0.0})).law.reverse_deadband_rad == 0.0
     assert "law.reverse_deadband_rad: expected an angle" in error_of(variant({"law.reverse_deadband_rad": 2}))
