@@ -25,6 +25,7 @@ from swarm.geometry import wrap
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 RoleArray = npt.NDArray[np.int8]
+BoolArray = npt.NDArray[np.bool_]
 
 HALF_PI = 0.5 * math.pi
 
@@ -143,12 +144,6 @@ def _as_f(a: npt.ArrayLike) -> FloatArray:
     return np.asarray(a, dtype=np.float64)
 
 
-def _bearing(
-    from_x: FloatArray, from_y: FloatArray, heading: FloatArray, to_x: FloatArray, to_y: FloatArray
-) -> FloatArray:
-    return wrap(np.arctan2(to_y - from_y, to_x - from_x) - heading)
-
-
 def observe(
     *,
     x_m: npt.ArrayLike,
@@ -182,29 +177,34 @@ def observe(
     owner = np.zeros(0, dtype=np.intp) if uav_owner is None else np.asarray(uav_owner, dtype=np.intp)
     ox = np.zeros(0) if uav_x_m is None else _as_f(uav_x_m)
     oy = np.zeros(0) if uav_y_m is None else _as_f(uav_y_m)
-    sx, sy, sh = x[owner], y[owner], h[owner]
+    # One batch of sightings, each seen from the UAV at seer: every UAV's upper and lower border points,
+    # then every sensed UAV. On a few UAVs each array operation costs far more than its arithmetic.
+    every = np.arange(n)
+    seer = np.concatenate((every, every, owner))
+    dx = np.concatenate((ux, lx, ox)) - x[seer]
+    dy = np.concatenate((uy, ly, oy)) - y[seer]
     with np.errstate(all="ignore"):  # NaN is "not sensed"; inf is nonsense the law discards
-        up_d, up_b = np.hypot(ux - x, uy - y), _bearing(x, y, h, ux, uy)
-        low_d, low_b = np.hypot(lx - x, ly - y), _bearing(x, y, h, lx, ly)
-        uav_d, uav_b = np.hypot(ox - sx, oy - sy), _bearing(sx, sy, sh, ox, oy)
+        d = np.hypot(dx, dy)
+        b = wrap(np.arctan2(dy, dx) - h[seer])
+    up, low, uav = slice(0, n), slice(n, 2 * n), slice(2 * n, None)
     return Observation(
         x_m=x,
         y_m=y,
         heading_rad=h,
         speed_m_s=_as_f(speed_m_s),
         role=np.asarray(role, dtype=np.int8),
-        upper_distance_m=up_d,
-        upper_bearing_rad=up_b,
-        lower_distance_m=low_d,
-        lower_bearing_rad=low_b,
+        upper_distance_m=d[up],
+        upper_bearing_rad=b[up],
+        lower_distance_m=d[low],
+        lower_bearing_rad=b[low],
         prev_x_m=opt(prev_x_m),
         prev_y_m=opt(prev_y_m),
         next_x_m=opt(next_x_m),
         next_y_m=opt(next_y_m),
         partner_x_m=opt(partner_x_m),
         uav_owner=owner,
-        uav_distance_m=uav_d,
-        uav_bearing_rad=uav_b,
+        uav_distance_m=d[uav],
+        uav_bearing_rad=b[uav],
     )
 
 
@@ -231,36 +231,37 @@ def _finite_or(a: FloatArray, default: float) -> FloatArray:
     return np.where(np.isfinite(a), a, default)
 
 
-def _push(distance: FloatArray, bearing: FloatArray, r_m: float) -> tuple[FloatArray, FloatArray]:
-    """The vectors (pi + bearing, max(0, r_m - d)) of eq. (13), Cartesian, in the UAV's frame; zero
-    for what is not sensed (NaN)."""
-    # fmax ignores NaN: an unsensed distance gives 0; a bearing that is not finite gives no push.
-    m = np.fmax(0.0, r_m - distance)
-    m = np.where(np.isfinite(bearing), m, 0.0)
-    b = np.where(m > 0.0, bearing, 0.0)
-    return -m * np.cos(b), -m * np.sin(b)
+def _push(distance: FloatArray, bearing: FloatArray, keep: BoolArray, r_m: float) -> tuple[FloatArray, FloatArray]:
+    """The vectors (pi + bearing, max(0, r_m - d)) of eq. (13), Cartesian, in the UAV's frame, where ``keep``;
+    zero elsewhere and for what is not sensed (NaN)."""
+    # -max(0, r_m - d) is min(0, d - r_m), to the bit; fmin ignores NaN: an unsensed distance gives 0.
+    m = np.fmin(0.0, distance - r_m)
+    # A bearing that is not finite gives no push.
+    m = np.where(np.isfinite(bearing) & keep, m, 0.0)
+    b = np.where(m < 0.0, bearing, 0.0)
+    return m * np.cos(b), m * np.sin(b)
 
 
 def collision_factor(obs: Observation, params: LawParams) -> tuple[FloatArray, FloatArray]:
     """Eq. (13) as a Cartesian sum per UAV (relative frame): away from every sensed UAV and from
     every sensed border other than an extreme UAV's own."""
     n = obs.size
-    r_m = params.repulsion_radius_m
     owner = obs.uav_owner
-    cx: FloatArray
-    cy: FloatArray
-    if owner.size:
-        ux, uy = _push(obs.uav_distance_m, obs.uav_bearing_rad, r_m)
-        ok = (owner >= 0) & (owner < n)
-        slot = np.where(ok, owner, 0)
-        cx = np.bincount(slot, weights=np.where(ok, ux, 0.0), minlength=n).astype(np.float64, copy=False)
-        cy = np.bincount(slot, weights=np.where(ok, uy, 0.0), minlength=n).astype(np.float64, copy=False)
-    else:
-        cx, cy = np.zeros(n), np.zeros(n)
-    up_x, up_y = _push(obs.upper_distance_m, obs.upper_bearing_rad, r_m)
-    lo_x, lo_y = _push(obs.lower_distance_m, obs.lower_bearing_rad, r_m)
-    not_upper, not_lower = obs.role != _UPPER, obs.role != _LOWER
-    return cx + up_x * not_upper + lo_x * not_lower, cy + up_y * not_upper + lo_y * not_lower
+    every = np.arange(n)
+    # One batch of pushes, summed per UAV in this order: the sensed UAVs (those of an owner out of range
+    # dropped), then each UAV's upper and lower border points (an extreme UAV's own one dropped: eq. (14)
+    # has a term of its own for it).
+    keep = np.concatenate(((owner >= 0) & (owner < n), obs.role != _UPPER, obs.role != _LOWER))
+    px, py = _push(
+        np.concatenate((obs.uav_distance_m, obs.upper_distance_m, obs.lower_distance_m)),
+        np.concatenate((obs.uav_bearing_rad, obs.upper_bearing_rad, obs.lower_bearing_rad)),
+        keep,
+        params.repulsion_radius_m,
+    )
+    slot = np.where(keep, np.concatenate((owner, every, every)), 0)
+    cx = np.bincount(slot, weights=px, minlength=n).astype(np.float64, copy=False)
+    cy = np.bincount(slot, weights=py, minlength=n).astype(np.float64, copy=False)
+    return cx, cy
 
 
 def step(obs: Observation, params: LawParams) -> Command:
@@ -289,15 +290,15 @@ def _step(obs: Observation, p: LawParams) -> Command:
     own_b = np.where(upper, obs.upper_bearing_rad, obs.lower_bearing_rad)
     has_own = extreme & np.isfinite(own_d) & np.isfinite(own_b)
     own_b = np.where(has_own, own_b, 0.0)
-    spring = np.where(has_own, p.repulsion_radius_m - np.where(has_own, own_d, 0.0), 0.0)
     if p.own_border_term is OwnBorderTerm.SPRING:
-        spring = -spring  # (pi + b, m) is (b, -m)
+        spring = np.where(has_own, own_d - p.repulsion_radius_m, 0.0)  # (pi + b, r_m - d) is (b, d - r_m)
+    else:
+        spring = np.where(has_own, p.repulsion_radius_m - own_d, 0.0)
     cos_b, sin_b = np.cos(own_b), np.sin(own_b)
     # (b - s pi/2, v0x) with s = +1 for UAV 1, -1 for UAV n: the border's normal turned by -s 90 deg.
-    tangent = v0x * has_own
-    turn_sign = np.where(upper, 1.0, -1.0)
-    ex = spring * cos_b + tangent * turn_sign * sin_b
-    ey = spring * sin_b - tangent * turn_sign * cos_b
+    tangent = np.where(upper, v0x, -v0x) * has_own
+    ex = spring * cos_b + tangent * sin_b
+    ey = spring * sin_b - tangent * cos_b
 
     # Middle UAVs (eq. 15): hold R_m * factor from the neighbours' midpoint, and cruise.
     pit_x = obs.x_m - 0.5 * (obs.prev_x_m + obs.next_x_m)
@@ -307,7 +308,8 @@ def _step(obs: Observation, p: LawParams) -> Command:
     pit_y = np.where(has_chain, pit_y, 0.0)
     pit = np.hypot(pit_x, pit_y)
     # The pair (arg(p_it) - heading, m) in the UAV's frame: the unit vector of p_it rotated by -heading.
-    scale = np.where(has_chain, p.spacing_factor * p.spacing_m - pit, 0.0) / np.where(pit > 0.0, pit, 1.0)
+    # Without a chain p_it is zero, and so is the pair.
+    scale = (p.spacing_factor * p.spacing_m - pit) / np.where(pit > 0.0, pit, 1.0)
     cos_h, sin_h = np.cos(heading), np.sin(heading)
     mx = scale * (pit_x * cos_h + pit_y * sin_h)
     my = scale * (pit_y * cos_h - pit_x * sin_h)
@@ -321,13 +323,13 @@ def _step(obs: Observation, p: LawParams) -> Command:
     turn = np.where(np.abs(turn) > math.pi - p.reverse_deadband_rad, math.pi, turn)
     new_heading = clamp(heading + clamp(turn, -p.max_turn_rad, p.max_turn_rad), -HALF_PI, HALF_PI)
 
-    cos_new = np.cos(new_heading)
-    sync = obs.partner_x_m - obs.x_m
-    sync = np.where(np.isfinite(sync), sync, 0.0)
-    v_extreme = 0.5 * (speed + v0x / np.maximum(cos_new, 1e-12)) + p.sync_gain_per_s * sync
+    v_extreme = 0.5 * (speed + v0x / np.maximum(np.cos(new_heading), 1e-12))
+    if p.sync_gain_per_s != 0.0:  # l = 0 adds nothing
+        sync = obs.partner_x_m - obs.x_m
+        v_extreme = v_extreme + p.sync_gain_per_s * np.where(np.isfinite(sync), sync, 0.0)
     v_middle = magnitude * np.cos(turn) / np.maximum(np.cos(new_heading - heading), 1e-12)
-    v = np.where(extreme, v_extreme, v_middle)
-    v = clamp(np.where(np.isnan(v), p.speed_min_m_s, v), p.speed_min_m_s, p.speed_max_m_s)
+    # fmax and fmin drop NaN: a speed that is not a number is v_min.
+    v = np.fmin(p.speed_max_m_s, np.fmax(p.speed_min_m_s, np.where(extreme, v_extreme, v_middle)))
     return Command(heading_rad=new_heading, speed_m_s=v)
 
 
