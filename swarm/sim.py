@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from autopilot_stub import dynamics
-from swarm import baseline, guard, heading, law, plan
+from swarm import baseline, law, plan, planned
 from swarm.geometry import Border, nearest_each, pairs_within
 from swarm.law import Command, Observation, Role
 from swarm.metrics import Trajectory
@@ -127,25 +127,13 @@ def transition(state: SwarmState, mission: Mission) -> SwarmState:
     return SwarmState(x, y, command.heading_rad, command.speed_m_s)
 
 
-@dataclass(frozen=True)
-class _BorderView:
-    """What the barrier sensors and the known virtual borders show every UAV, valley frame: per UAV the
-    nearest point of the borders UAV 1 follows (``upper``) and of those UAV n follows (``lower``), NaN
-    where none is within reach; and every border point within R_s as (owner, x, y) rows (the guard's)."""
-
-    upper_x_m: FloatArray
-    upper_y_m: FloatArray
-    lower_x_m: FloatArray
-    lower_y_m: FloatArray
-    seen_owner: IntArray
-    seen_x_m: FloatArray
-    seen_y_m: FloatArray
-
-
-def _sense_borders(x: FloatArray, y: FloatArray, planners: Sequence[PlannerState], mission: Mission) -> _BorderView:
-    """Real borders within R_s (the ones an extreme UAV follows without limit if the mission says so);
-    virtual borders are known, not sensed: no limit. UAVs that hold equal copies of the virtual borders
-    share one query."""
+def _sense_borders(
+    x: FloatArray, y: FloatArray, planners: Sequence[PlannerState], mission: Mission
+) -> planned.BorderView:
+    """Ideal barrier sensors: real borders within R_s (the ones an extreme UAV follows without limit if the
+    mission says so), each given to the UAV that follows it as the plan says (a controller has to tell
+    them apart by where they lie); virtual borders are known, not sensed: no limit. UAVs that hold equal
+    copies of the virtual borders share one query."""
     n = x.size
     role = law.roles(n)
     r_s = mission.sensing_radius_m
@@ -192,59 +180,35 @@ def _sense_borders(x: FloatArray, y: FloatArray, planners: Sequence[PlannerState
                 seen_x.append(nx[seen])
                 seen_y.append(ny[seen])
     empty = np.zeros(0)
-    return _BorderView(
+    low = mission.valley.lower.nearest(x, y, r_s)
+    return planned.BorderView(
         slot["upper"][0],
         slot["upper"][1],
         slot["lower"][0],
         slot["lower"][1],
+        low.x_m,
+        low.y_m,
         np.concatenate(owners) if owners else np.zeros(0, dtype=np.intp),
         np.concatenate(seen_x) if seen_x else empty,
         np.concatenate(seen_y) if seen_y else empty,
     )
 
 
-def _point(px: FloatArray, py: FloatArray, i: int) -> tuple[float, float] | None:
-    return (float(px[i]), float(py[i])) if math.isfinite(px[i]) and math.isfinite(py[i]) else None
-
-
 def _planned_transition(state: SwarmState, planning: Planning, mission: Mission) -> SwarmState:
     """One control period with the mission's plan (:mod:`swarm.plan`), for every UAV what a controller
     does for its own: take in the peers' beacons of the last period, sense the borders it follows and
     avoids, decide (law start, main heading, border sample), fly the law in its heading frame, and let
-    the border guard check the command."""
+    the border guard check the command. All but the sensing is :func:`swarm.planned.period`, which every
+    controller process calls for its own UAV."""
     p = mission.plan
     n = state.x_m.size
     x, y = state.x_m, state.y_m
     k = planning.step
-    role = law.roles(n)
     planners = [
         plan.receive(ps, p, [b for b in planning.outbox if b.sender != i + 1], k)
         for i, ps in enumerate(planning.planners)
     ]
     view = _sense_borders(x, y, planners, mission)
-    low = mission.valley.lower.nearest(x, y, mission.sensing_radius_m)
-    outbox = []
-    for i in range(n):
-        r = Role(int(role[i]))
-        own = None
-        if r is Role.UPPER:
-            own = _point(view.upper_x_m, view.upper_y_m, i)
-        elif r is Role.LOWER:
-            own = _point(view.lower_x_m, view.lower_y_m, i)
-        planners[i], beacon = plan.decide(
-            planners[i],
-            p,
-            uav=i + 1,
-            role=r,
-            step=k,
-            x_m=float(x[i]),
-            y_m=float(y[i]),
-            own_border=own,
-            lower_border=_point(low.x_m, low.y_m, i),
-        )
-        outbox.append(beacon)
-    psi = np.array([ps.frame_rad for ps in planners])
-    on = np.array([ps.law_on for ps in planners])
     pairs = pairs_within(x, y, mission.sensing_radius_m)
     nan = np.full(n, np.nan)
     prev_x, prev_y, next_x, next_y = nan.copy(), nan.copy(), nan.copy(), nan.copy()
@@ -255,49 +219,21 @@ def _planned_transition(state: SwarmState, planning: Planning, mission: Mission)
     if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
         partner_x[0], partner_x[-1] = x[-1], x[0]
         partner_y[0], partner_y[-1] = y[-1], y[0]
-    obs = heading.observe_in_frame(
-        psi_rad=psi,
+    neighbours = planned.Neighbours(
+        prev_x, prev_y, next_x, next_y, partner_x, partner_y, pairs.i, x[pairs.j], y[pairs.j]
+    )
+    planners, outbox, command, guarded = planned.period(
+        planners,
+        mission,
+        step=k,
+        uav=range(1, n + 1),
         x_m=x,
         y_m=y,
         heading_rad=state.heading_rad,
         speed_m_s=state.speed_m_s,
-        role=role,
-        upper_x_m=view.upper_x_m,
-        upper_y_m=view.upper_y_m,
-        lower_x_m=view.lower_x_m,
-        lower_y_m=view.lower_y_m,
-        prev_x_m=prev_x,
-        prev_y_m=prev_y,
-        next_x_m=next_x,
-        next_y_m=next_y,
-        partner_x_m=partner_x,
-        partner_y_m=partner_y,
-        partner_lag_m=np.array([plan.lag_m(ps, p, Role(int(r))) for ps, r in zip(planners, role, strict=True)]),
-        uav_owner=pairs.i,
-        uav_x_m=x[pairs.j],
-        uav_y_m=y[pairs.j],
+        view=view,
+        neighbours=neighbours,
     )
-    command = heading.command_from_frame(law.step(obs, mission.law), psi)
-    # Until the law is on, a UAV flies straight on at its initial speed.
-    command = Command(
-        np.where(on, command.heading_rad, state.heading_rad), np.where(on, command.speed_m_s, state.speed_m_s)
-    )
-    guarded = np.zeros(n, dtype=bool)
-    if p.border_guard_m is not None:
-        command, guarded = guard.guard(
-            x_m=x,
-            y_m=y,
-            heading_rad=state.heading_rad,
-            frame_rad=psi,
-            command=command,
-            owner=view.seen_owner,
-            border_x_m=view.seen_x_m,
-            border_y_m=view.seen_y_m,
-            params=guard.GuardParams(
-                p.border_guard_m, mission.law.max_turn_rad, mission.law.speed_min_m_s, mission.period_s
-            ),
-            active=on,
-        )
     fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
     nx, ny = dynamics.advance(x, y, fly.heading_rad, fly.speed_m_s, mission.period_s)
     return SwarmState(
