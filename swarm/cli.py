@@ -103,7 +103,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if not args.no_recording:
         from swarm import record
 
-        record.record_trajectory(m, flight.trajectory, out / "flight.rrd", live=args.live)
+        record.record_trajectory(m, flight.trajectory, out / "flight.rrd", live=args.live, plan_info=plan_info)
     if not args.no_figure:
         from swarm import figure
 

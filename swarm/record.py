@@ -8,6 +8,9 @@ Entities (valley frame, metres; timelines ``step`` and ``sim_time``):
     uavs/trails                    the last TRAIL_STEPS positions of each UAV
     sensed/borders                 the nearest border points each UAV's barrier sensor sees (within R_s)
     chain                          the chain of neighbours 1-2-...-n
+    plan/virtual_borders           missions with virtual borders: those UAV 1 knew at the end (static)
+    plan/main_heading              missions whose main heading changes: an arrow from the swarm's centre
+                                   along each new main heading, at the step it was agreed
     coverage/area                  the ground covered so far (disks along the flown paths)
     metrics/speed/<i>, metrics/heading/<i>, metrics/separation, metrics/min_pair_half,
     metrics/min_border, metrics/coverage          time series
@@ -21,7 +24,9 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -183,10 +188,38 @@ def _palette(n: int) -> list[list[int]]:
     return out
 
 
+def log_plan(rec: rr.RecordingStream, plan_info: Mapping[str, Any], first_step: int = 0) -> None:
+    """What a planned flight did beyond the law (``plan.json``'s keys): its virtual borders and its
+    main-heading changes."""
+    walls = [np.asarray(w, dtype=float) for w in plan_info.get("virtual_borders") or () if len(w) >= 2]
+    if walls:
+        rec.log("plan/virtual_borders", rr.LineStrips2D(walls, colors=[[120, 120, 120]], radii=[0.2]), static=True)
+    for ch in plan_info.get("main_heading_changes") or ():
+        rec.set_time("step", sequence=first_step + int(ch["step"]))
+        rec.set_time("sim_time", duration=float(ch["t_s"]))
+        psi = math.radians(float(ch["heading_deg"]))
+        rec.log(
+            "plan/main_heading",
+            rr.Arrows2D(
+                origins=[[float(ch["x_m"]), float(ch["y_m"])]],
+                vectors=[[10.0 * math.cos(psi), 10.0 * math.sin(psi)]],
+                labels=[f"{float(ch['heading_deg']):.0f} deg (UAV {ch['proposer_uav']})"],
+                colors=[[0, 0, 0]],
+            ),
+        )
+
+
 def record_trajectory(
-    mission: Mission, traj: Trajectory, path: Path, *, live: bool = False, first_step: int = 0
+    mission: Mission,
+    traj: Trajectory,
+    path: Path,
+    *,
+    live: bool = False,
+    first_step: int = 0,
+    plan_info: Mapping[str, Any] | None = None,
 ) -> None:
-    """A whole flight at once (the in-process engine, or the ground truth after a run)."""
+    """A whole flight at once (the in-process engine, or the ground truth after a run), with what its
+    plan did when it had one."""
     lo = float(np.nanmin(traj.x_m)) if traj.steps else mission.x_range_m[0]
     hi = float(np.nanmax(traj.x_m)) if traj.steps else mission.x_range_m[1]
     r = Recorder(mission, path, live=live, x_range=(lo, hi))
@@ -196,5 +229,7 @@ def record_trajectory(
                 first_step + k, float(traj.t_s[k]), traj.x_m[k], traj.y_m[k], traj.heading_rad[k], traj.speed_m_s[k]
             )
         r.log_series(traj, first_step)
+        if plan_info:
+            log_plan(r.rec, plan_info, first_step)
     finally:
         r.close()

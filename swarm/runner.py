@@ -637,7 +637,7 @@ def run(
         if options.recording:
             from swarm import record
 
-            record.record_trajectory(mission, traj, out / "flight.rrd", first_step=first_step)
+            record.record_trajectory(mission, traj, out / "flight.rrd", first_step=first_step, plan_info=plan_info)
     results.write_json(out / "result.json", res)
     ok = ended == "completed" and res.get("collisions", 1) == 0 and res.get("coverage", 0.0) >= options.min_coverage
     return res, 0 if ok else 1

@@ -62,3 +62,14 @@ def test_live_without_a_viewer_still_writes_the_recording(tmp_path: Path) -> Non
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "warning: no live Rerun viewer" in proc.stderr
     assert entities(tmp_path / "flight.rrd")["/uavs"] == 501
+
+
+def test_a_planned_flight_records_its_virtual_borders_and_main_headings(tmp_path: Path) -> None:
+    m = mission.load(MISSIONS / "too_few.yaml")
+    run = sim.run(m)
+    info = sim.plan_summary(run, (-100.0, 300.0, -50.0, 50.0))
+    path = tmp_path / "flight.rrd"
+    record.record_trajectory(m, run.trajectory, path, plan_info=info)
+    rows = entities(path)
+    assert rows["/plan/virtual_borders"] == 1
+    assert rows["/plan/main_heading"] == len(info["main_heading_changes"]) >= 2
