@@ -268,3 +268,48 @@ def test_run_exits_1_when_the_flight_falls_short(tmp_path: Path, name: str, extr
     res = json.loads((tmp_path / "run" / "result.json").read_text())
     assert res["ended"] == "completed"
     assert res["collisions"] > 0 if why == "collisions" else res["coverage"] < 1.01
+
+
+def test_a_controller_killed_with_sigkill_loses_nothing_and_its_vehicle_is_avoided(tmp_path: Path) -> None:
+    # The regular mission to t = 60 s, UAV 3's controller SIGKILLed 20 s into the law: its vehicle brakes
+    # on the GUIDED timeout and hovers; UAVs 2 and 4 re-link and pass it.
+    d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    d["duration_s"] = 60
+    path = tmp_path / "kill.yaml"
+    path.write_text(yaml.safe_dump(d))
+    out = tmp_path / "killed"
+    proc = subprocess.run(
+        [SWARM, "run", str(path), "--out", str(out), "--kill-controller", "3@20", "--timeout", "200"],
+        capture_output=True,
+        text=True,
+        timeout=260,
+        check=False,
+    )
+    res = json.loads((out / "result.json").read_text())
+    assert res["ended"] == "completed", proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert {"event": "killed", "uav": 3, "law_time_s": 20.0} in res["injected"]
+    assert not [e for e in res["collision_episodes"] if 3 in e["uavs"]]
+    traj = results.read_trajectory_csv(out / "trajectory.csv")
+    assert traj.steps == 121
+    # UAV 3 stopped (it moved less than 3 m over the last 30 s), the others went on.
+    assert math.hypot(traj.x_m[-1, 2] - traj.x_m[60, 2], traj.y_m[-1, 2] - traj.y_m[60, 2]) < 3.0
+    assert traj.x_m[-1, 3] - traj.x_m[60, 3] > 20.0
+    relinked = [
+        json.loads(line)
+        for i in (2, 4)
+        for line in (out / f"controller-{i}.jsonl").read_text().splitlines()
+        if '"relinked"' in line
+    ]
+    assert {(e["uav"], e.get("prev"), e.get("next")) for e in relinked} >= {(2, 1, 4), (4, 2, 5)}
+    # The dead controller's tlog up to its last flush still reads back.
+    from swarm.link import mavutil
+
+    log = mavutil.mavlink_connection(str(out / "uav-3.tlog"), dialect="ardupilotmega")
+    positions = 0
+    while (msg := log.recv_match(blocking=False)) is not None:
+        positions += msg.get_type() == "GLOBAL_POSITION_INT"
+    assert positions > 20
+    verify = subprocess.run(
+        [*rerun_cli(), "rrd", "verify", str(out / "flight.rrd")], capture_output=True, timeout=120, check=False
+    )
+    assert verify.returncode == 0
