@@ -103,16 +103,21 @@ def _function_nearest(
         f, py, px = _stacked(jets, n), np.concatenate(py_each), np.concatenate([px] * len(jets))
         n = px.size
     with np.errstate(all="ignore"):
-        # The point straight above/below is at the vertical distance, so the nearest point lies
-        # within that many metres in x; so does any point within range.
-        half = np.minimum(np.abs(f(px)[0] - py), max_range_m)
-        half = np.where(np.isfinite(half), half, 0.0)
-        widest = float(half.max())
+        half: FloatArray | float
+        if max_range_m < math.inf:
+            # Any point within range lies within that many metres in x.
+            half = widest = max_range_m
+        else:
+            # The point straight above/below is at the vertical distance, so the nearest point lies
+            # within that many metres in x.
+            half = np.abs(f(px)[0] - py)
+            half = np.where(np.isfinite(half), half, 0.0)
+            widest = float(half.max())
         samples = _GRID_SAMPLES
         if widest > _GRID_SPACING_M * (_GRID_SAMPLES - 1) / 2:
             samples = min(_GRID_MAX_SAMPLES, 2 * math.ceil(widest / _GRID_SPACING_M) + 1)
         steps = _STEPS if samples == _GRID_SAMPLES else np.linspace(-1.0, 1.0, samples)[None, :]
-        dx = half[:, None] * steps
+        dx = (half if isinstance(half, float) else half[:, None]) * steps
         grid = px[:, None] + dx
         g0, g1, g2 = f(grid)
         # fmin drops NaN (a border undefined there): such a sample is never the best.
@@ -389,15 +394,17 @@ def pairs_within(x_m: FloatArray, y_m: FloatArray, radius_m: float) -> Pairs:
     if n < 2:
         empty = np.zeros(0, dtype=np.intp)
         return Pairs(empty, empty.copy(), np.zeros(0))
-    key = x if np.ptp(x) >= np.ptp(y) else y
-    order = np.argsort(key, kind="stable")
+    # Array methods rather than the np.* functions: on a few UAVs their dispatch costs several times more.
+    key = x if x.max() - x.min() >= y.max() - y.min() else y
+    order = key.argsort(kind="stable")
     s = key[order]
-    hi = np.searchsorted(s, s + radius_m, side="right")
-    counts = hi - np.arange(n) - 1
-    total = int(counts.sum())
-    a = np.repeat(np.arange(n), counts)
-    starts = np.cumsum(counts) - counts
-    b = a + 1 + (np.arange(total) - np.repeat(starts, counts))
+    # Sorted UAV k pairs with the counts[k] UAVs after it up to ends[k], the first of them at k + 1.
+    after = np.arange(1, n + 1)
+    counts = s.searchsorted(s + radius_m, side="right") - after
+    cum = counts.cumsum()
+    starts = cum - counts
+    a = (after - 1).repeat(counts)
+    b = np.arange(int(cum[-1])) + (after - starts).repeat(counts)
     ia, ib = order[a], order[b]
     d = np.hypot(x[ia] - x[ib], y[ia] - y[ib])
     keep = d <= radius_m

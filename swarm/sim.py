@@ -305,7 +305,7 @@ def run(
             if state.planning is not None:
                 phist[:, k + 1] = _plan_row(state.planning)
             done = k + 1
-            if not (np.all(np.isfinite(state.x_m)) and np.all(np.isfinite(state.y_m))):
+            if not np.isfinite(hist[:2, k + 1]).all():  # the positions just kept
                 ended = f"diverged: non-finite position at step {done}"
                 break
             if on_step is not None:
