@@ -64,11 +64,26 @@ class _Var:
 _Node = _Const | _Var
 
 
-def _affine(v: FloatArray, scale: float, offset: float) -> FloatArray:
-    """scale * v + offset, skipping what is the identity."""
-    if scale != 1.0:
-        v = scale * v
-    return v + offset if offset != 0.0 else v
+def constant(value: float) -> FloatArray:
+    """A constant of a hot loop as a 0-d array: numpy takes one about 0.2 us faster per operation than a
+    Python float, which it converts on every call; on a few points that is a third of the cost."""
+    return np.array(value, dtype=np.float64)
+
+
+class _Affine:
+    """v -> scale v + offset on arrays, decided when the expression is compiled: the identity parts cost
+    nothing, the others take 0-d constants."""
+
+    __slots__ = ("offset", "scale")
+
+    def __init__(self, scale: float, offset: float) -> None:
+        self.scale = None if scale == 1.0 else constant(scale)
+        self.offset = None if offset == 0.0 else constant(offset)
+
+    def __call__(self, v: FloatArray) -> FloatArray:
+        if self.scale is not None:
+            v = self.scale * v
+        return v if self.offset is None else v + self.offset
 
 
 def _scaled(d: Num, scale: float) -> Num:
@@ -82,15 +97,11 @@ def _times(a: FloatArray, k: float, w: Num) -> Num:
     return _scaled(a * w, k)
 
 
-def _apply(j: Jet, scale: float, offset: float) -> Jet:
-    """scale * j + offset for a jet (the offset moves the value only)."""
-    return _affine(j[0], scale, offset), _scaled(j[1], scale), _scaled(j[2], scale)
-
-
 def _x(scale: float, offset: float) -> JetFn:
     if scale == 1.0 and offset == 0.0:
         return lambda x: (x, 1.0, 0.0)
-    return lambda x: (_affine(x, scale, offset), scale, 0.0)
+    affine = _Affine(scale, offset)
+    return lambda x: (affine(x), scale, 0.0)
 
 
 def _lift(node: _Node) -> JetFn:
@@ -135,10 +146,11 @@ def _mul(a: _Node, b: _Node) -> _Node:
 
     def build(scale: float, offset: float) -> JetFn:
         fu, fv = u.then(scale, 0.0).compile(), v.compile()
+        shift = _Affine(1.0, offset)
 
         def mul(x: FloatArray) -> Jet:
             (u0, u1, u2), (v0, v1, v2) = fu(x), fv(x)
-            return _affine(u0 * v0, 1.0, offset), u1 * v0 + u0 * v1, u2 * v0 + 2.0 * u1 * v1 + u0 * v2
+            return shift(u0 * v0), u1 * v0 + u0 * v1, u2 * v0 + 2.0 * u1 * v1 + u0 * v2
 
         return mul
 
@@ -167,7 +179,13 @@ def _unary(a: _Var, fn: Callable[[Jet], Jet]) -> _Var:
 
     def build(scale: float, offset: float) -> JetFn:
         fa = a.compile()
-        return lambda x: _apply(fn(fa(x)), scale, offset)
+        affine = _Affine(scale, offset)
+
+        def unary(x: FloatArray) -> Jet:
+            v, d1, d2 = fn(fa(x))
+            return affine(v), _scaled(d1, scale), _scaled(d2, scale)
+
+        return unary
 
     return _Var(build)
 
@@ -192,8 +210,29 @@ def _pow(a: _Node, b: _Node) -> _Node:
     return _unary(a, lambda j: _power(j, p))
 
 
+# f' = k1 b1 and f'' = k2 b2 for the arrays b1, b2 of _outer_values: cos' = -1 * sin, sqrt'' = -0.5 * sqrt' / u.
+_FACTORS = {"sin": (1.0, -1.0), "cos": (-1.0, -1.0), "exp": (1.0, 1.0), "sqrt": (1.0, -0.5)}
+_HALF = constant(0.5)
+
+
+def _outer_values(name: str, u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """f(u) and the arrays b1, b2 of its derivatives (see _FACTORS)."""
+    if name == "sin":
+        s = np.sin(u)
+        return s, np.cos(u), s
+    if name == "cos":
+        c = np.cos(u)
+        return c, np.sin(u), c
+    if name == "exp":
+        e = np.exp(u)
+        return e, e, e
+    f0 = np.sqrt(u)
+    b1 = _HALF / f0
+    return f0, b1, b1 / u
+
+
 def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node:
-    """Chain rule for f(u) given f, f', f'' computed from u by d0."""
+    """Chain rule for f(u): scale f(u) + offset, with derivatives f'(u) u' and f''(u) u'^2 + f'(u) u''."""
     if isinstance(a, _Const):
         with np.errstate(all="ignore"):
             value = float(d0(np.array([a.value]))[0])
@@ -201,38 +240,34 @@ def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node
             raise ExpressionError(f"{name}({a.value}) is not a real number")
         return _Const(value)
     arg = a
+    k1, k2 = _FACTORS[name]
 
     def build(scale: float, offset: float) -> JetFn:
         fa = arg.compile()
-        return lambda x: _chain(name, fa(x), scale, offset)
+        affine = _Affine(scale, offset)
+        if arg.build is _x:
+            # f(a x + b), the usual border: u' = a and u'' = 0, so each derivative is b1 or b2 times a
+            # constant known now.
+            c1, c2 = constant(k1 * scale * arg.scale), constant(k2 * scale * arg.scale * arg.scale)
+
+            def linear(x: FloatArray) -> Jet:
+                f0, b1, b2 = _outer_values(name, fa(x)[0])
+                return affine(f0), b1 * c1, b2 * c2
+
+            return linear
+
+        def general(x: FloatArray) -> Jet:
+            u, u1, u2 = fa(x)
+            f0, b1, b2 = _outer_values(name, u)
+            second = _times(b2, k2 * scale, u1 * u1)
+            # u2 is 0.0 for every argument linear in x: skip its term then.
+            if not (isinstance(u2, float) and u2 == 0.0):
+                second = second + _times(b1, k1 * scale, u2)
+            return affine(f0), _times(b1, k1 * scale, u1), second
+
+        return general
 
     return _Var(build)
-
-
-def _chain(name: str, j: Jet, scale: float, offset: float) -> Jet:
-    """scale * f(u) + offset and its derivatives f'(u) u' and f''(u) u'^2 + f'(u) u''. f' and f'' are
-    held as an array times a float (cos' = -1 * sin), so a float u' or u'' (an argument linear in x)
-    joins the float and each derivative costs one array operation."""
-    u, u1, u2 = j
-    if name == "sin":
-        s, c = np.sin(u), np.cos(u)
-        f0, b1, k1, b2, k2 = s, c, 1.0, s, -1.0
-    elif name == "cos":
-        s, c = np.sin(u), np.cos(u)
-        f0, b1, k1, b2, k2 = c, s, -1.0, c, -1.0
-    elif name == "exp":
-        f0 = np.exp(u)
-        b1, k1, b2, k2 = f0, 1.0, f0, 1.0
-    else:  # sqrt
-        f0 = np.sqrt(u)
-        b1 = 0.5 / f0
-        b2, k1, k2 = b1 / u, 1.0, -0.5
-    first = _times(b1, k1 * scale, u1)
-    second = _times(b2, k2 * scale, u1 * u1)
-    # u2 is 0.0 for every argument linear in x: skip its term then.
-    if not (isinstance(u2, float) and u2 == 0.0):
-        second = second + _times(b1, k1 * scale, u2)
-    return _affine(f0, scale, offset), first, second
 
 
 _SCALAR = {"sin": np.sin, "cos": np.cos, "exp": np.exp, "sqrt": np.sqrt}

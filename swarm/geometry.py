@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from swarm.expr import Expression, Jet, JetFn, Num
+from swarm.expr import Expression, Jet, JetFn, Num, constant
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -34,6 +34,7 @@ _NEWTON_ITERATIONS = 8
 # Newton stops once a step moves no point further than this; see FunctionBorder.nearest.
 _NEWTON_TOLERANCE_M = 1e-6
 _STEPS = np.linspace(-1.0, 1.0, _GRID_SAMPLES)[None, :]
+_ZERO, _ONE, _TINY, _INF, _NAN = (constant(v) for v in (0.0, 1.0, 1e-12, math.inf, math.nan))
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,7 @@ def _masked(nx: FloatArray, ny: FloatArray, d: FloatArray, max_range_m: float) -
     if max_range_m == math.inf:
         return Nearest(nx, ny, d)
     # NaN added where out of range, 0.0 elsewhere: four array operations, whatever is out.
-    gone = np.where(d > max_range_m, np.nan, 0.0)
+    gone = np.where(d > max_range_m, _NAN, _ZERO)
     return Nearest(nx + gone, ny + gone, d + gone)
 
 
@@ -121,7 +122,7 @@ def _function_nearest(
         grid = px[:, None] + dx
         g0, g1, g2 = f(grid)
         # fmin drops NaN (a border undefined there): such a sample is never the best.
-        d2 = np.fmin(dx * dx + (g0 - py[:, None]) ** 2, np.inf)
+        d2 = np.fmin(dx * dx + (g0 - py[:, None]) ** 2, _INF)
         # The best sample of each row as an index into the flattened grid (2-D indexing costs 5 times more).
         best = d2.argmin(axis=1) + np.arange(0, n * samples, samples)
         t0, d2_best = grid.ravel()[best], d2.ravel()[best]
@@ -135,9 +136,9 @@ def _function_nearest(
                 f0, f1, f2 = f(t)
             r = f0 - py
             g = (t - px) + r * f1
-            dg = 1.0 + f1 * f1 + r * f2
+            dg = _ONE + f1 * f1 + r * f2
             # Where g' <= 0 (a maximum nearby) the huge step just lands on the bracket's edge.
-            dt = np.minimum(np.maximum(t - g / np.maximum(dg, 1e-12), lo), hi) - t
+            dt = np.minimum(np.maximum(t - g / np.maximum(dg, _TINY), lo), hi) - t
             t = t + dt
             # Convergence is quadratic: once no step moves further than the tolerance, the point after this
             # step is off by about its square. So take this step along the tangent (off the border by
@@ -159,19 +160,23 @@ def _function_nearest(
 
 def _stacked(jets: Sequence[JetFn], n: int) -> JetFn:
     """One jet for rows [k n, (k + 1) n) evaluated by jets[k]: several borders' points in one array."""
+    spans = [(fn, slice(k * n, (k + 1) * n)) for k, fn in enumerate(jets)]
 
     def jet(x: FloatArray) -> Jet:
-        parts = [fn(x[k * n : (k + 1) * n]) for k, fn in enumerate(jets)]
-        values = [p[0] for p in parts]
-        return np.concatenate(values), _joined([p[1] for p in parts], values), _joined([p[2] for p in parts], values)
+        values, firsts, seconds = zip(*[fn(x[rows]) for fn, rows in spans], strict=True)
+        return np.concatenate(values), _joined(firsts, values), _joined(seconds, values)
 
     return jet
 
 
 def _joined(derivatives: Sequence[Num], values: Sequence[FloatArray]) -> Num:
     """The stacked derivative; a float if it is the same float for every part."""
+    try:
+        return np.concatenate(derivatives)
+    except ValueError:  # some are floats (straight parts)
+        pass
     first = derivatives[0]
-    if isinstance(first, float) and all(isinstance(d, float) and d == first for d in derivatives):
+    if all(isinstance(d, float) and d == first for d in derivatives):
         return first
     return np.concatenate(
         [np.full_like(v, d) if isinstance(d, float) else d for d, v in zip(derivatives, values, strict=True)]

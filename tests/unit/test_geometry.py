@@ -13,6 +13,7 @@ from swarm.geometry import (
     OffsetBorder,
     PolylineBorder,
     Valley,
+    nearest_each,
     pairs_within,
     polyline_from,
     wrap,
@@ -150,3 +151,20 @@ def test_pairs_within_equals_brute_force(n: int, radius: float, seed: int) -> No
 def test_wrap() -> None:
     got = wrap(np.array([0.0, math.pi, -math.pi, 3 * math.pi, -0.5, 7.0]))
     np.testing.assert_allclose(got, [0.0, math.pi, math.pi, math.pi, -0.5, 7.0 - 2 * math.pi])
+
+
+def test_nearest_each_is_each_border_on_its_own() -> None:
+    # One batch of function borders (a straight one, whose derivatives are floats, among them), a border
+    # shifted from one and a sampled border, which is searched on its own.
+    line = FunctionBorder(expr.parse("-8"))
+    sampled = polyline_from([(-50.0, 0.0), (50.0, 10.0), (150.0, -5.0)])
+    borders = [UPPER, line, OffsetBorder(LOWER, 3.0), sampled, WIGGLY]
+    x = np.array([0.0, 40.0, 100.0, np.nan, 250.0, -30.0])
+    y = np.array([20.0, -3.0, 1.0, 0.0, -20.0, -8.0])
+    for max_range in (7.0, math.inf):
+        batch = nearest_each(borders, x, y, max_range)
+        for b, got in zip(borders, batch, strict=True):
+            want = b.nearest(x, y, max_range)
+            np.testing.assert_allclose(got.x_m, want.x_m, atol=1e-9)
+            np.testing.assert_allclose(got.y_m, want.y_m, atol=1e-9)
+            np.testing.assert_allclose(got.distance_m, want.distance_m, atol=1e-9)
