@@ -217,14 +217,17 @@ class _Reader:
             )
 
 
+_MAX_COORD_M = 1e6  # a valley of a thousand kilometres; beyond, segment lengths squared overflow
+
+
 def _point(reader: _Reader, path: str, p: object) -> tuple[float, float]:
     ok = (
         isinstance(p, list)
         and len(p) == 2
-        and all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c) for c in p)
+        and all(isinstance(c, int | float) and not isinstance(c, bool) and abs(c) <= _MAX_COORD_M for c in p)
     )
     if not ok:
-        raise reader.error(path, "a point [x, y] of two numbers", p)
+        raise reader.error(path, "a point [x, y] of two numbers within 1e6 m of the origin", p)
     assert isinstance(p, list)
     return float(p[0]), float(p[1])
 
@@ -555,8 +558,15 @@ def _refuse_key_material(file: str, data: object) -> None:
     """No key in a mission: no key named like one, anywhere, and no value that looks like a MAVLink key.
     (A walk with a stack of its own: a deeply nested file must not exhaust Python's.)"""
     todo: list[tuple[str, object]] = [("", data)]
+    # YAML aliases share one object between many places: each container is walked once, or a small file of
+    # nested aliases (a "billion laughs") takes exponential time.
+    walked: set[int] = set()
     while todo:
         path, value = todo.pop()
+        if isinstance(value, dict | list):
+            if id(value) in walked:
+                continue
+            walked.add(id(value))
         if isinstance(value, dict):
             for k, v in value.items():
                 sub = f"{path}.{k}" if path else str(k)
