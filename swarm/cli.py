@@ -151,6 +151,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         mavlink_faults=mav_faults,
         mavlink_fault_uavs=mav_uavs,
         fault_seed=args.fault_seed if args.fault_seed is not None else m.fault_seed,
+        signing_key=keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file).signing_key,
     )
     try:
         _peer_faults(args, m.period_s)

@@ -23,8 +23,9 @@ exchange, the unit a lockstep controller works in: the step's telemetry burst (h
 GLOBAL_POSITION_INT, at no cost: the world waits) and the setpoint that answers it, each lost or doubled
 as a whole. A lost exchange would leave the stub waiting out its lockstep timeout, so the relay answers the
 step for the vehicle at once with the setpoint it flies anyway: the last one delivered, restamped with the
-step's time; once none has got through for the autopilot's setpoint timeout (ArduPilot's GUID_TIMEOUT,
-3 s), a hold (zero velocity), as the autopilot would brake. Frames other than telemetry and setpoints (the
+step's time (signed, in a signed run, on a signing stream of its own); once none has got through for the
+autopilot's setpoint timeout (ArduPilot's GUID_TIMEOUT, 3 s), a hold (zero velocity), as the autopilot would
+brake. Frames other than telemetry and setpoints (the
 controller's heartbeats) pass unfaulted in lockstep: they are paced by the wall clock, and drawing faults
 for them would make the draws for the step's exchange depend on wall-clock timing.
 
@@ -49,6 +50,7 @@ import numpy as np
 
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.link import mavlink
+from swarm.signing import timestamp_now
 
 GLOBAL_POSITION_INT = 33
 SET_POSITION_TARGET_LOCAL_NED = 84
@@ -57,6 +59,7 @@ _V2_HEADER = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid (3 by
 _HOLD_M_S = 0.01  # a horizontal velocity below this is a hold (the autopilot brakes to a hover)
 _GROUP_MAX = 256  # lockstep: a telemetry burst that never closes is decided after this many datagrams
 _SEED_TAG = 0x6D61_766C  # "mavl": the relay's generators differ from the peer links' for the same seed
+_LINK_ID = 250  # the relay's own signing stream: its answers must not look like replays of the controller's
 
 
 class Way(enum.StrEnum):
@@ -151,6 +154,7 @@ class FaultyLink:
     lockstep: bool = True
     speedup: float = 1.0  # the wall clock: the simulator's speed-up (extrapolates the autopilot's clock)
     setpoint_timeout_s: float = 3.0  # the autopilot's: after this without a setpoint it holds (GUID_TIMEOUT)
+    signing_key: bytes | None = None  # a signed run: the relay signs its answers (its own signing stream)
     cut: Cut | None = None
     counts: Counter[str] = field(default_factory=Counter)
     autopilot_time_ms: int | None = None  # the newest position's time_boot_ms
@@ -299,6 +303,11 @@ class FaultyLink:
         vz = 0.0 if hold else last.vz
         if self._encoder is None:
             self._encoder = mavlink.MAVLink(None, srcSystem=last.get_srcSystem(), srcComponent=last.get_srcComponent())
+            if self.signing_key is not None:
+                self._encoder.signing.secret_key = self.signing_key
+                self._encoder.signing.sign_outgoing = True
+                self._encoder.signing.link_id = _LINK_ID
+                self._encoder.signing.timestamp = timestamp_now()
         frame = mavlink.MAVLink_set_position_target_local_ned_message(
             step_ms & 0xFFFFFFFF,
             last.target_system,

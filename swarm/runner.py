@@ -59,6 +59,7 @@ class RunOptions:
     mavlink_faults: LinkFaults | None = None  # fault injection on the MAVLink links, in a relay (swarm.relay)
     mavlink_fault_uavs: tuple[int, ...] = ()  # whose links; empty: every UAV's
     fault_seed: int = 0
+    signing_key: bytes | None = None  # a signed run: the MAVLink relays sign their own frames with it
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
@@ -226,6 +227,7 @@ class Runner:
                     uav=i,
                     lockstep=self.opt.lockstep and not self.m.vehicles,
                     speedup=1.0 if self.m.vehicles else self.opt.speedup,
+                    signing_key=self.opt.signing_key,
                 )
                 self.relays[i] = Relay((host, int(port)), link=link, clock=self.clock)
                 url = self.relays[i].url

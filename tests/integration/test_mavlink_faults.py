@@ -56,10 +56,16 @@ def test_lockstep_mavlink_loss_completes_repeats_and_never_waits_out_the_lockste
     end = res["first_autopilot_step"] + res["steps"]
     events = [json.loads(x) for x in (tmp_path / "a" / "stub-events.jsonl").read_text().splitlines()]
     assert [e["step"] for e in events if e["event"] == "lockstep_timeout" and e["step"] < end] == []
-    # The same seed flies the same flight, to the last digit of the ground truth.
-    _, again = run(path, tmp_path / "b", *flags)
+    # The same seed flies the same flight, to the last digit of the ground truth; signed too (the relay signs
+    # its answers on a signing stream of its own, and the stub takes every one of them).
+    key = tmp_path / "signing.key"
+    key.write_bytes(bytes(range(32)))
+    _, again = run(path, tmp_path / "b", *flags, "--signing-key-file", str(key))
     assert again["ended"] == "completed"
     assert (tmp_path / "a" / "trajectory.csv").read_bytes() == (tmp_path / "b" / "trajectory.csv").read_bytes()
+    signed = [json.loads(x) for x in (tmp_path / "b" / "stub-events.jsonl").read_text().splitlines()][-1]
+    assert all(c["signing_rejected"] == 0 for c in signed["counters"]["uav"].values())
+    assert sum(c.get("answered_last", 0) for c in relays(again).values()) > 0
 
 
 def test_wall_clock_mavlink_delay_on_one_uav(tmp_path: Path) -> None:
