@@ -35,6 +35,7 @@ _NEWTON_ITERATIONS = 8
 _NEWTON_TOLERANCE_M = 1e-6
 _STEPS = np.linspace(-1.0, 1.0, _GRID_SAMPLES)[None, :]
 _ZERO, _ONE, _TINY, _INF, _NAN = (constant(v) for v in (0.0, 1.0, 1e-12, math.inf, math.nan))
+_PI, _MINUS_PI, _TWO_PI = constant(math.pi), constant(-math.pi), constant(2.0 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -138,14 +139,17 @@ def _function_nearest(
             g = (t - px) + r * f1
             dg = _ONE + f1 * f1 + r * f2
             # Where g' <= 0 (a maximum nearby) the huge step just lands on the bracket's edge.
-            dt = np.minimum(np.maximum(t - g / np.maximum(dg, _TINY), lo), hi) - t
-            t = t + dt
+            t_new = np.minimum(np.maximum(t - g / np.maximum(dg, _TINY), lo), hi)
             # Convergence is quadratic: once no step moves further than the tolerance, the point after this
             # step is off by about its square. So take this step along the tangent (off the border by
-            # f'' dt^2 / 2) rather than pay for one more jet. From the grid that is after the third step.
-            if k and not np.fmax.reduce(np.abs(dt)) > _NEWTON_TOLERANCE_M:
-                qy = f0 + f1 * dt
-                break
+            # f'' dt^2 / 2) rather than pay for one more jet. From within a grid step the second step still
+            # moves ~1e-4 m and the third ~1e-10 m: check from the third on.
+            if k >= 2:
+                dt = t_new - t
+                if not np.fmax.reduce(np.abs(dt)) > _NEWTON_TOLERANCE_M:
+                    t, qy = t_new, f0 + f1 * dt
+                    break
+            t = t_new
         else:
             qy = f(t)[0]
         d = np.hypot(t - px, qy - py)
@@ -163,23 +167,27 @@ def _stacked(jets: Sequence[JetFn], n: int) -> JetFn:
     spans = [(fn, slice(k * n, (k + 1) * n)) for k, fn in enumerate(jets)]
 
     def jet(x: FloatArray) -> Jet:
-        values, firsts, seconds = zip(*[fn(x[rows]) for fn, rows in spans], strict=True)
-        return np.concatenate(values), _joined(firsts, values), _joined(seconds, values)
+        parts = [fn(x[rows]) for fn, rows in spans]
+        try:
+            return (
+                np.concatenate([p[0] for p in parts]),
+                np.concatenate([p[1] for p in parts]),
+                np.concatenate([p[2] for p in parts]),
+            )
+        except ValueError:  # a derivative is a float (a straight part): see _joined
+            return np.concatenate([p[0] for p in parts]), _joined(parts, 1), _joined(parts, 2)
 
     return jet
 
 
-def _joined(derivatives: Sequence[Num], values: Sequence[FloatArray]) -> Num:
-    """The stacked derivative; a float if it is the same float for every part."""
-    try:
-        return np.concatenate(derivatives)
-    except ValueError:  # some are floats (straight parts)
-        pass
+def _joined(parts: Sequence[Jet], order: int) -> Num:
+    """The stacked derivative of that order; a float if it is the same float for every part."""
+    derivatives = [p[order] for p in parts]
     first = derivatives[0]
     if all(isinstance(d, float) and d == first for d in derivatives):
         return first
     return np.concatenate(
-        [np.full_like(v, d) if isinstance(d, float) else d for d, v in zip(derivatives, values, strict=True)]
+        [np.full_like(p[0], d) if isinstance(d, float) else d for d, p in zip(derivatives, parts, strict=True)]
     )
 
 
@@ -419,8 +427,8 @@ def pairs_within(x_m: FloatArray, y_m: FloatArray, radius_m: float) -> Pairs:
 
 def wrap(a: FloatArray) -> FloatArray:
     """An angle in (-pi, pi]."""
-    w = np.remainder(np.asarray(a, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
-    return np.where(w == -math.pi, math.pi, w)
+    w = np.remainder(np.asarray(a, dtype=float) + _PI, _TWO_PI) - _PI
+    return np.where(w == _MINUS_PI, _PI, w)
 
 
 def polyline_from(points: Sequence[Sequence[float]]) -> PolylineBorder:

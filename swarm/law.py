@@ -16,10 +16,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum, StrEnum
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
 
+from swarm.expr import constant
 from swarm.geometry import wrap
 
 FloatArray = npt.NDArray[np.float64]
@@ -38,8 +40,12 @@ class Role(IntEnum):
     LOWER = -1  # UAV n, follows the lower border f_n
 
 
-# Plain ints: comparing a numpy array with an IntEnum member costs several microseconds.
-_UPPER, _LOWER = int(Role.UPPER), int(Role.LOWER)
+# 0-d arrays: comparing a numpy array with an IntEnum member costs several microseconds, with a plain int
+# about 0.2 us more than with a 0-d array (numpy converts a Python number on every call). The same goes
+# for the float constants of the law: on a few UAVs that is a third of an operation's cost.
+_UPPER, _LOWER = np.array(int(Role.UPPER), dtype=np.int8), np.array(int(Role.LOWER), dtype=np.int8)
+_ZERO, _HALF, _ONE, _TINY, _PI, _INF = (constant(v) for v in (0.0, 0.5, 1.0, 1e-12, math.pi, math.inf))
+_HALF_PI, _MINUS_HALF_PI = constant(HALF_PI), constant(-HALF_PI)
 
 
 class Timing(StrEnum):
@@ -93,6 +99,41 @@ class LawParams:
     # direction of such a reversal is arbitrary in the paper (atan2 picks it from the sign of a tiny y);
     # fixing it keeps centimetre-level noise (a position in 1e-7 degrees) from flipping whole formations.
     reverse_deadband_rad: float = 0.05
+
+    @cached_property
+    def _constants(self) -> _Constants:
+        """The parameters as the law's array operations take them, made once per parameter set."""
+        return _Constants(
+            *(
+                constant(v)
+                for v in (
+                    self.repulsion_radius_m,
+                    self.speed_min_m_s,
+                    self.speed_max_m_s,
+                    self.cruise_speed_x_m_s,
+                    -self.cruise_speed_x_m_s,
+                    self.spacing_factor * self.spacing_m,
+                    math.pi - self.reverse_deadband_rad,
+                    self.max_turn_rad,
+                    -self.max_turn_rad,
+                )
+            )
+        )
+
+
+@dataclass(frozen=True)
+class _Constants:
+    """LawParams as 0-d arrays (see _ZERO)."""
+
+    repulsion_radius_m: FloatArray
+    speed_min_m_s: FloatArray
+    speed_max_m_s: FloatArray
+    cruise_speed_x_m_s: FloatArray
+    minus_cruise_speed_x_m_s: FloatArray
+    rest_m: FloatArray  # R_m * spacing_factor: where a middle UAV rests from its neighbours' midpoint
+    reverse_rad: FloatArray  # pi - reverse_deadband_rad
+    max_turn_rad: FloatArray
+    minus_max_turn_rad: FloatArray
 
 
 @dataclass(frozen=True)
@@ -218,27 +259,27 @@ def polar(sum_x: FloatArray, sum_y: FloatArray) -> tuple[FloatArray, FloatArray]
     """Angle and magnitude of summed vectors. A zero (or non-finite) sum has angle 0: the UAV keeps
     its heading. This also catches atan2(-0.0, -0.0) = -pi, which would turn it by a full step."""
     mag = np.hypot(sum_x, sum_y)
-    ok = (mag > 0.0) & (mag < math.inf)
-    return np.where(ok, np.arctan2(sum_y, sum_x), 0.0), np.where(ok, mag, 0.0)
+    ok = (mag > _ZERO) & (mag < _INF)
+    return np.where(ok, np.arctan2(sum_y, sum_x), _ZERO), np.where(ok, mag, _ZERO)
 
 
-def clamp(a: FloatArray, lo: float, hi: float) -> FloatArray:
+def clamp(a: FloatArray, lo: float | FloatArray, hi: float | FloatArray) -> FloatArray:
     """Operator T (eq. 12)."""
     return np.maximum(lo, np.minimum(hi, a))
 
 
-def _finite_or(a: FloatArray, default: float) -> FloatArray:
+def _finite_or(a: FloatArray, default: float | FloatArray) -> FloatArray:
     return np.where(np.isfinite(a), a, default)
 
 
-def _push(distance: FloatArray, bearing: FloatArray, keep: BoolArray, r_m: float) -> tuple[FloatArray, FloatArray]:
+def _push(distance: FloatArray, bearing: FloatArray, keep: BoolArray, r_m: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The vectors (pi + bearing, max(0, r_m - d)) of eq. (13), Cartesian, in the UAV's frame, where ``keep``;
     zero elsewhere and for what is not sensed (NaN)."""
     # -max(0, r_m - d) is min(0, d - r_m), to the bit; fmin ignores NaN: an unsensed distance gives 0.
-    m = np.fmin(0.0, distance - r_m)
+    m = np.fmin(_ZERO, distance - r_m)
     # A bearing that is not finite gives no push.
-    m = np.where(np.isfinite(bearing) & keep, m, 0.0)
-    b = np.where(m < 0.0, bearing, 0.0)
+    m = np.where(np.isfinite(bearing) & keep, m, _ZERO)
+    b = np.where(m < _ZERO, bearing, _ZERO)
     return m * np.cos(b), m * np.sin(b)
 
 
@@ -256,7 +297,7 @@ def collision_factor(obs: Observation, params: LawParams) -> tuple[FloatArray, F
         np.concatenate((obs.uav_distance_m, obs.upper_distance_m, obs.lower_distance_m)),
         np.concatenate((obs.uav_bearing_rad, obs.upper_bearing_rad, obs.lower_bearing_rad)),
         keep,
-        params.repulsion_radius_m,
+        params._constants.repulsion_radius_m,
     )
     slot = np.where(keep, np.concatenate((owner, every, every)), 0)
     cx = np.bincount(slot, weights=px, minlength=n).astype(np.float64, copy=False)
@@ -276,12 +317,13 @@ def step(obs: Observation, params: LawParams) -> Command:
 
 
 def _step(obs: Observation, p: LawParams) -> Command:
-    heading = _finite_or(obs.heading_rad, 0.0)
-    speed = _finite_or(obs.speed_m_s, p.speed_min_m_s)
+    heading = _finite_or(obs.heading_rad, _ZERO)
+    c = p._constants
+    speed = _finite_or(obs.speed_m_s, c.speed_min_m_s)
     role = obs.role
     upper = role == _UPPER
     extreme = upper | (role == _LOWER)
-    v0x = p.cruise_speed_x_m_s
+    v0x = c.cruise_speed_x_m_s
 
     cx, cy = collision_factor(obs, p)
 
@@ -289,27 +331,27 @@ def _step(obs: Observation, p: LawParams) -> Command:
     own_d = np.where(upper, obs.upper_distance_m, obs.lower_distance_m)
     own_b = np.where(upper, obs.upper_bearing_rad, obs.lower_bearing_rad)
     has_own = extreme & np.isfinite(own_d) & np.isfinite(own_b)
-    own_b = np.where(has_own, own_b, 0.0)
+    own_b = np.where(has_own, own_b, _ZERO)
     if p.own_border_term is OwnBorderTerm.SPRING:
-        spring = np.where(has_own, own_d - p.repulsion_radius_m, 0.0)  # (pi + b, r_m - d) is (b, d - r_m)
+        spring = np.where(has_own, own_d - c.repulsion_radius_m, _ZERO)  # (pi + b, r_m - d) is (b, d - r_m)
     else:
-        spring = np.where(has_own, p.repulsion_radius_m - own_d, 0.0)
+        spring = np.where(has_own, c.repulsion_radius_m - own_d, _ZERO)
     cos_b, sin_b = np.cos(own_b), np.sin(own_b)
     # (b - s pi/2, v0x) with s = +1 for UAV 1, -1 for UAV n: the border's normal turned by -s 90 deg.
-    tangent = np.where(upper, v0x, -v0x) * has_own
+    tangent = np.where(upper, v0x, c.minus_cruise_speed_x_m_s) * has_own
     ex = spring * cos_b + tangent * sin_b
     ey = spring * sin_b - tangent * cos_b
 
     # Middle UAVs (eq. 15): hold R_m * factor from the neighbours' midpoint, and cruise.
-    pit_x = obs.x_m - 0.5 * (obs.prev_x_m + obs.next_x_m)
-    pit_y = obs.y_m - 0.5 * (obs.prev_y_m + obs.next_y_m)
+    pit_x = obs.x_m - _HALF * (obs.prev_x_m + obs.next_x_m)
+    pit_y = obs.y_m - _HALF * (obs.prev_y_m + obs.next_y_m)
     has_chain = ~extreme & np.isfinite(pit_x) & np.isfinite(pit_y)
-    pit_x = np.where(has_chain, pit_x, 0.0)
-    pit_y = np.where(has_chain, pit_y, 0.0)
+    pit_x = np.where(has_chain, pit_x, _ZERO)
+    pit_y = np.where(has_chain, pit_y, _ZERO)
     pit = np.hypot(pit_x, pit_y)
     # The pair (arg(p_it) - heading, m) in the UAV's frame: the unit vector of p_it rotated by -heading.
     # Without a chain p_it is zero, and so is the pair.
-    scale = (p.spacing_factor * p.spacing_m - pit) / np.where(pit > 0.0, pit, 1.0)
+    scale = (c.rest_m - pit) / np.where(pit > _ZERO, pit, _ONE)
     cos_h, sin_h = np.cos(heading), np.sin(heading)
     mx = scale * (pit_x * cos_h + pit_y * sin_h)
     my = scale * (pit_y * cos_h - pit_x * sin_h)
@@ -320,16 +362,16 @@ def _step(obs: Observation, p: LawParams) -> Command:
         my = my - v0x * sin_h
 
     turn, magnitude = polar(cx + np.where(extreme, ex, mx), cy + np.where(extreme, ey, my))
-    turn = np.where(np.abs(turn) > math.pi - p.reverse_deadband_rad, math.pi, turn)
-    new_heading = clamp(heading + clamp(turn, -p.max_turn_rad, p.max_turn_rad), -HALF_PI, HALF_PI)
+    turn = np.where(np.abs(turn) > c.reverse_rad, _PI, turn)
+    new_heading = clamp(heading + clamp(turn, c.minus_max_turn_rad, c.max_turn_rad), _MINUS_HALF_PI, _HALF_PI)
 
-    v_extreme = 0.5 * (speed + v0x / np.maximum(np.cos(new_heading), 1e-12))
+    v_extreme = _HALF * (speed + v0x / np.maximum(np.cos(new_heading), _TINY))
     if p.sync_gain_per_s != 0.0:  # l = 0 adds nothing
         sync = obs.partner_x_m - obs.x_m
-        v_extreme = v_extreme + p.sync_gain_per_s * np.where(np.isfinite(sync), sync, 0.0)
-    v_middle = magnitude * np.cos(turn) / np.maximum(np.cos(new_heading - heading), 1e-12)
+        v_extreme = v_extreme + p.sync_gain_per_s * np.where(np.isfinite(sync), sync, _ZERO)
+    v_middle = magnitude * np.cos(turn) / np.maximum(np.cos(new_heading - heading), _TINY)
     # fmax and fmin drop NaN: a speed that is not a number is v_min.
-    v = np.fmin(p.speed_max_m_s, np.fmax(p.speed_min_m_s, np.where(extreme, v_extreme, v_middle)))
+    v = np.fmin(c.speed_max_m_s, np.fmax(c.speed_min_m_s, np.where(extreme, v_extreme, v_middle)))
     return Command(heading_rad=new_heading, speed_m_s=v)
 
 

@@ -86,12 +86,14 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
             near_x, near_y = near.x_m, near.y_m
         borders[name] = (near_x, near_y)
     pairs = pairs_within(x, y, r_s)
-    nan = np.full(n, np.nan)
-    prev_x, prev_y, next_x, next_y = nan.copy(), nan.copy(), nan.copy(), nan.copy()
+    # UAV i hears i - 1 and i + 1; the extreme UAVs have no chain neighbours (NaN).
     if n > 2:
-        prev_x[1:-1], prev_y[1:-1] = x[:-2], y[:-2]
-        next_x[1:-1], next_y[1:-1] = x[2:], y[2:]
-    partner = nan.copy()
+        gap = np.full(1, np.nan)
+        prev_x, prev_y = np.concatenate((gap, x[:-2], gap)), np.concatenate((gap, y[:-2], gap))
+        next_x, next_y = np.concatenate((gap, x[2:], gap)), np.concatenate((gap, y[2:], gap))
+    else:
+        prev_x, prev_y, next_x, next_y = (np.full(n, np.nan) for _ in range(4))
+    partner = np.full(n, np.nan)
     if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
         partner[0], partner[-1] = x[-1], x[0]
     return law.observe(
