@@ -310,6 +310,10 @@ class _InvalidError(Exception):
     """A command parameter that must be a finite number is not."""
 
 
+MAX_MSG_ID = 0xFFFF  # MESSAGE_INTERVAL.message_id is a uint16
+MAX_INTERVAL_US = 2**31 - 1  # MESSAGE_INTERVAL.interval_us is an int32
+
+
 def _num(value: Any) -> float:
     v = float(value)
     if not math.isfinite(v):
@@ -678,6 +682,8 @@ class Vehicle:
         streams = self.links.get(link)
         if streams is None:
             return FAILED
+        if not 0 <= msg_id <= MAX_MSG_ID or interval > MAX_INTERVAL_US:
+            return DENIED  # MESSAGE_INTERVAL could not say it: message_id is uint16, interval_us int32
         if interval < 0:
             streams.set(msg_id, -1, now_us)
             return ACCEPTED
@@ -691,6 +697,8 @@ class Vehicle:
 
     def _cmd_get_interval(self, p: tuple[float, ...], link: int, now_us: int) -> int:
         msg_id = int(_num(p[0]))
+        if not 0 <= msg_id <= MAX_MSG_ID:
+            return DENIED  # no MESSAGE_INTERVAL can name it (message_id is uint16)
         streams = self.links.get(link)
         if msg_id not in STREAMABLE:
             interval = 0  # MESSAGE_INTERVAL: 0 means "not available"

@@ -32,6 +32,7 @@ vehicle's state and judges collisions (:mod:`autopilot_stub.truth`).
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -247,7 +248,13 @@ class World:
     def _drain(self, v: Vehicle) -> None:
         """Send what the vehicle answered, build what it was asked for, log its events."""
         for link, msg in v.outbox:
-            data = v.pack(msg)
+            try:
+                data = v.pack(msg)
+            except (struct.error, ValueError, OverflowError):
+                # An answer whose fields do not fit the wire (built from a request's odd parameters): a bug
+                # to count, never a reason to stop answering every vehicle.
+                v.counters["unpackable_answers"] += 1
+                continue
             for target in v.links if link is None else (link,):
                 if target in v.links:
                     self.send(v.index, target, [data])

@@ -89,18 +89,6 @@ def random_message(rnd: random.Random) -> Any:
     return cls(*args)
 
 
-def known_stub_bug(msg: Any) -> bool:
-    """Inputs that crash the stub today (reported; see test_known_crashes): a message interval outside its
-    wire range (GET_MESSAGE_INTERVAL of a message id beyond uint16, SET_MESSAGE_INTERVAL beyond int32: the
-    MESSAGE_INTERVAL answer cannot be packed)."""
-    if msg.get_type() not in ("COMMAND_LONG", "COMMAND_INT"):
-        return False
-    p1, p2 = float(msg.param1), float(msg.param2)
-    get = msg.command == M.MAV_CMD_GET_MESSAGE_INTERVAL and not (math.isfinite(p1) and 0 <= int(p1) <= 0xFFFF)
-    big = msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and math.isfinite(p2) and not -(2**31) <= p2 < 2**31
-    return get or big
-
-
 def datagrams(n: int, seed: int) -> list[bytes]:
     rnd = random.Random(seed)
     mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -108,8 +96,6 @@ def datagrams(n: int, seed: int) -> list[bytes]:
     pool: list[bytes] = []
     while len(out) < n:
         msg = random_message(rnd)
-        if known_stub_bug(msg):
-            continue
         mav.srcSystem, mav.srcComponent = rnd.choice([(255, 190), (254, 1), (1, 1), (0, 0)])
         try:
             frame = bytes(msg.pack(mav))
@@ -189,22 +175,26 @@ def test_the_stub_takes_100k_fuzzed_datagrams_and_still_answers(tmp_path: Path) 
     assert elapsed < 60, f"{elapsed:.1f} s"
 
 
-@pytest.mark.xfail(strict=True, reason="autopilot_stub: a MESSAGE_INTERVAL answer outside its wire range kills it")
 @pytest.mark.parametrize(
-    "commands",
+    ("commands", "expected"),
     [
-        [(M.MAV_CMD_GET_MESSAGE_INTERVAL, 70_000.0, 0.0)],  # a message id beyond uint16
-        [(M.MAV_CMD_SET_MESSAGE_INTERVAL, 33.0, 3e9), (M.MAV_CMD_GET_MESSAGE_INTERVAL, 33.0, 0.0)],  # beyond int32
+        ([(M.MAV_CMD_GET_MESSAGE_INTERVAL, 70_000.0, 0.0)], [M.MAV_RESULT_DENIED]),  # a message id beyond uint16
+        (  # an interval beyond int32 is refused, and the stream keeps the interval it had
+            [(M.MAV_CMD_SET_MESSAGE_INTERVAL, 33.0, 3e9), (M.MAV_CMD_GET_MESSAGE_INTERVAL, 33.0, 0.0)],
+            [M.MAV_RESULT_DENIED, M.MAV_RESULT_ACCEPTED],
+        ),
     ],
 )
-def test_known_crashes(tmp_path: Path, commands: list[tuple[int, float, float]]) -> None:
-    """Found by the fuzzer above (which leaves them out until they are fixed in autopilot_stub/vehicle.py)."""
+def test_message_intervals_beyond_the_wire_range_are_refused(
+    tmp_path: Path, commands: list[tuple[int, float, float]], expected: list[int]
+) -> None:
+    """Found by the fuzzer above: a MESSAGE_INTERVAL answer that could not be packed stopped the stub. Now
+    the command is refused (DENIED) and the stub goes on answering."""
     with stub(tmp_path, "--speedup", "1", "--vehicles", "1") as s:
         conn = connect(s.urls[1]["url"])
         wait(conn, "HEARTBEAT")
-        for cmd, p1, p2 in commands:
-            conn.mav.command_long_send(1, 1, cmd, 0, p1, p2, 0, 0, 0, 0, 0)
-        time.sleep(0.5)
+        results_ = [command(conn, 1, cmd, p1, p2) for cmd, p1, p2 in commands]
+        assert results_ == expected
         assert s.popen.poll() is None, "the stub died"
         assert command(conn, 1, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
         conn.close()
