@@ -36,6 +36,7 @@ _NEWTON_TOLERANCE_M = 1e-6
 _STEPS = np.linspace(-1.0, 1.0, _GRID_SAMPLES)[None, :]
 _ZERO, _ONE, _TINY, _INF, _NAN = (constant(v) for v in (0.0, 1.0, 1e-12, math.inf, math.nan))
 _PI, _MINUS_PI, _TWO_PI = constant(math.pi), constant(-math.pi), constant(2.0 * math.pi)
+_TOLERANCE = constant(_NEWTON_TOLERANCE_M)
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,7 @@ def _function_nearest(
             # moves ~1e-4 m and the third ~1e-10 m: check from the third on.
             if k >= 2:
                 dt = t_new - t
-                if not np.fmax.reduce(np.abs(dt)) > _NEWTON_TOLERANCE_M:
+                if not _any(np.abs(dt) > _TOLERANCE):  # NaN (no point) is not > anything
                     t, qy = t_new, f0 + f1 * dt
                     break
             t = t_new
@@ -155,7 +156,7 @@ def _function_nearest(
         d = np.hypot(t - px, qy - py)
         # Newton can only improve on the best sample; keep the sample where it did not.
         worse = ~(d * d <= d2_best)
-        if worse.any():
+        if _any(worse):
             t = np.where(worse, t0, t)
             qy = np.where(worse, g0.ravel()[best], qy)
             d = np.where(worse, np.sqrt(d2_best), d)
@@ -189,6 +190,11 @@ def _joined(parts: Sequence[Jet], order: int) -> Num:
     return np.concatenate(
         [np.full_like(p[0], d) if isinstance(d, float) else d for d, p in zip(derivatives, parts, strict=True)]
     )
+
+
+def _any(mask: npt.NDArray[np.bool_]) -> bool:
+    """mask.any() of a non-empty mask: argmax finds the first True, at a fifth of any()'s cost on a few values."""
+    return bool(mask[mask.argmax()])
 
 
 def _pick(a: Num, flat_index: IntArray) -> Num:
@@ -407,8 +413,9 @@ def pairs_within(x_m: FloatArray, y_m: FloatArray, radius_m: float) -> Pairs:
     if n < 2:
         empty = np.zeros(0, dtype=np.intp)
         return Pairs(empty, empty.copy(), np.zeros(0))
-    # Array methods rather than the np.* functions: on a few UAVs their dispatch costs several times more.
-    key = x if x.max() - x.min() >= y.max() - y.min() else y
+    # Array methods rather than the np.* functions, and argmax/argmin rather than max/min (a NaN wins
+    # either way): on a few UAVs these cost a quarter.
+    key = x if x[x.argmax()] - x[x.argmin()] >= y[y.argmax()] - y[y.argmin()] else y
     order = key.argsort(kind="stable")
     s = key[order]
     # Sorted UAV k pairs with the counts[k] UAVs after it up to ends[k], the first of them at k + 1.

@@ -111,7 +111,6 @@ class LawParams:
                     self.speed_min_m_s,
                     self.speed_max_m_s,
                     self.cruise_speed_x_m_s,
-                    -self.cruise_speed_x_m_s,
                     self.spacing_factor * self.spacing_m,
                     math.pi - self.reverse_deadband_rad,
                     self.max_turn_rad,
@@ -129,7 +128,6 @@ class _Constants:
     speed_min_m_s: FloatArray
     speed_max_m_s: FloatArray
     cruise_speed_x_m_s: FloatArray
-    minus_cruise_speed_x_m_s: FloatArray
     rest_m: FloatArray  # R_m * spacing_factor: where a middle UAV rests from its neighbours' midpoint
     reverse_rad: FloatArray  # pi - reverse_deadband_rad
     max_turn_rad: FloatArray
@@ -337,8 +335,9 @@ def _step(obs: Observation, p: LawParams) -> Command:
     else:
         spring = np.where(has_own, c.repulsion_radius_m - own_d, _ZERO)
     cos_b, sin_b = np.cos(own_b), np.sin(own_b)
-    # (b - s pi/2, v0x) with s = +1 for UAV 1, -1 for UAV n: the border's normal turned by -s 90 deg.
-    tangent = np.where(upper, v0x, c.minus_cruise_speed_x_m_s) * has_own
+    # (b - s pi/2, v0x) with s = +1 for UAV 1, -1 for UAV n (the role's value): the border's normal turned
+    # by -s 90 deg.
+    tangent = v0x * (role * has_own)
     ex = spring * cos_b + tangent * sin_b
     ey = spring * sin_b - tangent * cos_b
 
