@@ -70,20 +70,13 @@ def constant(value: float) -> FloatArray:
     return np.array(value, dtype=np.float64)
 
 
-class _Affine:
+def _affine(scale: float, offset: float) -> Callable[[FloatArray], FloatArray]:
     """v -> scale v + offset on arrays, decided when the expression is compiled: the identity parts cost
     nothing, the others take 0-d constants."""
-
-    __slots__ = ("offset", "scale")
-
-    def __init__(self, scale: float, offset: float) -> None:
-        self.scale = None if scale == 1.0 else constant(scale)
-        self.offset = None if offset == 0.0 else constant(offset)
-
-    def __call__(self, v: FloatArray) -> FloatArray:
-        if self.scale is not None:
-            v = self.scale * v
-        return v if self.offset is None else v + self.offset
+    k, c = constant(scale), constant(offset)
+    if scale == 1.0:
+        return (lambda v: v) if offset == 0.0 else (lambda v: v + c)
+    return (lambda v: k * v) if offset == 0.0 else (lambda v: k * v + c)
 
 
 def _scaled(d: Num, scale: float) -> Num:
@@ -100,7 +93,7 @@ def _times(a: FloatArray, k: float, w: Num) -> Num:
 def _x(scale: float, offset: float) -> JetFn:
     if scale == 1.0 and offset == 0.0:
         return lambda x: (x, 1.0, 0.0)
-    affine = _Affine(scale, offset)
+    affine = _affine(scale, offset)
     return lambda x: (affine(x), scale, 0.0)
 
 
@@ -146,7 +139,7 @@ def _mul(a: _Node, b: _Node) -> _Node:
 
     def build(scale: float, offset: float) -> JetFn:
         fu, fv = u.then(scale, 0.0).compile(), v.compile()
-        shift = _Affine(1.0, offset)
+        shift = _affine(1.0, offset)
 
         def mul(x: FloatArray) -> Jet:
             (u0, u1, u2), (v0, v1, v2) = fu(x), fv(x)
@@ -179,7 +172,7 @@ def _unary(a: _Var, fn: Callable[[Jet], Jet]) -> _Var:
 
     def build(scale: float, offset: float) -> JetFn:
         fa = a.compile()
-        affine = _Affine(scale, offset)
+        affine = _affine(scale, offset)
 
         def unary(x: FloatArray) -> Jet:
             v, d1, d2 = fn(fa(x))
@@ -210,25 +203,34 @@ def _pow(a: _Node, b: _Node) -> _Node:
     return _unary(a, lambda j: _power(j, p))
 
 
-# f' = k1 b1 and f'' = k2 b2 for the arrays b1, b2 of _outer_values: cos' = -1 * sin, sqrt'' = -0.5 * sqrt' / u.
+# f' = k1 b1 and f'' = k2 b2 for the arrays b1, b2 of _OUTER_VALUES: cos' = -1 * sin, sqrt'' = -0.5 * sqrt' / u.
 _FACTORS = {"sin": (1.0, -1.0), "cos": (-1.0, -1.0), "exp": (1.0, 1.0), "sqrt": (1.0, -0.5)}
 _HALF = constant(0.5)
 
 
-def _outer_values(name: str, u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """f(u) and the arrays b1, b2 of its derivatives (see _FACTORS)."""
-    if name == "sin":
-        s = np.sin(u)
-        return s, np.cos(u), s
-    if name == "cos":
-        c = np.cos(u)
-        return c, np.sin(u), c
-    if name == "exp":
-        e = np.exp(u)
-        return e, e, e
+def _sin(u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    s = np.sin(u)
+    return s, np.cos(u), s
+
+
+def _cos(u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    c = np.cos(u)
+    return c, np.sin(u), c
+
+
+def _exp(u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    e = np.exp(u)
+    return e, e, e
+
+
+def _sqrt(u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     f0 = np.sqrt(u)
     b1 = _HALF / f0
     return f0, b1, b1 / u
+
+
+# f(u) and the arrays b1, b2 of its derivatives f' = k1 b1, f'' = k2 b2 (see _FACTORS).
+_OUTER_VALUES = {"sin": _sin, "cos": _cos, "exp": _exp, "sqrt": _sqrt}
 
 
 def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node:
@@ -242,23 +244,27 @@ def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node
     arg = a
     k1, k2 = _FACTORS[name]
 
+    values = _OUTER_VALUES[name]
+
     def build(scale: float, offset: float) -> JetFn:
-        fa = arg.compile()
-        affine = _Affine(scale, offset)
+        affine = _affine(scale, offset)
         if arg.build is _x:
             # f(a x + b), the usual border: u' = a and u'' = 0, so each derivative is b1 or b2 times a
-            # constant known now.
+            # constant known now, and u is one affine map of x.
             c1, c2 = constant(k1 * scale * arg.scale), constant(k2 * scale * arg.scale * arg.scale)
+            argument = _affine(arg.scale, arg.offset)
 
             def linear(x: FloatArray) -> Jet:
-                f0, b1, b2 = _outer_values(name, fa(x)[0])
+                f0, b1, b2 = values(argument(x))
                 return affine(f0), b1 * c1, b2 * c2
 
             return linear
 
+        fa = arg.compile()
+
         def general(x: FloatArray) -> Jet:
             u, u1, u2 = fa(x)
-            f0, b1, b2 = _outer_values(name, u)
+            f0, b1, b2 = values(u)
             second = _times(b2, k2 * scale, u1 * u1)
             # u2 is 0.0 for every argument linear in x: skip its term then.
             if not (isinstance(u2, float) and u2 == 0.0):
