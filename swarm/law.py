@@ -183,6 +183,11 @@ def _as_f(a: npt.ArrayLike) -> FloatArray:
     return np.asarray(a, dtype=np.float64)
 
 
+def _opt(a: npt.ArrayLike | None, n: int) -> FloatArray:
+    """An optional input: omitted is "not sensed" (NaN)."""
+    return _nan(n) if a is None else _as_f(a)
+
+
 def observe(
     *,
     x_m: npt.ArrayLike,
@@ -208,11 +213,7 @@ def observe(
     once, for the engine and the controller alike. Omitted inputs are "not sensed"."""
     x, y, h = _as_f(x_m), _as_f(y_m), _as_f(heading_rad)
     n = x.size
-
-    def opt(a: npt.ArrayLike | None) -> FloatArray:
-        return _nan(n) if a is None else _as_f(a)
-
-    ux, uy, lx, ly = opt(upper_x_m), opt(upper_y_m), opt(lower_x_m), opt(lower_y_m)
+    ux, uy, lx, ly = _opt(upper_x_m, n), _opt(upper_y_m, n), _opt(lower_x_m, n), _opt(lower_y_m, n)
     owner = np.zeros(0, dtype=np.intp) if uav_owner is None else np.asarray(uav_owner, dtype=np.intp)
     ox = np.zeros(0) if uav_x_m is None else _as_f(uav_x_m)
     oy = np.zeros(0) if uav_y_m is None else _as_f(uav_y_m)
@@ -236,11 +237,11 @@ def observe(
         upper_bearing_rad=b[up],
         lower_distance_m=d[low],
         lower_bearing_rad=b[low],
-        prev_x_m=opt(prev_x_m),
-        prev_y_m=opt(prev_y_m),
-        next_x_m=opt(next_x_m),
-        next_y_m=opt(next_y_m),
-        partner_x_m=opt(partner_x_m),
+        prev_x_m=_opt(prev_x_m, n),
+        prev_y_m=_opt(prev_y_m, n),
+        next_x_m=_opt(next_x_m, n),
+        next_y_m=_opt(next_y_m, n),
+        partner_x_m=_opt(partner_x_m, n),
         uav_owner=owner,
         uav_distance_m=d[uav],
         uav_bearing_rad=b[uav],

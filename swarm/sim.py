@@ -86,14 +86,12 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
             near_x, near_y = near.x_m, near.y_m
         borders[name] = (near_x, near_y)
     pairs = pairs_within(x, y, r_s)
-    # UAV i hears i - 1 and i + 1; the extreme UAVs have no chain neighbours (NaN).
+    # UAV i hears i - 1 and i + 1; the extreme UAVs have no chain neighbours (NaN). One array for all
+    # four: on a few UAVs each array costs more than its contents.
+    chain = np.full((5, n), np.nan)
     if n > 2:
-        gap = np.full(1, np.nan)
-        prev_x, prev_y = np.concatenate((gap, x[:-2], gap)), np.concatenate((gap, y[:-2], gap))
-        next_x, next_y = np.concatenate((gap, x[2:], gap)), np.concatenate((gap, y[2:], gap))
-    else:
-        prev_x, prev_y, next_x, next_y = (np.full(n, np.nan) for _ in range(4))
-    partner = np.full(n, np.nan)
+        chain[0, 1:-1], chain[1, 1:-1], chain[2, 1:-1], chain[3, 1:-1] = x[:-2], y[:-2], x[2:], y[2:]
+    prev_x, prev_y, next_x, next_y, partner = chain
     if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
         partner[0], partner[-1] = x[-1], x[0]
     return law.observe(
