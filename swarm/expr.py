@@ -336,10 +336,12 @@ class Expression:
             v, d1, d2 = self._fn(x)
         return v, np.broadcast_to(d1, v.shape), np.broadcast_to(d2, v.shape)
 
-    def raw_jet(self, x: FloatArray) -> Jet:
+    @property
+    def raw_jet(self) -> JetFn:
         """As :meth:`jet`, without the error-state guard or broadcasting (for hot loops that set
-        ``np.errstate`` once themselves); derivatives may be plain floats."""
-        return self._fn(x)
+        ``np.errstate`` once themselves); derivatives may be plain floats. The compiled function itself:
+        one Python call less per evaluation."""
+        return self._fn
 
     def __call__(self, x: FloatArray) -> FloatArray:
         with np.errstate(all="ignore"):
