@@ -34,7 +34,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from swarm import baseline, frames, guard, law, plan, planned, protocol
+from swarm import baseline, containment, frames, guard, law, plan, planned, protocol
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.law import Command, Role
 from swarm.link import COPTER_MODES, PX4_MAIN_MODE_OFFBOARD, WANTED, MavLink, Telemetry, mavlink
@@ -42,7 +42,7 @@ from swarm.mission import BorderSource, Mission
 from swarm.peers import PeerTable
 from swarm.plan import Beacon, PlannerState
 from swarm.protocol import PeerState, StateFlags
-from swarm.sensing import Beam, BorderPoints, border_points, borders_from_beams
+from swarm.sensing import Beam, BorderPoints, border_points, split
 
 START_MARGIN_STEPS = 4
 HEARTBEAT_PERIOD_S = 1.0
@@ -134,6 +134,10 @@ def observation_for(view: View, role: Role, previous: Command) -> law.Observatio
         uav_x_m=[u[0] for u in view.uavs],
         uav_y_m=[u[1] for u in view.uavs],
     )
+
+
+def heading_wrap(a_rad: float) -> float:
+    return (a_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def predicted(st: PeerState, age_s: float) -> tuple[float, float]:
@@ -266,6 +270,7 @@ class Controller:
     planner: PlannerState | None = None  # missions with a plan: this UAV's share of it
     beacon: Beacon | None = None  # what it decided last period, sent with its next states
     inbox: list[Beacon] = field(default_factory=list)  # peers' beacons not taken in yet
+    contained: containment.Containment = field(default_factory=containment.Containment)
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -576,10 +581,9 @@ class Controller:
             feet = [p for p in (borders.upper, borders.lower) if p is not None]
             feet.sort(key=lambda p: math.hypot(p[0] - x, p[1] - y))
         else:
-            beams = beams_in_valley_frame(self.tel, self.heading())
-            borders = borders_from_beams(x, y, beams, m.sensing_radius_m)
+            feet = border_points(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
             # With a plan the borders are told apart by where they lie from the main heading (planned.py).
-            feet = border_points(x, y, beams, m.sensing_radius_m) if self.planner is not None else []
+            borders = split(x, y, feet)
         site = m.site
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
@@ -708,6 +712,22 @@ class Controller:
             self.table.counts["guarded"] += 1
         return command
 
+    def contain(self, v: View, before: Command) -> Command:
+        """The command, or while the UAV is outside the valley the way back in (swarm/containment.py)."""
+        m = self.cfg.mission
+        was = self.contained.outside
+        self.contained = containment.update(self.contained, v.x_m, v.y_m, v.border_feet)
+        if self.contained.outside != was:
+            self.emit("outside" if self.contained.outside else "back_inside", x=round(v.x_m, 2), y=round(v.y_m, 2))
+        back = containment.way_back_rad(self.contained)
+        if back is None:
+            return self.command
+        self.table.counts["steps_outside"] += 1
+        h0 = float(before.heading_rad[0])
+        turn = max(-m.law.max_turn_rad, min(m.law.max_turn_rad, heading_wrap(back - h0)))
+        speed = min(m.law.speed_max_m_s, max(m.law.speed_min_m_s, m.law.cruise_speed_x_m_s))
+        return Command(np.array([heading_wrap(h0 + turn)]), np.array([speed]))
+
     def act(self, time_ms: int, now_s: float) -> None:
         m = self.cfg.mission
         if self.phase is Phase.FLYING:
@@ -728,6 +748,7 @@ class Controller:
                 )
                 if avoided:
                     self.table.counts["avoided_stopped"] += 1
+            self.command = self.contain(v, before)
             heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
             vn, ve = frames.velocity_ned(m.site, heading, speed)
             yaw = float(frames.heading_to_yaw(m.site, heading))

@@ -131,16 +131,22 @@ def side_of(x_m: float, y_m: float, point: tuple[float, float], frame_rad: float
     return (dy * math.cos(frame_rad) - dx * math.sin(frame_rad)) / d
 
 
-def borders_from_beams(
-    x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float, frame_rad: float = 0.0
-) -> BorderPoints:
-    """The nearest point of each border that the ring of ``beams`` (in ring order) shows; ``upper`` is
-    the one to the left of main heading ``frame_rad``."""
+def split(x_m: float, y_m: float, feet: Sequence[tuple[float, float]], frame_rad: float = 0.0) -> BorderPoints:
+    """The nearest of ``feet`` (nearest first) to the left of main heading ``frame_rad`` as ``upper``,
+    the nearest to its right as ``lower``."""
     up: tuple[float, float] | None = None
     low: tuple[float, float] | None = None
-    for q in border_points(x_m, y_m, beams, max_range_m):  # nearest first
+    for q in feet:
         if side_of(x_m, y_m, q, frame_rad) > 0.0:
             up = up or q
         else:
             low = low or q
     return BorderPoints(upper=up, lower=low)
+
+
+def borders_from_beams(
+    x_m: float, y_m: float, beams: Sequence[Beam], max_range_m: float, frame_rad: float = 0.0
+) -> BorderPoints:
+    """The nearest point of each border that the ring of ``beams`` (in ring order) shows; ``upper`` is
+    the one to the left of main heading ``frame_rad``."""
+    return split(x_m, y_m, border_points(x_m, y_m, beams, max_range_m), frame_rad)
