@@ -264,6 +264,7 @@ class Controller:
     airborne_since: dict[int, int] = field(default_factory=dict)
     start_step: int | None = None
     steps_flown: int = 0
+    law_step0: int | None = None  # the autopilot step the law started at
     lost: bool = False
     links: tuple[int | None, int | None] = (None, None)  # the chain neighbours the law used last
     vanished_after_s: float = 5.0
@@ -505,6 +506,7 @@ class Controller:
             self.emit("law_start_agreed", step=self.start_step)
         if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step:
             self.set_phase(Phase.FLYING, now_s)
+            self.law_step0 = k
             self.emit("law_start", step=k, time_ms=t, wall_time=time.time())
         if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
             self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
@@ -763,7 +765,10 @@ class Controller:
                     x=round(v.x_m, 2),
                     y=round(v.y_m, 2),
                 )
-            if self.steps_flown >= m.steps:
+            # In lockstep the mission lasts its steps of the autopilot's clock, however many of them reached
+            # us (a lossy link drops some); on the wall clock every tick is a step.
+            last = self.law_step0 is not None and self.step_index(time_ms) - self.law_step0 + 1 >= m.steps
+            if self.steps_flown >= m.steps or (self.cfg.lockstep and last):
                 self.link.flush_log()
                 extra: dict[str, Any] = {}
                 if self.planner is not None:
