@@ -11,6 +11,7 @@ A border is one of
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -404,6 +405,15 @@ class Pairs:
     distance_m: FloatArray
 
 
+_ALL_PAIRS_UP_TO = 16  # UAVs: up to here all n (n - 1) / 2 pairs are tested, beyond it sort-and-sweep
+
+
+@functools.lru_cache(maxsize=_ALL_PAIRS_UP_TO + 1)
+def _upper_pairs(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    iu, ju = np.triu_indices(n, 1)
+    return iu.astype(np.intp), ju.astype(np.intp)
+
+
 def pairs_within(x_m: FloatArray, y_m: FloatArray, radius_m: float) -> Pairs:
     """All ordered pairs within ``radius_m``; sort-and-sweep along the longer axis, so the cost grows
     with the number of close pairs, not with n^2, for a swarm strung out along a line."""
@@ -413,6 +423,13 @@ def pairs_within(x_m: FloatArray, y_m: FloatArray, radius_m: float) -> Pairs:
     if n < 2:
         empty = np.zeros(0, dtype=np.intp)
         return Pairs(empty, empty.copy(), np.zeros(0))
+    if n <= _ALL_PAIRS_UP_TO:
+        # A few UAVs: every pair at once is cheaper than sorting (half the numpy calls).
+        iu, ju = _upper_pairs(n)
+        d = np.hypot(x[iu] - x[ju], y[iu] - y[ju])
+        keep = d <= radius_m
+        ia, ib, d = iu[keep], ju[keep], d[keep]
+        return Pairs(np.concatenate([ia, ib]), np.concatenate([ib, ia]), np.concatenate([d, d]))
     # Array methods rather than the np.* functions, and argmax/argmin rather than max/min (a NaN wins
     # either way): on a few UAVs these cost a quarter.
     key = x if x[x.argmax()] - x[x.argmin()] >= y[y.argmax()] - y[y.argmin()] else y
