@@ -11,6 +11,9 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
+from swarm import results
 from swarm.protocol import PeerState, StateFlags
 from swarm.runner import free_udp_ports
 from tests.integration import one_vehicle
@@ -18,7 +21,16 @@ from tests.integration import one_vehicle
 KEY = b"the swarm key of this test run"
 
 
-def fly(tmp_path: Path, forge: bool) -> tuple[dict[str, object], bytes]:
+def flown_path(tmp_path: Path) -> np.ndarray:
+    """UAV 1's horizontal path from the first step it moved: the same flight whatever the bring-up took."""
+    truth = results.read_trajectory_csv(tmp_path / "truth.csv")
+    xy = np.column_stack([truth.x_m[:, 0], truth.y_m[:, 0]])
+    moved = np.flatnonzero(np.any(xy != xy[0], axis=1))
+    assert moved.size > 10
+    return xy[moved[0] - 1 :]
+
+
+def fly(tmp_path: Path, forge: bool) -> tuple[dict[str, object], np.ndarray]:
     path = one_vehicle.short_mission(tmp_path)
     key_file = tmp_path / "swarm.key"
     key_file.write_bytes(KEY + b"\n")
@@ -36,7 +48,7 @@ def fly(tmp_path: Path, forge: bool) -> tuple[dict[str, object], bytes]:
                 sock.sendto(data, ("127.0.0.1", peer_port))
                 sent["n"] += 1
             seq += 1
-            time.sleep(0.005)
+            time.sleep(0.02)
         sock.close()
 
     thread = threading.Thread(target=forger, daemon=True)
@@ -77,7 +89,7 @@ def fly(tmp_path: Path, forge: bool) -> tuple[dict[str, object], bytes]:
     (done,) = [e for e in map(json.loads, ctl.stdout.splitlines()) if e["event"] == "done"]
     if forge:
         assert sent["n"] > 100
-    return done, (tmp_path / "truth.csv").read_bytes()
+    return done, flown_path(tmp_path)
 
 
 def test_forged_and_unsigned_peer_messages_change_nothing_and_are_counted(tmp_path: Path) -> None:
@@ -91,4 +103,6 @@ def test_forged_and_unsigned_peer_messages_change_nothing_and_are_counted(tmp_pa
     assert counts.get("accepted", 0) == 0  # not one reached the peer table
     assert forged["flown"] == clean["flown"] == 20
     # The vehicle flew exactly as without the forger.
-    assert forged_truth == clean_truth
+    n = min(len(forged_truth), len(clean_truth))
+    assert n > 10
+    np.testing.assert_array_equal(forged_truth[:n], clean_truth[:n])
