@@ -258,6 +258,8 @@ class Controller:
     pending_ms: int | None = None  # a lockstep step waiting for the neighbours' states
     pending_deadline_s: float = 0.0
     next_tick_s: float = 0.0
+    # Wall clock, hovering or flying: when the next position report is due (the last one's arrival + T).
+    report_due_s: float | None = None
     next_heartbeat_s: float = 0.0
     next_retry_s: float = 0.0
     phase_since_s: float = 0.0
@@ -367,10 +369,18 @@ class Controller:
             deadlines.append(self.pending_deadline_s)
         timeout = max(0.0, min(deadlines) - now_s)
         if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING):
-            # On the wall clock a flying controller needs its data only at its ticks: the socket buffers
-            # hold it until then, and waking for each of a burst's forty datagrams would cost a hundred
-            # controllers more CPU than the law does.
-            time.sleep(timeout)
+            # On the wall clock a flying controller answers each position report as it comes; until shortly
+            # before the next is due the socket buffers hold what arrives (waking for each of a burst's forty
+            # datagrams would cost a hundred controllers more CPU than the law does), then it waits for it.
+            period = self.cfg.mission.period_s / self.cfg.speedup
+            quiet_until = None if self.report_due_s is None else self.report_due_s - 0.2 * period
+            if quiet_until is not None and now_s < quiet_until:
+                time.sleep(min(timeout, quiet_until - now_s))
+                return
+            with contextlib.suppress(InterruptedError):
+                ready, _, _ = select.select(fds, [], [], timeout)
+            if ready:
+                time.sleep(min(0.002, 0.05 * period))  # the rest of the burst, read in one go
             return
         if fd is None:  # a serial port: poll
             timeout = min(timeout, 0.005)
@@ -469,17 +479,34 @@ class Controller:
             if ring and self.phase is not Phase.STREAMING and not self.tel.ring_complete(t):
                 return None
             return t
+        period = self.cfg.mission.period_s / self.cfg.speedup
+        if self.phase in (Phase.HOVER, Phase.FLYING):
+            return self.report_due(t, now_s, period)
         if now_s < self.next_tick_s:
             return None
-        period = self.cfg.mission.period_s / self.cfg.speedup
         if self.phase is Phase.STREAMING:
             period = min(period, PX4_STREAM_PERIOD_S / self.cfg.speedup)
-        if self.phase is Phase.FLYING and self.next_tick_s > 0.0:
-            self.table.counts["ticks"] += 1
-            # Late by more than a tenth of a period: the autopilot flew the old setpoint that much longer.
-            if now_s - self.next_tick_s > 0.1 * period:
-                self.table.counts["late_ticks"] += 1
         self.next_tick_s = max(self.next_tick_s + period, now_s)
+        return t
+
+    def report_due(self, t: int, now_s: float, period: float) -> int | None:
+        """Wall clock, hovering or flying: answer each new position report at once, so the setpoint acts
+        from the autopilot's next tick (as in model (3), the step's command from the step's position); a
+        free-running tick would answer it up to a period late, at a phase of its own. Without a new report
+        for 1.5 periods, the last known one is answered again (the setpoint stream must not stop)."""
+        fresh = t != self.last_step_ms
+        if not fresh and now_s < self.next_tick_s:
+            return None
+        if self.phase is Phase.FLYING:
+            self.table.counts["ticks"] += 1
+            if not fresh:
+                self.table.counts["stale_ticks"] += 1
+            # Later than a tenth of a period after it was due: the autopilot flew the old setpoint longer.
+            elif self.report_due_s is not None and now_s - self.report_due_s > 0.1 * period:
+                self.table.counts["late_ticks"] += 1
+        if fresh:
+            self.report_due_s = now_s + period
+        self.next_tick_s = now_s + 1.5 * period
         return t
 
     def control(self, now_s: float) -> None:
