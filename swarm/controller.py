@@ -260,6 +260,7 @@ class Controller:
     next_tick_s: float = 0.0
     # Wall clock, hovering or flying: when the next position report is due (the last one's arrival + T).
     report_due_s: float | None = None
+    woke_s: float | None = None  # when data woke us after the quiet part of the period
     next_heartbeat_s: float = 0.0
     next_retry_s: float = 0.0
     phase_since_s: float = 0.0
@@ -380,6 +381,8 @@ class Controller:
             with contextlib.suppress(InterruptedError):
                 ready, _, _ = select.select(fds, [], [], timeout)
             if ready:
+                if self.woke_s is None:
+                    self.woke_s = self.clock()
                 time.sleep(min(0.002, 0.05 * period))  # the rest of the burst, read in one go
             return
         if fd is None:  # a serial port: poll
@@ -501,11 +504,15 @@ class Controller:
             self.table.counts["ticks"] += 1
             if not fresh:
                 self.table.counts["stale_ticks"] += 1
-            # Later than a tenth of a period after it was due: the autopilot flew the old setpoint longer.
-            elif self.report_due_s is not None and now_s - self.report_due_s > 0.1 * period:
-                self.table.counts["late_ticks"] += 1
+            # Answered more than a tenth of a period after it came: the autopilot flew the old setpoint
+            # that much longer (a report later than due is the autopilot's lateness, not ours).
+            else:
+                delay_s = now_s - (self.woke_s if self.woke_s is not None else now_s)
+                self.table.counts["answer_delay_us"] += round(delay_s * 1e6 * self.cfg.speedup)  # autopilot time
+                self.table.counts["late_ticks"] += delay_s > 0.1 * period
         if fresh:
             self.report_due_s = now_s + period
+            self.woke_s = None
         self.next_tick_s = now_s + 1.5 * period
         return t
 

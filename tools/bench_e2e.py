@@ -3,8 +3,11 @@
     python tools/bench_e2e.py [--sizes 25,50,100] [--duration 30] [--skip-realtime]
 
 1. The regular mission in lockstep: wall time (start-up included) and real-time factor.
-2. Real time (stub at 1x, T = 0.5 s): for each swarm size, the fraction of late setpoints (a control
-   tick more than T/10 behind its schedule); the largest swarm under 1 % is reported.
+2. Real time (stub at 1x, T = 0.5 s): for each swarm size, the fraction of late setpoints (answered more
+   than T/10 after the position report they answer reached the controller) and the mean delay from report
+   to answer; the largest swarm under 1 % is reported. All the controllers share this machine's cores and
+   all the reports of a step come at once, so a large swarm queues for the CPU: on real vehicles each
+   controller has a companion computer of its own.
 Targets on a 2-core machine: the regular mission in under 10 s (aiming for 5 s), >= 100 UAVs in real time.
 """
 
@@ -26,8 +29,9 @@ from bench_sim import REGULAR, widened_spec
 from swarm import mission, runner
 
 
-def late_fraction(out: Path, n: int) -> tuple[float, int]:
-    late = ticks = 0
+def late_fraction(out: Path, n: int) -> tuple[float, int, float]:
+    """(late fraction, ticks, mean answer delay in ms)."""
+    late = ticks = delay_us = 0
     for i in range(1, n + 1):
         path = out / f"controller-{i}.jsonl"
         if not path.exists():
@@ -37,7 +41,8 @@ def late_fraction(out: Path, n: int) -> tuple[float, int]:
             if ev.get("event") == "done":
                 late += int(ev["counts"].get("late_ticks", 0))
                 ticks += int(ev["counts"].get("ticks", 0))
-    return (late / ticks if ticks else float("nan")), ticks
+                delay_us += int(ev["counts"].get("answer_delay_us", 0))
+    return (late / ticks if ticks else float("nan")), ticks, (delay_us / ticks / 1000 if ticks else float("nan"))
 
 
 def main() -> None:
@@ -78,11 +83,11 @@ def main() -> None:
                 runner.RunOptions(lockstep=False, speedup=1.0, figure=False, recording=False, min_coverage=0.0),
                 progress_out=quiet,
             )
-            frac, ticks = late_fraction(out, n)
+            frac, ticks, delay_ms = late_fraction(out, n)
             ok = frac < 0.01
             best = max(best, n) if ok else best
             print(
-                f"real time, {n:4d} UAVs: {100 * frac:6.2f} % late of {ticks} ticks, "
+                f"real time, {n:4d} UAVs: {100 * frac:6.2f} % late of {ticks} ticks, mean delay {delay_ms:.1f} ms, "
                 f"{time.perf_counter() - start:.1f} s wall, ended {res['ended']!r}"
             )
         print(f"largest swarm held in real time with < 1 % late setpoints: {best} UAVs")
