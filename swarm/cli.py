@@ -369,7 +369,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     seed = args.fault_seed or 0
     if faults is None:  # the command line overrides the mission's faults section
         faults, seed = m.peer_faults, m.fault_seed
-    peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=seed, own=args.uav)
+    peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=seed, own=args.uav, lockstep=args.lockstep)
     mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud, signing_key=secrets.signing_key)
     try:
         ctl = controller.Controller(cfg, mav, peer_io)

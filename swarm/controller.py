@@ -171,7 +171,10 @@ class PeerSocket:
 
     With ``faults``, what arrives passes through a seeded :class:`~swarm.faults.FaultyChannel` per sender
     before the controller sees it; ``arrived`` still records every state that really arrived (by sender,
-    its newest step), which is what a lockstep controller waits for.
+    its newest step), which is what a lockstep controller waits for. In lockstep (``lockstep``) a state's
+    delay counts from the step it was sent at (its sender's stamp, simulated time) and its burst slot is that
+    step, not from when it happened to reach the socket: the same seed then gives the same faults however
+    the processes are scheduled.
     """
 
     def __init__(
@@ -182,7 +185,9 @@ class PeerSocket:
         faults: LinkFaults | None = None,
         seed: int = 0,
         own: int = 0,
+        lockstep: bool = False,
     ) -> None:
+        self.lockstep = lockstep
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.setblocking(False)
@@ -202,9 +207,11 @@ class PeerSocket:
             except OSError:
                 self.bad["send"] = self.bad.get("send", 0) + 1
 
-    def receive(self, now_s: float) -> list[PeerState]:
-        """What the controller gets now (``now_s`` on the clock the faults' delays are counted in)."""
-        out = []
+    def receive(self, now_s: float) -> list[tuple[PeerState, float]]:
+        """What the controller gets now (``now_s`` on the clock the faults' delays are counted in), each
+        state with the time it counts as received: ``now_s``; in lockstep the simulated time it was due
+        (sent, plus its fault delay), so that its age does not depend on when the process got to it."""
+        out: list[tuple[PeerState, float]] = []
         while True:
             try:
                 data, _ = self.sock.recvfrom(protocol.MAX_DATAGRAM + 1)
@@ -219,17 +226,24 @@ class PeerSocket:
                 self.bad[exc.reason] = self.bad.get(exc.reason, 0) + 1
                 continue
             self.arrived[msg.sender] = max(self.arrived.get(msg.sender, -1), msg.step)
-            if self.faults is None:
-                out.append(msg)
+            # Faults strike the flight: from the sender's first state flying the law. Its bring-up lasts as
+            # long as the wall clock makes it, and faults drawn from the first message on would fall on
+            # different steps of the flight in two runs of one seed.
+            if self.faults is None or not (msg.flags & StateFlags.FLYING_LAW or msg.sender in self.channels):
+                out.append((msg, min(msg.time_s, now_s) if self.lockstep else now_s))
                 continue
             channel = self.channels.get(msg.sender)
             if channel is None:
                 # One generator per (receiver, sender) link: the same seed gives the same faults.
                 rng = np.random.default_rng([self.seed, self.own, msg.sender])
                 channel = self.channels[msg.sender] = FaultyChannel(self.faults, rng)
-            channel.push(data, now_s)
+            if self.lockstep:
+                channel.push(data, msg.time_s, slot=msg.step)
+            else:
+                channel.push(data, now_s)
         for channel in self.channels.values():
-            out.extend(protocol.decode(d, self.key) for d in channel.pop_due(now_s))
+            for due_s, d in channel.pop_due_timed(now_s):
+                out.append((protocol.decode(d, self.key), due_s if self.lockstep else now_s))
         return out
 
     def fault_counts(self) -> dict[str, int]:
@@ -393,8 +407,8 @@ class Controller:
     def tick(self, now_s: float) -> None:
         self.link.poll(now_s)
         clock = self.peer_clock(now_s)
-        for msg in self.peer_io.receive(clock):
-            if self.table.ingest(msg, clock).value != "accepted":
+        for msg, received_s in self.peer_io.receive(clock):
+            if self.table.ingest(msg, received_s).value != "accepted":
                 continue
             if msg.flags & StateFlags.AIRBORNE:
                 self.airborne_since.setdefault(msg.sender, msg.step)
@@ -681,16 +695,17 @@ class Controller:
         )
 
     def peer_clock(self, now_s: float) -> float:
-        """The clock peer states age on: simulated time in lockstep (a wall second is many steps there),
-        the wall clock otherwise."""
-        return (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s
+        """The clock peer states age on, in the autopilot's seconds (what the ages and fault delays are
+        stated in): simulated time in lockstep (a wall second is many steps there), the wall clock times the
+        simulator's speed-up otherwise (1 in the field)."""
+        return (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s * self.cfg.speedup
 
     def peer_age_s(self, st: PeerState, step: int) -> float:
         """How old a peer's state is now: in steps of the shared clock in lockstep, by its sender's wall
-        clock in the field (the peers' autopilots booted at different times)."""
+        clock in the field (the peers' autopilots booted at different times), in the autopilot's seconds."""
         if self.cfg.lockstep:
             return max(0.0, (step - st.step) * self.cfg.mission.period_s)
-        return min(max(0.0, time.time() - st.time_s), 5.0)
+        return min(max(0.0, (time.time() - st.time_s) * self.cfg.speedup), 5.0)
 
     def steer(self, step: int, now_s: float) -> View:
         """This period's command (into ``self.command``), and the view it came from."""

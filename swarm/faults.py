@@ -145,9 +145,14 @@ class FaultyChannel:
             self._order += 1
 
     def pop_due(self, now_s: float) -> list[bytes]:
+        return [data for _, data in self.pop_due_timed(now_s)]
+
+    def pop_due_timed(self, now_s: float) -> list[tuple[float, bytes]]:
+        """What is due by ``now_s``, each with the time it was due (on the clock of ``push``)."""
         out = []
         while self._queue and self._queue[0][0] <= now_s:
-            out.append(heapq.heappop(self._queue)[2])
+            due_s, _, data = heapq.heappop(self._queue)
+            out.append((due_s, data))
         self.counts["out"] += len(out)
         return out
 
