@@ -373,6 +373,10 @@ class Runner:
                     self._update_separation()
                     self.draw()
                     last_draw = now
+            if self.stub is not None and not self.opt.lockstep and not self.failures:
+                # On the wall clock the stub records the last step's state a period after the controllers'
+                # last setpoint: let it, before it is stopped (else the flight ends a step short).
+                time.sleep(1.5 * self.m.period_s / self.opt.speedup)
         except KeyboardInterrupt:
             self.interrupted = True
         finally:
