@@ -27,6 +27,7 @@ import select
 import socket
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -288,6 +289,7 @@ class Controller:
     planner: PlannerState | None = None  # missions with a plan: this UAV's share of it
     beacon: Beacon | None = None  # what it decided last period, sent with its next states
     inbox: list[Beacon] = field(default_factory=list)  # peers' beacons not taken in yet
+    heard_steps: dict[int, deque[int]] = field(default_factory=dict)  # each peer's last accepted steps
     contained: containment.Containment = field(default_factory=containment.Containment)
 
     def __post_init__(self) -> None:
@@ -410,6 +412,7 @@ class Controller:
         for msg, received_s in self.peer_io.receive(clock):
             if self.table.ingest(msg, received_s).value != "accepted":
                 continue
+            self.heard_steps.setdefault(msg.sender, deque(maxlen=4)).append(msg.step)
             if msg.flags & StateFlags.AIRBORNE:
                 self.airborne_since.setdefault(msg.sender, msg.step)
             if msg.beacon is not None and self.planner is not None:
@@ -571,12 +574,24 @@ class Controller:
     def waited_for(self) -> list[int]:
         if self.planner is None:
             return self.chain_neighbours()
-        clock = self.peer_clock(self.clock())
-        return [
-            j
-            for j in range(1, self.cfg.mission.n + 1)
-            if j != self.cfg.uav and (self.table.newest(j) is None or self.table.age(j, clock) <= self.vanished_after_s)
-        ]
+        return [j for j in range(1, self.cfg.mission.n + 1) if j != self.cfg.uav and not self.vanished(j)]
+
+    def vanished(self, j: int) -> bool:
+        """Heard once, silent for ``vanished_after_s`` now. In lockstep counted in steps from its newest
+        state of an earlier step: whether its state of this very step is in yet is a race, and deciding on
+        it would make the chain (and the run) depend on process timing."""
+        if self.cfg.lockstep:
+            steps = self.heard_steps.get(j)
+            if not steps:
+                return False
+            k = self.step_index(self.tel.position_time_ms or 0)
+            before = [s for s in steps if s < k]
+            if not before:
+                return False  # only this step's state so far: heard just now
+            return (k - max(before)) * self.cfg.mission.period_s > self.vanished_after_s
+        if self.table.newest(j) is None:
+            return False
+        return self.table.age(j, self.peer_clock(self.clock())) > self.vanished_after_s
 
     def chain_neighbours(self) -> list[int]:
         if self.cfg.role is not Role.MIDDLE:
@@ -587,10 +602,9 @@ class Controller:
         """This UAV's chain neighbour on one side: UAV i -/+ 1, or, when that one has vanished (heard once,
         stale now), the next one along the chain that has not, so the line closes again. The paper keeps
         a fixed chain; a UAV whose controller died would otherwise leave its neighbours unlinked."""
-        clock = self.peer_clock(self.clock())
         j = self.cfg.uav + direction
         while 1 <= j <= self.cfg.mission.n:
-            if self.table.newest(j) is None or self.table.age(j, clock) <= self.vanished_after_s:
+            if not self.vanished(j):
                 return j
             j += direction
         return None
