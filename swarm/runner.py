@@ -36,6 +36,7 @@ from swarm import metrics, results, sim
 from swarm.faults import LinkFaults
 from swarm.metrics import Trajectory
 from swarm.mission import Mission
+from swarm.plan import LawStart
 from swarm.relay import Cut, FaultyLink, Relay
 
 STUB_START_TIMEOUT_S = 30.0
@@ -319,9 +320,13 @@ class Runner:
             if isinstance(walls, list):
                 self.virtual_borders[uav] = walls
         elif kind == "main_heading":
-            epoch, step = int(ev["epoch"]), int(ev["step"])
-            if epoch not in self.epochs or step < self.epochs[epoch][0]:
-                self.epochs[epoch] = (step, float(ev["heading_rad"]), int(ev.get("proposer", 0)))
+            epoch, step, proposer = int(ev["epoch"]), int(ev["step"]), int(ev.get("proposer", 0))
+            first, heading_rad, winner = self.epochs.get(epoch, (step, float(ev["heading_rad"]), proposer))
+            # Two proposals of one epoch: the lower proposer's is the one every UAV ends up in (HeadingEpoch.beats),
+            # whichever controller's report is read first.
+            if proposer < winner:
+                heading_rad, winner = float(ev["heading_rad"]), proposer
+            self.epochs[epoch] = (min(first, step), heading_rad, winner)
         elif kind == "plan_law_on":
             self.plan_law_on[uav] = int(ev["step"])
         elif kind == "error":
@@ -458,32 +463,19 @@ class Runner:
                 continue
             step, heading_rad, proposer = self.epochs[epoch]
             k = min(max(step - first_step, 0), traj.steps - 1)
+            centre_x, centre_y = float(np.mean(traj.x_m[k])), float(np.mean(traj.y_m[k]))
             changes.append(
-                {
-                    "epoch": epoch,
-                    "step": k,
-                    "t_s": float(traj.t_s[k]),
-                    "heading_deg": math.degrees(heading_rad),
-                    "x_m": float(np.mean(traj.x_m[k])),
-                    "y_m": float(np.mean(traj.y_m[k])),
-                    "proposer_uav": proposer,
-                }
+                sim.HeadingChange(epoch, k, float(traj.t_s[k]), heading_rad, centre_x, centre_y, proposer).as_dict()
             )
         # The law's start: the command of step k was the first flown by the law (sim.PlanLog's reading).
         on = [k - first_step for k in self.plan_law_on.values()]
-        if self.m.plan.law_start.value == "at_once":
+        if self.m.plan.law_start is LawStart.AT_ONCE:
             start: int | None = 0
         else:
             start = max(0, min(on)) if on else None
         walls = self.virtual_borders.get(1) or next(iter(self.virtual_borders.values()), [])
         # Their "straight on without end" parts cut to the flight's surroundings, as swarm sim does.
-        margin = 2.0 * self.m.sensing_radius_m
-        extent = (
-            float(traj.x_m.min()) - margin,
-            float(traj.x_m.max()) + margin,
-            float(traj.y_m.min()) - margin,
-            float(traj.y_m.max()) + margin,
-        )
+        extent = sim.surroundings_m(traj, self.m)
         walls = [sim.clip_polyline(np.asarray(w, dtype=float), extent).tolist() for w in walls if len(w) >= 2]
         return {
             "main_heading_changes": changes,
@@ -623,7 +615,7 @@ def run(
     if got is not None and got[0].steps >= 2:
         traj, first_step = got
         plan_info = runner.plan_info(traj, first_step) if not mission.plan.plain else {}
-        plan_start = plan_info.get("law_start_step") if mission.plan.law_start.value != "at_once" else None
+        plan_start = plan_info.get("law_start_step") if mission.plan.law_start is not LawStart.AT_ONCE else None
         res |= metrics.evaluate(traj, mission, law_start_step=plan_start)
         res["engine"] = "mavlink"
         # The autopilots' step (time_boot_ms / T) at which the controllers began to fly: the trajectory's
