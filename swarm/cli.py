@@ -115,15 +115,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 def _plan_info(flight: sim.SimRun, m: mission.Mission) -> dict[str, Any]:
     """plan.json: what the plan did (main-heading changes, law start, guard, virtual borders)."""
-    traj = flight.trajectory
-    margin = 2.0 * m.sensing_radius_m
-    extent = (
-        float(traj.x_m.min()) - margin,
-        float(traj.x_m.max()) + margin,
-        float(traj.y_m.min()) - margin,
-        float(traj.y_m.max()) + margin,
-    )
-    return sim.plan_summary(flight, extent)
+    return sim.plan_summary(flight, sim.surroundings_m(flight.trajectory, m))
 
 
 def cmd_run(args: argparse.Namespace) -> int:

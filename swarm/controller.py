@@ -37,6 +37,7 @@ import numpy as np
 
 from swarm import baseline, containment, frames, guard, law, plan, planned, protocol
 from swarm.faults import FaultyChannel, LinkFaults
+from swarm.heading import wrap_angle
 from swarm.law import Command, Role
 from swarm.link import COPTER_MODES, PX4_MAIN_MODE_OFFBOARD, WANTED, MavLink, Telemetry, mavlink
 from swarm.mission import BorderSource, Mission
@@ -135,10 +136,6 @@ def observation_for(view: View, role: Role, previous: Command) -> law.Observatio
         uav_x_m=[u[0] for u in view.uavs],
         uav_y_m=[u[1] for u in view.uavs],
     )
-
-
-def heading_wrap(a_rad: float) -> float:
-    return (a_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def predicted(st: PeerState, age_s: float) -> tuple[float, float]:
@@ -789,9 +786,9 @@ class Controller:
             return self.command
         self.table.counts["steps_outside"] += 1
         h0 = float(before.heading_rad[0])
-        turn = max(-m.law.max_turn_rad, min(m.law.max_turn_rad, heading_wrap(back - h0)))
+        turn = max(-m.law.max_turn_rad, min(m.law.max_turn_rad, wrap_angle(back - h0)))
         speed = min(m.law.speed_max_m_s, max(m.law.speed_min_m_s, m.law.cruise_speed_x_m_s))
-        return Command(np.array([heading_wrap(h0 + turn)]), np.array([speed]))
+        return Command(np.array([wrap_angle(h0 + turn)]), np.array([speed]))
 
     def act(self, time_ms: int, now_s: float) -> None:
         m = self.cfg.mission

@@ -85,15 +85,7 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
         else:
             near_x, near_y = near.x_m, near.y_m
         borders[name] = (near_x, near_y)
-    pairs = pairs_within(x, y, r_s)
-    # UAV i hears i - 1 and i + 1; the extreme UAVs have no chain neighbours (NaN). One array for all
-    # four: on a few UAVs each array costs more than its contents.
-    chain = np.full((5, n), np.nan)
-    if n > 2:
-        chain[0, 1:-1], chain[1, 1:-1], chain[2, 1:-1], chain[3, 1:-1] = x[:-2], y[:-2], x[2:], y[2:]
-    prev_x, prev_y, next_x, next_y, partner = chain
-    if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
-        partner[0], partner[-1] = x[-1], x[0]
+    nb = ideal_neighbours(x, y, mission)
     return law.observe(
         x_m=x,
         y_m=y,
@@ -104,15 +96,31 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
         upper_y_m=borders["upper"][1],
         lower_x_m=borders["lower"][0],
         lower_y_m=borders["lower"][1],
-        prev_x_m=prev_x,
-        prev_y_m=prev_y,
-        next_x_m=next_x,
-        next_y_m=next_y,
-        partner_x_m=partner,
-        uav_owner=pairs.i,
-        uav_x_m=x[pairs.j],
-        uav_y_m=y[pairs.j],
+        prev_x_m=nb.prev_x_m,
+        prev_y_m=nb.prev_y_m,
+        next_x_m=nb.next_x_m,
+        next_y_m=nb.next_y_m,
+        partner_x_m=nb.partner_x_m,
+        uav_owner=nb.uav_owner,
+        uav_x_m=nb.uav_x_m,
+        uav_y_m=nb.uav_y_m,
     )
+
+
+def ideal_neighbours(x: FloatArray, y: FloatArray, mission: Mission) -> planned.Neighbours:
+    """A lossless network and ideal sensors: UAV i hears i - 1 and i + 1 (the extreme UAVs have no chain
+    neighbours: NaN), the extreme UAVs each other while within sync range, and every UAV senses all within
+    R_s."""
+    n = x.size
+    pairs = pairs_within(x, y, mission.sensing_radius_m)
+    # One array for all six rows: on a few UAVs each array costs more than its contents.
+    chain = np.full((6, n), np.nan)
+    if n > 2:
+        chain[0, 1:-1], chain[1, 1:-1], chain[2, 1:-1], chain[3, 1:-1] = x[:-2], y[:-2], x[2:], y[2:]
+    if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
+        chain[4, 0], chain[4, -1], chain[5, 0], chain[5, -1] = x[-1], x[0], y[-1], y[0]
+    prev_x, prev_y, next_x, next_y, partner_x, partner_y = chain
+    return planned.Neighbours(prev_x, prev_y, next_x, next_y, partner_x, partner_y, pairs.i, x[pairs.j], y[pairs.j])
 
 
 def transition(state: SwarmState, mission: Mission) -> SwarmState:
@@ -180,14 +188,16 @@ def _sense_borders(
                 seen_x.append(nx[seen])
                 seen_y.append(ny[seen])
     empty = np.zeros(0)
-    low = mission.valley.lower.nearest(x, y, r_s)
+    # f_n within the barrier sensor's range, from the search already made.
+    low = real[id(valley.lower)]
+    fn = low.distance_m <= r_s
     return planned.BorderView(
         slot["upper"][0],
         slot["upper"][1],
         slot["lower"][0],
         slot["lower"][1],
-        low.x_m,
-        low.y_m,
+        np.where(fn, low.x_m, np.nan),
+        np.where(fn, low.y_m, np.nan),
         np.concatenate(owners) if owners else np.zeros(0, dtype=np.intp),
         np.concatenate(seen_x) if seen_x else empty,
         np.concatenate(seen_y) if seen_y else empty,
@@ -209,19 +219,7 @@ def _planned_transition(state: SwarmState, planning: Planning, mission: Mission)
         for i, ps in enumerate(planning.planners)
     ]
     view = _sense_borders(x, y, planners, mission)
-    pairs = pairs_within(x, y, mission.sensing_radius_m)
-    nan = np.full(n, np.nan)
-    prev_x, prev_y, next_x, next_y = nan.copy(), nan.copy(), nan.copy(), nan.copy()
-    if n > 2:
-        prev_x[1:-1], prev_y[1:-1] = x[:-2], y[:-2]
-        next_x[1:-1], next_y[1:-1] = x[2:], y[2:]
-    partner_x, partner_y = nan.copy(), nan.copy()
-    if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
-        partner_x[0], partner_x[-1] = x[-1], x[0]
-        partner_y[0], partner_y[-1] = y[-1], y[0]
-    neighbours = planned.Neighbours(
-        prev_x, prev_y, next_x, next_y, partner_x, partner_y, pairs.i, x[pairs.j], y[pairs.j]
-    )
+    neighbours = ideal_neighbours(x, y, mission)
     planners, outbox, command, guarded = planned.period(
         planners,
         mission,
@@ -382,6 +380,18 @@ def heading_changes(run: SimRun) -> list[HeadingChange]:
             )
         )
     return out
+
+
+def surroundings_m(traj: Trajectory, mission: Mission) -> tuple[float, float, float, float]:
+    """(x_lo, x_hi, y_lo, y_hi): the flight's extent and two sensing radii round it, where plan.json cuts
+    the "straight on without end" parts of virtual borders."""
+    margin = 2.0 * mission.sensing_radius_m
+    return (
+        float(traj.x_m.min()) - margin,
+        float(traj.x_m.max()) + margin,
+        float(traj.y_m.min()) - margin,
+        float(traj.y_m.max()) + margin,
+    )
 
 
 def plan_summary(run: SimRun, extent_m: tuple[float, float, float, float] | None = None) -> dict[str, object]:
