@@ -1,0 +1,360 @@
+"""The safety filter: the smallest change to the law's velocity command that keeps every barrier (beyond the paper).
+
+The paper's law has no margin (the regular mission passes its 4.1 m passage with 2.06 m between UAVs against
+2 R_p = 2) and assumes that every UAV flies its command at once from exactly where it was measured. Neither holds
+in a real flight. After the law, each UAV's command goes through this filter, in both engines and in every
+controller, as a control barrier function in discrete time, one small quadratic programme per UAV:
+
+    minimise |u - u_law|^2 over the velocity u (valley frame) such that, for every barrier k, a_k . u >= b_k,
+
+with u within the turn limit of the heading flown last and within 90 degrees of the main heading (a cone: two
+half-planes through the origin) and at most v_max. A copter may fly slower than the law's v_min, down to a hover.
+
+The barriers, each a half-plane in u, with h the room left (metres) and gamma the gain (1/s, in (0, 1/T]): the
+room may shrink by at most gamma T of itself in one period, h(k+1) >= (1 - gamma T) h(k):
+
+- a sensed border point q with inward normal n (from the border towards the UAV): h = n . (p - q) - (R_p + e_i),
+  a_k = n, b_k = -gamma h. A UAV driven at a border stops short of it.
+- a cooperating neighbour j (it runs this filter too), n the unit vector from j to i:
+  h = |p_i - p_j| - (2 R_p + e_i + e_j). Each UAV takes half of the pair's constraint about the two UAVs' mean
+  reference velocity (the velocities both flew last, which both know), as ORCA and the decentralised barrier
+  certificates of the Robotarium do: a_k = n, b_k = n . (v_i + v_j) / 2 - gamma h / 2. If both keep theirs, the
+  pair's room keeps n . (u_i - u_j) >= -gamma h, with no coordination.
+- a neighbour that does not cooperate (a hovering vehicle whose controller died, one a pilot flies, one whose state
+  is too old): this UAV takes all of it, b_k = n . v_j - gamma h with v_j its velocity as known (0 hovering).
+
+The distance is convex in the positions, so the linearised condition is sufficient: a step that keeps it keeps
+the true distance at least as large. The margins e are what the UAV knows it does not know (its own position
+uncertainty, latency and peer age times speed, the disturbance bound over the gain): :func:`own_margin_m`,
+:func:`peer_margin_m`. Without faults, in lockstep, they are all 0 and the barriers are the paper's Condition 1.
+
+A command that keeps every barrier comes back unchanged, bit for bit. Otherwise the exact optimum of the 2-D QP
+is found by enumeration (the unconstrained optimum, the projections onto each constraint line and the
+intersections of every two: the optimum of a convex QP in the plane is one of them). Where no velocity within the
+limits keeps every barrier, the UAV takes the safest: all barriers relaxed by the least common amount that makes
+them feasible (found by bisection), and the closest velocity to the law's within that.
+
+Pure and vectorised over UAVs; constraint rows are given as (owner, ...) arrays like the law's sensed UAVs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from swarm.law import Command
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+BoolArray = npt.NDArray[np.bool_]
+
+HALF_PI = 0.5 * math.pi
+TINY_SPEED_M_S = 1e-9  # below this a velocity is a hover
+BISECTIONS = 24
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    safety_radius_m: float  # R_p
+    speed_max_m_s: float  # v_max
+    max_turn_rad: float  # dtheta_max per period
+    period_s: float  # T
+    gain_per_s: float  # gamma, in (0, 1/T]: the share of the room a period may use up
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gain_per_s * self.period_s <= 1.0 + 1e-12:
+            raise ValueError(f"gain_per_s must be in (0, 1/T] = (0, {1.0 / self.period_s:g}], got {self.gain_per_s}")
+
+
+@dataclass(frozen=True)
+class Neighbours:
+    """Sensed UAVs, one row per (owner, other UAV): the other's position (predicted to the actuation time), its
+    velocity, the uncertainty of its position beyond R_p, and whether it runs this filter too."""
+
+    owner: IntArray
+    x_m: FloatArray
+    y_m: FloatArray
+    vel_x_m_s: FloatArray
+    vel_y_m_s: FloatArray
+    margin_m: FloatArray
+    cooperating: BoolArray
+
+    @staticmethod
+    def none() -> Neighbours:
+        e = np.zeros(0)
+        return Neighbours(np.zeros(0, dtype=np.intp), e, e, e, e, e, np.zeros(0, dtype=bool))
+
+
+@dataclass(frozen=True)
+class BorderPoints:
+    """Sensed border points, one row per (owner, point), with the border's inward unit normal there (from the
+    border into the valley). A NaN normal means "from the point towards the UAV" (a UAV inside the valley)."""
+
+    owner: IntArray
+    x_m: FloatArray
+    y_m: FloatArray
+    normal_x: FloatArray
+    normal_y: FloatArray
+
+    @staticmethod
+    def none() -> BorderPoints:
+        e = np.zeros(0)
+        return BorderPoints(np.zeros(0, dtype=np.intp), e, e, e, e)
+
+    @staticmethod
+    def toward_uav(owner: IntArray, x_m: FloatArray, y_m: FloatArray) -> BorderPoints:
+        nan = np.full(np.shape(x_m), np.nan)
+        return BorderPoints(np.asarray(owner, dtype=np.intp), np.asarray(x_m), np.asarray(y_m), nan, nan.copy())
+
+
+@dataclass(frozen=True)
+class Filtered:
+    """The filter's answer for every UAV of the batch."""
+
+    command: Command
+    corrected: BoolArray  # the law's command broke a barrier and was changed
+    correction_m_s: FloatArray  # |u - u_law|
+    infeasible: BoolArray  # no command within the limits kept every barrier: the safest was taken
+    worst_room_m: FloatArray  # the least room h over this UAV's barriers (inf without any)
+
+
+def own_margin_m(
+    *,
+    position_uncertainty_m: float | FloatArray = 0.0,
+    latency_s: float | FloatArray = 0.0,
+    speed_m_s: float | FloatArray = 0.0,
+    disturbance_m_s: float | FloatArray = 0.0,
+    gain_per_s: float = 1.0,
+    extra_m: float = 0.0,
+) -> FloatArray:
+    """A UAV's own uncertainty beyond R_p: its position's, the way it may have moved in the latency it could not
+    predict away, and what a disturbance can push it in the time the barrier gives it (a disturbance d per
+    period shrinks the room by d T each period, which the barrier gives back at gamma T h: the room settles at
+    -d / gamma without this term)."""
+    return np.asarray(
+        position_uncertainty_m
+        + np.asarray(latency_s) * np.asarray(speed_m_s)
+        + np.asarray(disturbance_m_s) / gain_per_s
+        + extra_m,
+        dtype=np.float64,
+    )
+
+
+def peer_margin_m(
+    *, position_uncertainty_m: float | FloatArray, age_s: float | FloatArray, speed_m_s: float | FloatArray
+) -> FloatArray:
+    """The uncertainty of another UAV's position: its own, and how far it may have strayed from its predicted
+    position in the age of what we know of it."""
+    return np.asarray(position_uncertainty_m + np.asarray(age_s) * np.asarray(speed_m_s), dtype=np.float64)
+
+
+def _wrap(a: FloatArray) -> FloatArray:
+    return np.asarray(np.remainder(a + math.pi, 2.0 * math.pi) - math.pi, dtype=np.float64)
+
+
+def barrier_rows(
+    *,
+    x_m: FloatArray,
+    y_m: FloatArray,
+    vel_x_m_s: FloatArray,
+    vel_y_m_s: FloatArray,
+    own_margin: FloatArray,
+    neighbours: Neighbours,
+    borders: BorderPoints,
+    params: SafetyParams,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Every barrier as a row (owner, a_x, a_y, b, room h): a_x u_x + a_y u_y >= b keeps it."""
+    g = params.gain_per_s
+    r_p = params.safety_radius_m
+    nb, bd = neighbours, borders
+    with np.errstate(all="ignore"):
+        # Neighbours.
+        i = nb.owner
+        dx, dy = x_m[i] - nb.x_m, y_m[i] - nb.y_m
+        d = np.hypot(dx, dy)
+        ok_n = np.isfinite(d) & (d > 0.0)
+        nx, ny = dx / np.where(ok_n, d, 1.0), dy / np.where(ok_n, d, 1.0)
+        h_n = d - (2.0 * r_p + own_margin[i] + nb.margin_m)
+        vjn = nx * nb.vel_x_m_s + ny * nb.vel_y_m_s
+        vin = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
+        b_n = np.where(nb.cooperating, 0.5 * (vin + vjn) - 0.5 * g * h_n, vjn - g * h_n)
+        # Borders.
+        o = bd.owner
+        ex, ey = x_m[o] - bd.x_m, y_m[o] - bd.y_m
+        e = np.hypot(ex, ey)
+        given = np.isfinite(bd.normal_x) & np.isfinite(bd.normal_y)
+        safe_e = np.where(e > 0.0, e, 1.0)
+        bx = np.where(given, bd.normal_x, ex / safe_e)
+        by = np.where(given, bd.normal_y, ey / safe_e)
+        h_b = bx * ex + by * ey - (r_p + own_margin[o])
+        ok_b = np.isfinite(h_b) & (given | (e > 0.0))
+        b_b = -g * h_b
+    ok_n &= np.isfinite(b_n)
+    owner = np.concatenate((i[ok_n], o[ok_b]))
+    return (
+        owner,
+        np.concatenate((nx[ok_n], bx[ok_b])),
+        np.concatenate((ny[ok_n], by[ok_b])),
+        np.concatenate((b_n[ok_n], b_b[ok_b])),
+        np.concatenate((h_n[ok_n], h_b[ok_b])),
+    )
+
+
+def filter_command(
+    *,
+    x_m: FloatArray,
+    y_m: FloatArray,
+    command: Command,
+    heading_before_rad: FloatArray,
+    speed_before_m_s: FloatArray,
+    frame_rad: FloatArray,
+    own_margin: FloatArray,
+    neighbours: Neighbours,
+    borders: BorderPoints,
+    params: SafetyParams,
+    active: BoolArray | None = None,
+) -> Filtered:
+    """The command every UAV of the batch flies: the law's ``command`` where it keeps every barrier, else the
+    smallest change that does. Positions are where each UAV will be when its command acts (predicted); the
+    reference velocity of a UAV is the one it flew last (``heading_before_rad``, ``speed_before_m_s``), from
+    which the turn limit counts too. UAVs not ``active`` are left alone."""
+    n = x_m.size
+    h0, v0 = command.heading_rad, command.speed_m_s
+    ux0, uy0 = v0 * np.cos(h0), v0 * np.sin(h0)
+    ref_x = speed_before_m_s * np.cos(heading_before_rad)
+    ref_y = speed_before_m_s * np.sin(heading_before_rad)
+    owner, ax, ay, b, room = barrier_rows(
+        x_m=x_m,
+        y_m=y_m,
+        vel_x_m_s=ref_x,
+        vel_y_m_s=ref_y,
+        own_margin=own_margin,
+        neighbours=neighbours,
+        borders=borders,
+        params=params,
+    )
+    worst = np.full(n, math.inf)
+    np.minimum.at(worst, owner, room)
+    slack = ax * ux0[owner] + ay * uy0[owner] - b
+    broken = np.zeros(n, dtype=bool)
+    broken[owner[slack < -_tolerance(b)]] = True
+    if active is not None:
+        broken &= active
+    none = np.zeros(n, dtype=bool)
+    if not broken.any():
+        return Filtered(command, none, np.zeros(n), none, worst)
+
+    idx = np.flatnonzero(broken)
+    m = idx.size
+    # This UAV's rows, ranked within their owner, into a (m, K) table padded with rows that always hold.
+    where = np.full(n, -1, dtype=np.intp)
+    where[idx] = np.arange(m)
+    sel = np.flatnonzero(where[owner] >= 0)
+    row_of = where[owner[sel]]
+    order = np.argsort(row_of, kind="stable")
+    sel, row_of = sel[order], row_of[order]
+    counts = np.bincount(row_of, minlength=m)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    rank = np.arange(sel.size) - starts[row_of]
+    k_barriers = int(counts.max(initial=0))
+    K = k_barriers + 2
+    A = np.zeros((m, K, 2))
+    B = np.full((m, K), -1.0)
+    barrier = np.zeros((m, K), dtype=bool)
+    A[row_of, rank, 0], A[row_of, rank, 1], B[row_of, rank] = ax[sel], ay[sel], b[sel]
+    barrier[row_of, rank] = True
+    # The cone of headings the UAV may fly: the turn limit from its last heading, within 90 degrees of the main
+    # heading (if its last heading is already beyond that, the turn limit alone).
+    f = frame_rad[idx]
+    rel = _wrap(heading_before_rad[idx] - f)
+    lo = np.maximum(rel - params.max_turn_rad, -HALF_PI)
+    hi = np.minimum(rel + params.max_turn_rad, HALF_PI)
+    bad = lo > hi
+    lo = np.where(bad, rel - params.max_turn_rad, lo) + f
+    hi = np.where(bad, rel + params.max_turn_rad, hi) + f
+    A[:, K - 2, 0], A[:, K - 2, 1], B[:, K - 2] = -np.sin(lo), np.cos(lo), 0.0
+    A[:, K - 1, 0], A[:, K - 1, 1], B[:, K - 1] = np.sin(hi), -np.cos(hi), 0.0
+    u0 = np.stack((ux0[idx], uy0[idx]), axis=1)
+
+    u, ok = _solve(u0, A, B)
+    infeasible = ~ok
+    if infeasible.any():
+        # The safest: relax every barrier by the least common amount s that makes them feasible. At u = 0 (a
+        # hover) the cone holds and a barrier needs s >= b_k: s = max(b) is always enough.
+        bad_rows = np.flatnonzero(infeasible)
+        Ab, Bb, bar = A[bad_rows], B[bad_rows], barrier[bad_rows]
+        s_lo = np.zeros(bad_rows.size)
+        s_hi = np.maximum(0.0, np.where(bar, Bb, -np.inf).max(axis=1)) + 1e-9
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (s_lo + s_hi)
+            _, fits = _solve(u0[bad_rows], Ab, Bb - np.where(bar, mid[:, None], 0.0))
+            s_hi = np.where(fits, mid, s_hi)
+            s_lo = np.where(fits, s_lo, mid)
+        ub, fits = _solve(u0[bad_rows], Ab, Bb - np.where(bar, s_hi[:, None], 0.0))
+        u[bad_rows] = np.where(fits[:, None], ub, 0.0)
+    speed = np.hypot(u[:, 0], u[:, 1])
+    # At most v_max: scaling towards the hover keeps the cone and every barrier with b <= 0 (all of them while
+    # the UAV has room and its neighbours do not come at it).
+    over = speed > params.speed_max_m_s
+    scale = np.where(over, params.speed_max_m_s / np.where(speed > 0.0, speed, 1.0), 1.0)
+    u *= scale[:, None]
+    speed = speed * scale
+    hover = speed < TINY_SPEED_M_S
+    new_heading = np.where(hover, h0[idx], np.arctan2(u[:, 1], u[:, 0]))
+    new_speed = np.where(hover, 0.0, speed)
+    heading = h0.copy()
+    out_speed = v0.copy()
+    heading[idx], out_speed[idx] = new_heading, new_speed
+    correction = np.zeros(n)
+    correction[idx] = np.hypot(u[:, 0] - u0[:, 0], u[:, 1] - u0[:, 1])
+    inf_all = np.zeros(n, dtype=bool)
+    inf_all[idx] = infeasible
+    return Filtered(Command(heading, out_speed), broken, correction, inf_all, worst)
+
+
+def _tolerance(b: FloatArray) -> FloatArray:
+    return np.asarray(1e-9 * (1.0 + np.abs(b)), dtype=np.float64)
+
+
+def _solve(u0: FloatArray, A: FloatArray, B: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """Per row: the point closest to u0 with A[k] . u >= B[k] for every k (A's rows unit or zero), and whether
+    there is one. Exact: the optimum is u0, a projection onto one constraint line or a vertex of two."""
+    m, K = B.shape
+    proj = u0[:, None, :] + (B - np.einsum("mkc,mc->mk", A, u0))[:, :, None] * A
+    iu, ju = np.triu_indices(K, 1)
+    a1, a2, b1, b2 = A[:, iu], A[:, ju], B[:, iu], B[:, ju]
+    det = a1[..., 0] * a2[..., 1] - a1[..., 1] * a2[..., 0]
+    with np.errstate(all="ignore"):
+        vx = (b1 * a2[..., 1] - b2 * a1[..., 1]) / det
+        vy = (a1[..., 0] * b2 - a2[..., 0] * b1) / det
+    corner = np.abs(det) > 1e-12
+    vertices = np.stack((np.where(corner, vx, np.nan), np.where(corner, vy, np.nan)), axis=2)
+    cand = np.concatenate((u0[:, None, :], proj, vertices), axis=1)  # (m, C, 2)
+    slack = np.einsum("mkc,mjc->mjk", A, cand) - B[:, None, :]  # (m, C, K)
+    fits = np.all(slack >= -_tolerance(B)[:, None, :], axis=2)  # NaN candidates fail
+    cost = np.where(fits, np.sum((cand - u0[:, None, :]) ** 2, axis=2), np.inf)
+    best = np.argmin(cost, axis=1)
+    ok = np.isfinite(cost[np.arange(m), best])
+    return cand[np.arange(m), best].copy(), ok
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The mission's ``safety:`` section. None: derived from the mission (see :meth:`params`)."""
+
+    filter: bool = True  # run the filter after the law
+    prediction: bool = True  # evaluate the law and the filter where each UAV will be when its command acts
+    gain_per_s: float | None = None  # gamma; default 1 / (2 T): a period may use up half the room left
+    position_uncertainty_m: float | None = None  # own position; default from the mission's declared GPS noise
+    disturbance_m_s: float | None = None  # velocity disturbance bound; default from the declared wind gusts
+    margin_m: float = 0.0  # a fixed extra margin, beyond R_p
+    response_time_s: float | None = None  # the vehicle's velocity response; default the declared vehicle model's
+
+    def gain(self, period_s: float) -> float:
+        return self.gain_per_s if self.gain_per_s is not None else 0.5 / period_s
+
+
+OFF = SafetyConfig(filter=False, prediction=False)
