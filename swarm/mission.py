@@ -24,6 +24,7 @@ from swarm.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder,
 from swarm.heading import HeadingMode, HeadingPlan, ScheduledHeading
 from swarm.law import CruiseDirection, LawParams, OwnBorderTerm, Timing
 from swarm.plan import LawStart, Plan
+from swarm.safety import SafetyConfig
 from swarm.virtual import VirtualPlan
 from swarm.wind import Wind
 
@@ -116,6 +117,7 @@ class Mission:
     fault_seed: int = 0
     wind: Wind | None = None  # the stub's wind (`faults.wind`), seeded with fault_seed
     secrets_file: Path | None = None  # `secrets:`, the run's keys (swarm.keys), relative to the mission file
+    safety: SafetyConfig = field(default_factory=SafetyConfig)  # `safety:`, the safety filter (swarm.safety)
 
     @property
     def n(self) -> int:
@@ -439,6 +441,42 @@ def _wind(f: _Reader) -> Wind | None:
     return wind if wind.active else None
 
 
+def _switch(reader: _Reader, key: str, default: bool) -> bool:
+    """on/off (YAML 1.1 reads both as booleans), true/false."""
+    value = reader.raw(key, default)
+    if isinstance(value, str) and value.lower() in ("on", "off"):
+        return value.lower() == "on"
+    if not isinstance(value, bool):
+        raise reader.error(reader.sub(key), "on or off", value)
+    return value
+
+
+def _safety(top: _Reader, period_s: float) -> SafetyConfig:
+    """The optional ``safety:`` section (swarm.safety); every value has a default derived from the mission."""
+    if top.raw("safety", None) is None:
+        return SafetyConfig()
+    s = top.section("safety")
+
+    def optional(key: str, check: Callable[[float], bool], expected: str) -> float | None:
+        if s.raw(key, None) is None:
+            return None
+        return s.number(key, check=check, expected=expected)
+
+    config = SafetyConfig(
+        filter=_switch(s, "filter", True),
+        prediction=_switch(s, "prediction", True),
+        gain_per_s=optional(
+            "gain_per_s", lambda g: 0 < g * period_s <= 1, f"a gain in (0, 1/T] = (0, {1 / period_s:g}] per second"
+        ),
+        position_uncertainty_m=optional("position_uncertainty_m", lambda v: v >= 0, "metres >= 0"),
+        disturbance_m_s=optional("disturbance_m_s", lambda v: v >= 0, "a speed >= 0 (m/s)"),
+        margin_m=s.number("margin_m", 0.0, check=lambda v: v >= 0, expected="metres >= 0"),
+        response_time_s=optional("response_time_s", lambda v: v >= 0, "seconds >= 0"),
+    )
+    s.done()
+    return config
+
+
 def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind | None]:
     """The optional ``faults:`` section: seeded fault injection on the peer links, and wind."""
     if top.raw("faults", None) is None:
@@ -710,6 +748,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         if not the_plan.plain:
             raise top.error("baseline", "no plan beside it (the baseline flies no law)", "a plan too")
     secrets_file = _secrets(top)
+    safety = _safety(top, period)
     top.done()
     if x_range is None:
         x_range = (min(cov_from, min(u.x_m for u in uavs)), start_x + v0x * duration)
@@ -744,6 +783,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         coverage_to_x_m=cov_to,
         coverage_of=coverage_of,
         secrets_file=secrets_file,
+        safety=safety,
     )
 
 
