@@ -358,3 +358,59 @@ class SafetyConfig:
 
 
 OFF = SafetyConfig(filter=False, prediction=False)
+
+
+@dataclass(frozen=True)
+class Tally:
+    """How often and by how much the filter acted on one UAV over a flight."""
+
+    steps: int = 0  # periods the filter ran
+    interventions: int = 0  # periods it changed the law's command
+    max_correction_m_s: float = 0.0
+    infeasible: int = 0  # periods no command kept every barrier (the safest was flown)
+    below_min_speed: int = 0  # periods flown slower than the law's v_min (a copter may hover)
+
+    def add(self, corrected: bool, correction_m_s: float, infeasible: bool, slow: bool) -> Tally:
+        return Tally(
+            self.steps + 1,
+            self.interventions + int(corrected),
+            max(self.max_correction_m_s, float(correction_m_s)),
+            self.infeasible + int(infeasible),
+            self.below_min_speed + int(slow),
+        )
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "steps": self.steps,
+            "interventions": self.interventions,
+            "max_correction_m_s": round(self.max_correction_m_s, 6),
+            "infeasible": self.infeasible,
+            "below_min_speed": self.below_min_speed,
+        }
+
+    @staticmethod
+    def from_dict(d: dict[str, object]) -> Tally:
+        def num(key: str) -> float:
+            v = d.get(key, 0)
+            return float(v) if isinstance(v, int | float) else 0.0
+
+        return Tally(
+            int(num("steps")),
+            int(num("interventions")),
+            num("max_correction_m_s"),
+            int(num("infeasible")),
+            int(num("below_min_speed")),
+        )
+
+
+def summary(per_uav: dict[int, Tally], enabled: bool) -> dict[str, object]:
+    """result.json's ``safety``: the totals, the largest correction, and each UAV's tally."""
+    tallies = list(per_uav.values())
+    return {
+        "filter": enabled,
+        "interventions": sum(t.interventions for t in tallies),
+        "max_correction_m_s": round(max((t.max_correction_m_s for t in tallies), default=0.0), 6),
+        "infeasible": sum(t.infeasible for t in tallies),
+        "below_min_speed": sum(t.below_min_speed for t in tallies),
+        "per_uav": {str(k): t.as_dict() for k, t in sorted(per_uav.items())},
+    }
