@@ -748,7 +748,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         if not the_plan.plain:
             raise top.error("baseline", "no plan beside it (the baseline flies no law)", "a plan too")
     secrets_file = _secrets(top)
-    safety = _safety(top, period)
+    safety_config = _safety(top, period)
     top.done()
     if x_range is None:
         x_range = (min(cov_from, min(u.x_m for u in uavs)), start_x + v0x * duration)
@@ -783,7 +783,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         coverage_to_x_m=cov_to,
         coverage_of=coverage_of,
         secrets_file=secrets_file,
-        safety=safety,
+        safety=safety_config,
     )
 
 

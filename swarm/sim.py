@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from autopilot_stub import dynamics
-from swarm import baseline, law, plan, planned
+from swarm import baseline, law, plan, planned, safety
 from swarm.geometry import Border, nearest_each, pairs_within
 from swarm.law import Command, Observation, Role
 from swarm.metrics import Trajectory
@@ -48,6 +48,7 @@ class SwarmState:
     heading_rad: FloatArray
     speed_m_s: FloatArray
     planning: Planning | None = None  # None: the plain law (no plan in the mission)
+    filtered: safety.Filtered | None = None  # what the safety filter did in the period that led here
 
 
 def initial_state(mission: Mission) -> SwarmState:
@@ -130,9 +131,70 @@ def transition(state: SwarmState, mission: Mission) -> SwarmState:
     if mission.baseline is not None:
         return _baseline_transition(state, mission)
     command = law.step(observe(state, mission), mission.law)
+    filtered = None
+    if mission.safety.filter:
+        frame = np.full(state.x_m.size, mission.plan.heading.initial_rad)
+        filtered = safe_command(state, command, frame, mission)
+        command = filtered.command
     fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
     x, y = dynamics.advance(state.x_m, state.y_m, fly.heading_rad, fly.speed_m_s, mission.period_s)
-    return SwarmState(x, y, command.heading_rad, command.speed_m_s)
+    return SwarmState(x, y, command.heading_rad, command.speed_m_s, filtered=filtered)
+
+
+def safety_params(mission: Mission) -> safety.SafetyParams:
+    return safety.SafetyParams(
+        safety_radius_m=mission.safety_radius_m,
+        speed_max_m_s=mission.law.speed_max_m_s,
+        max_turn_rad=mission.law.max_turn_rad,
+        period_s=mission.period_s,
+        gain_per_s=mission.safety.gain(mission.period_s),
+    )
+
+
+def safe_command(
+    state: SwarmState, command: Command, frame_rad: FloatArray, mission: Mission, active: BoolArray | None = None
+) -> safety.Filtered:
+    """The safety filter (:mod:`swarm.safety`) on every UAV's command, with ideal sensors: every UAV within R_s is
+    a cooperating neighbour flying its last command, every real border's nearest point within R_s a barrier.
+    A UAV outside the valley has no border barrier (it could only push it further out)."""
+    x, y = state.x_m, state.y_m
+    r_s = mission.sensing_radius_m
+    valley = mission.valley
+    pairs = pairs_within(x, y, r_s)
+    j = pairs.j
+    vx, vy = state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
+    params = safety_params(mission)
+    own = safety.own_margin_m(
+        position_uncertainty_m=mission.safety.position_uncertainty_m or 0.0,
+        disturbance_m_s=mission.safety.disturbance_m_s or 0.0,
+        gain_per_s=params.gain_per_s,
+        extra_m=mission.safety.margin_m,
+    )
+    own_m = np.broadcast_to(own, x.shape).astype(np.float64)
+    neighbours = safety.Neighbours(
+        pairs.i, x[j], y[j], vx[j], vy[j], own_m[j], np.ones(j.size, dtype=bool)
+    )
+    near = nearest_each((valley.upper, valley.lower), x, y, r_s)
+    inside = valley.contains(x, y)
+    every = np.arange(x.size)
+    owner = np.concatenate((every, every))
+    bx = np.concatenate((near[0].x_m, near[1].x_m))
+    by = np.concatenate((near[0].y_m, near[1].y_m))
+    seen = np.isfinite(bx) & np.concatenate((inside, inside))
+    borders = safety.BorderPoints.toward_uav(owner[seen], bx[seen], by[seen])
+    return safety.filter_command(
+        x_m=x,
+        y_m=y,
+        command=command,
+        heading_before_rad=state.heading_rad,
+        speed_before_m_s=state.speed_m_s,
+        frame_rad=frame_rad,
+        own_margin=own_m,
+        neighbours=neighbours,
+        borders=borders,
+        params=params,
+        active=active,
+    )
 
 
 def _sense_borders(
@@ -232,10 +294,21 @@ def _planned_transition(state: SwarmState, planning: Planning, mission: Mission)
         view=view,
         neighbours=neighbours,
     )
+    filtered = None
+    if mission.safety.filter:
+        frame = np.array([ps.frame_rad for ps in planners])
+        on = np.array([ps.law_on for ps in planners])
+        filtered = safe_command(state, command, frame, mission, active=on)
+        command = filtered.command
     fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
     nx, ny = dynamics.advance(x, y, fly.heading_rad, fly.speed_m_s, mission.period_s)
     return SwarmState(
-        nx, ny, command.heading_rad, command.speed_m_s, Planning(tuple(planners), tuple(outbox), guarded, k + 1)
+        nx,
+        ny,
+        command.heading_rad,
+        command.speed_m_s,
+        Planning(tuple(planners), tuple(outbox), guarded, k + 1),
+        filtered,
     )
 
 
