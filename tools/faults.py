@@ -434,9 +434,10 @@ def prepare(row: Row, base_path: Path, seed: int, run_dir: Path) -> tuple[missio
     if not override:
         return base, base_path
     raw = yaml.safe_load(base_path.read_text(encoding="utf-8"))
-    merged = absolute_secrets(deep_merge(raw, override), base_path)
+    text = yaml.safe_dump(absolute_secrets(deep_merge(raw, override), base_path), sort_keys=False)
+    mission.loads(text, f"{base_path.name} + the row's override")  # its error names the mission, not a temp file
     path = run_dir / "mission.yaml"
-    path.write_text(yaml.safe_dump(merged, sort_keys=False), encoding="utf-8")
+    path.write_text(text, encoding="utf-8")
     return mission.load(path), path
 
 
@@ -525,7 +526,7 @@ def fly(row: Row, base_path: Path, seed: int, work: Path, keep: Path | None) -> 
             )
         return record
     finally:
-        if keep is not None and shortfalls(record, _safety_radius(base_path)):
+        if keep is not None and record["status"] == "ran" and shortfalls(record, _safety_radius(base_path)):
             dest = keep / run_dir.name
             shutil.rmtree(dest, ignore_errors=True)
             shutil.copytree(run_dir, dest)

@@ -261,3 +261,26 @@ def test_bad_arguments_exit_2() -> None:
     assert faults.main(["--seeds", "5-1"]) == 2
     assert faults.main(["--mission", "no_such_mission"]) == 2
     assert faults.main(["--only", "nothing like it"]) == 2
+
+
+def test_an_override_the_loader_refuses_names_the_mission(tmp_path: Path) -> None:
+    row = faults.Row("x", override={"no_such_section": {"a": 1}})
+    with pytest.raises(mission.MissionError, match=r"^regular\.yaml \+ the row's override: .*no_such_section"):
+        faults.prepare(row, ROOT / "missions" / "regular.yaml", 1, tmp_path)
+    assert not (tmp_path / "mission.yaml").exists()
+
+
+def test_busy_processes_are_killed_when_the_block_ends(monkeypatch: pytest.MonkeyPatch) -> None:
+    started: list[Any] = []
+    real_popen = faults.subprocess.Popen
+
+    def spy(*args: Any, **kw: Any) -> Any:
+        p = real_popen(*args, **kw)
+        started.append(p)
+        return p
+
+    monkeypatch.setattr(faults.subprocess, "Popen", spy)
+    with pytest.raises(RuntimeError), faults.busy_cores(2, 30.0):
+        assert len(started) == 2 and all(p.poll() is None for p in started)
+        raise RuntimeError("the run failed")
+    assert all(p.returncode is not None for p in started)  # killed and reaped, though the block raised
