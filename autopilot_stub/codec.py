@@ -9,7 +9,8 @@ With a signing key (``--signing-key-file``) every well-formed frame must also ca
 signature (swarm.signing.Verifier, one per vehicle): unsigned, wrongly signed, replayed and stale frames are
 dropped and counted by reason (``signing_unsigned``, ``signing_bad_signature``, ``signing_replayed``,
 ``signing_stale_timestamp``). pymavlink itself is given no key: it would check signatures in a way one
-forged frame can turn against the real sender (see swarm.signing).
+forged frame can turn against the real sender (see swarm.signing). The key can change while the stub runs
+(SETUP_SIGNING), so a decoder asks its vehicle for the verifier in force at each frame.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import struct
 from collections import Counter
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -46,12 +47,19 @@ def signing_rejected(counters: Counter[str]) -> int:
     return sum(counters[k] for k in SIGNING_REJECTED)
 
 
+class Keyholder(Protocol):
+    """Whoever holds a vehicle's signing state (the vehicle): None while signing is off."""
+
+    @property
+    def verifier(self) -> Verifier | None: ...
+
+
 class Decoder:
     """Turns the bytes of one input (a vehicle's UDP socket, or one TCP connection) into messages."""
 
-    def __init__(self, counters: Counter[str], verifier: Verifier | None = None) -> None:
+    def __init__(self, counters: Counter[str], keys: Keyholder | None = None) -> None:
         self.counters = counters
-        self.verifier = verifier  # shared by every input of one vehicle: its streams' timestamps are one set
+        self.keys = keys  # one per vehicle, shared by all its inputs: its streams' timestamps are one set
         self._mav = mavlink.MAVLink(None)
         self._mav.robust_parsing = True
 
@@ -71,10 +79,11 @@ class Decoder:
             self.counters[BAD_FRAME] += 1
             self._reset()
             return out
+        verifier = self.keys.verifier if self.keys is not None else None
         for m in msgs:
             kind = m.get_type()
-            if kind != "BAD_DATA" and self.verifier is not None:
-                reason = self.verifier.check(bytes(m.get_msgbuf()))
+            if kind != "BAD_DATA" and verifier is not None:
+                reason = verifier.check(bytes(m.get_msgbuf()))
                 if reason is not None:
                     self.counters[f"signing_{reason}"] += 1
                     continue

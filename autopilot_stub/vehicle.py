@@ -37,6 +37,12 @@ Behaviour (ArduPilot Copter's, unless said otherwise):
   PARAM_REQUEST_READ, PARAM_SET (answered with PARAM_VALUE), REQUEST_DATA_STREAM, PING, TIMESYNC.
 - Messages whose target_system is another vehicle (not 0, not ours) or whose target_component is not
   0 or 1 are ignored and counted (``other_target``).
+- SETUP_SIGNING (ArduPilot's GCS_Signing.cpp): refused while armed (a STATUSTEXT, no change; counted
+  ``setup_signing_refused``); otherwise the key is in force at once on every link of the vehicle, for
+  what it sends and what it takes (``setup_signing``); an all-zero key with a zero timestamp turns signing
+  off. No COMMAND_ACK (it is a message, not a command). Once signing is on, only a SETUP_SIGNING signed with
+  the current key gets through, as every other frame. The key lasts until the stub stops (ArduPilot keeps
+  it in its storage across reboots; the stub has no reboot).
 
 The PX4 personality (``Personality``: a table of what differs, the rest is shared) answers as PX4 does:
 MAV_AUTOPILOT_PX4; custom_mode main mode in bits 16-23, sub mode in 24-31 (POSCTL 3, AUTO 4 with LOITER
@@ -67,6 +73,7 @@ from autopilot_stub.codec import NAN_PARAMS, malformed
 from autopilot_stub.dynamics import Motion
 from swarm import frames
 from swarm.frames import Site
+from swarm.signing import Verifier
 
 US = 1_000_000
 HOME_AMSL_M = 584.0  # home's altitude above mean sea level: ArduPilot SITL's default (CMAC)
@@ -372,6 +379,7 @@ class Vehicle:
         self.params["STUB_BEAMS"] = float(beams)
         self.params_changed = True  # the world rebuilds its per-vehicle limits when set
         self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
+        self.verifier: Verifier | None = None  # MAVLink 2 signing of what arrives; None: signing off
 
         self.mode = CopterMode.STABILIZE
         self.armed = False
@@ -442,6 +450,32 @@ class Vehicle:
             if ids:
                 out[link] = ids
         return out
+
+    # -- signing ---------------------------------------------------------------------------------
+
+    def use_signing_key(self, key: bytes | None, timestamp: int) -> None:
+        """Sign everything sent with ``key`` and take only frames validly signed with it, signing timestamps
+        (10 us units since 2015) from ``timestamp`` on; None turns signing off. At boot (the world) and on
+        SETUP_SIGNING."""
+        sign = self.mav.signing
+        if key is None:
+            sign.secret_key, sign.sign_outgoing = None, False
+            self.verifier = None
+            return
+        # Timestamps never go back: a stream's frames must stay newer than those it sent before the change.
+        sign.secret_key, sign.sign_outgoing, sign.link_id = key, True, 0
+        sign.timestamp = max(int(sign.timestamp), timestamp)
+        if self.verifier is None:
+            self.verifier = Verifier(key, timestamp)
+        else:  # the streams heard so far stay: a replay of what was taken before the change is still a replay
+            self.verifier.key = key
+            self.verifier.timestamp = max(self.verifier.timestamp, timestamp)
+
+    def signing_clock(self, timestamp: int) -> None:
+        """The wall time as a signing timestamp (about once a second, from the world)."""
+        if self.verifier is not None:
+            self.mav.signing.timestamp = max(int(self.mav.signing.timestamp), timestamp)
+            self.verifier.timestamp = max(self.verifier.timestamp, timestamp)
 
     def pack(self, msg: Any) -> bytes:
         data: bytes = msg.pack(self.mav)
@@ -845,6 +879,19 @@ class Vehicle:
         for msg_id in ids:
             streams.set(msg_id, interval, now_us)
 
+    def _on_setup_signing(self, msg: Any, link: int, now_us: int) -> None:
+        if self.armed:
+            # ArduPilot refuses a new key in flight (a link that changes keys mid-air loses its vehicle).
+            self.counters["setup_signing_refused"] += 1
+            self._text(M.MAV_SEVERITY_ERROR, "ERROR: Won't setup signing when armed")
+            self._event("setup_signing", accepted=False, reason="armed")
+            return
+        key, stamp = bytes(msg.secret_key), int(msg.initial_timestamp)
+        off = stamp == 0 and not any(key)  # ArduPilot's rule: a zero key alone, with a timestamp, is a key
+        self.use_signing_key(None if off else key, stamp)
+        self.counters["setup_signing"] += 1
+        self._event("setup_signing", accepted=True, signing=not off)  # never the key
+
     def _on_ping(self, msg: Any, link: int, now_us: int) -> None:
         if msg.target_system == 0:
             reply = M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
@@ -950,6 +997,7 @@ _HANDLERS: dict[str, Any] = {
     "PARAM_SET": Vehicle._on_param_set,
     "REQUEST_DATA_STREAM": Vehicle._on_request_data_stream,
     "PING": Vehicle._on_ping,
+    "SETUP_SIGNING": Vehicle._on_setup_signing,
     "TIMESYNC": Vehicle._on_timesync,
 }
 _COMMANDS: dict[int, Any] = {

@@ -51,7 +51,7 @@ from swarm import frames
 from swarm.geometry import pairs_within, wrap
 from swarm.law import roles
 from swarm.mission import BorderRange, Mission
-from swarm.signing import Verifier, timestamp_now
+from swarm.signing import timestamp_now
 from swarm.wind import Wind, seed_sequence
 
 FloatArray = npt.NDArray[np.float64]
@@ -150,14 +150,11 @@ class World:
             role = roles(n)
             self.range_m[role != 0] = UNLIMITED_RANGE_M
         self.decoders: dict[object, Decoder] = {}
-        self.verifiers: list[Verifier | None] = [None] * n
         if config.signing_key is not None:
             # Signing timestamps start at the wall time of boot (given, so the world stays clock-free).
             start = timestamp_now(config.boot_unix_us / US)
             for v in self.vehicles:
-                sign = v.mav.signing
-                sign.secret_key, sign.sign_outgoing, sign.link_id, sign.timestamp = config.signing_key, True, 0, start
-            self.verifiers = [Verifier(config.signing_key, start) for _ in range(n)]
+                v.use_signing_key(config.signing_key, start)
         self._ring_packer = DistanceSensorPacker()
         beams = [sensors.beam_orientation(self.beams, j) for j in range(self.beams)]
         self._orientations = [o for o, _ in beams]
@@ -207,7 +204,7 @@ class World:
         v = self.vehicles[vehicle]
         dec = self.decoders.get(decoder)
         if dec is None:
-            dec = self.decoders[decoder] = Decoder(v.counters, self.verifiers[vehicle])
+            dec = self.decoders[decoder] = Decoder(v.counters, v)  # v's key may change (SETUP_SIGNING)
         msgs = dec.feed(data, datagram=datagram)
         if not msgs:
             return False
@@ -226,10 +223,8 @@ class World:
         """The wall time as a signing timestamp (the stub calls this about once a second): MAVLink signing
         wants timestamps that follow real time, not only one tick per frame sent, or a client that connects
         a minute later would take every frame for a stale one."""
-        for v, verifier in zip(self.vehicles, self.verifiers, strict=True):
-            if verifier is not None:
-                v.mav.signing.timestamp = max(int(v.mav.signing.timestamp), timestamp)
-                verifier.timestamp = max(verifier.timestamp, timestamp)
+        for v in self.vehicles:
+            v.signing_clock(timestamp)
 
     def forget_decoder(self, decoder: object) -> None:
         self.decoders.pop(decoder, None)

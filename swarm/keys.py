@@ -10,10 +10,17 @@ may name a secrets file (``secrets: FILE``, relative to the mission), a small YA
 
 A signing key file holds the 32-byte key as 32 raw bytes or as 64 hex digits (whitespace around them is
 ignored). A peer key file holds any non-empty byte string (whitespace around it stripped), as before.
+
+As ssh does with private keys, a key file or secrets file that its group or others may read or write is
+refused (every command reads keys here, so every command refuses it): a key others can read is no longer
+a secret, and one they can write is theirs. :func:`write_new_key` makes a key file the right way.
 """
 
 from __future__ import annotations
 
+import os
+import shlex
+import stat
 import string
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,9 +38,25 @@ class KeyFileError(ValueError):
     """A key file or secrets file that cannot be used; the message names the file and what was expected."""
 
 
+PRIVATE_MODE = 0o600
+OPEN_BITS = 0o077  # group and others: any of these on a key file and it is refused
+
+
+def too_open(mode: int) -> bool:
+    """Does a file's mode let its group or others at it (ssh's rule for private keys)?"""
+    return bool(stat.S_IMODE(mode) & OPEN_BITS)
+
+
 def _read(path: Path, limit: int, what: str) -> bytes:
     try:
         with open(path, "rb") as f:
+            # The mode of the file actually opened (fstat), not of whatever the path names a moment later.
+            mode = os.fstat(f.fileno()).st_mode
+            if os.name == "posix" and stat.S_ISREG(mode) and too_open(mode):
+                raise KeyFileError(
+                    f"{path}: permissions {stat.S_IMODE(mode):04o} are too open: a {what} must be readable by its "
+                    f"owner only (as ssh requires of private keys); fix it with: chmod 600 {shlex.quote(str(path))}"
+                )
             data = f.read(limit + 1)
     except OSError as exc:
         raise KeyFileError(f"{path}: cannot read the {what}: {exc.strerror or exc}") from None
@@ -155,3 +178,24 @@ def resolve_signing_key(signing_key_file: str | Path | None, secrets_file: Path 
     if signing_key_file:
         return read_signing_key(signing_key_file)
     return load_secrets(secrets_file).signing_key if secrets_file is not None else None
+
+
+def write_new_key(path: str | Path, key: bytes) -> Path:
+    """Write ``key`` (32 bytes, e.g. from os.urandom) to a new key file as 64 hex digits and a newline, mode
+    0600 from its creation on (never readable by others, not even for a moment). An existing file is never
+    overwritten: it may be the only copy of a key some vehicle holds."""
+    p = Path(path)
+    signing_key(key, str(p))  # refuse what would not read back as a key (the all-zero key, a wrong length)
+    try:
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, PRIVATE_MODE)
+    except FileExistsError:
+        raise KeyFileError(f"{p}: already exists: not overwritten (a vehicle may hold that key)") from None
+    except OSError as exc:
+        raise KeyFileError(f"{p}: cannot create the key file: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "w", encoding="ascii") as f:
+            f.write(key.hex() + "\n")
+    except OSError as exc:
+        p.unlink(missing_ok=True)  # half a key is no key: leave nothing that looks like one
+        raise KeyFileError(f"{p}: cannot write the key file: {exc.strerror or exc}") from None
+    return p

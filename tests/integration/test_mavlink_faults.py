@@ -60,6 +60,7 @@ def test_lockstep_mavlink_loss_completes_repeats_and_never_waits_out_the_lockste
     # its answers on a signing stream of its own, and the stub takes every one of them).
     key = tmp_path / "signing.key"
     key.write_bytes(bytes(range(32)))
+    key.chmod(0o600)  # key files readable by others are refused
     _, again = run(path, tmp_path / "b", *flags, "--signing-key-file", str(key))
     assert again["ended"] == "completed"
     assert (tmp_path / "a" / "trajectory.csv").read_bytes() == (tmp_path / "b" / "trajectory.csv").read_bytes()

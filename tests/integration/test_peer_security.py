@@ -34,6 +34,7 @@ def fly(tmp_path: Path, forge: bool) -> tuple[dict[str, object], np.ndarray]:
     path = one_vehicle.short_mission(tmp_path)
     key_file = tmp_path / "swarm.key"
     key_file.write_bytes(KEY + b"\n")
+    key_file.chmod(0o600)  # key files readable by others are refused
     port, peer_port = free_udp_ports(2)
     stop = threading.Event()
     sent = {"n": 0}

@@ -49,6 +49,7 @@ def forger(key: bytes | None, timestamp: int, component: int = 190) -> Any:
 def key_file(tmp_path: Path, key: bytes = KEY) -> Path:
     path = tmp_path / "signing.key"
     path.write_text(key.hex() + "\n")
+    path.chmod(0o600)  # key files readable by others are refused
     return path
 
 
@@ -142,6 +143,7 @@ def test_unsigned_wrongly_signed_replayed_and_stale_setpoints_change_nothing(tmp
 def test_a_bad_signing_key_file_is_refused(tmp_path: Path) -> None:
     short = tmp_path / "short.key"
     short.write_text("abcd\n")
+    short.chmod(0o600)
     cmd = [sys.executable, "-m", "autopilot_stub", str(REGULAR), "--no-truth", "--signing-key-file", str(short)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False, cwd=tmp_path)
     assert proc.returncode == 2 and proc.stdout == ""
@@ -168,6 +170,8 @@ def test_swarm_run_with_a_secrets_file_flies_on_signed_links(tmp_path: Path) -> 
     (keys_dir / "signing.key").write_bytes(KEY)
     (keys_dir / "peer.key").write_text("a swarm secret\n")
     (keys_dir / "run.yaml").write_text("mavlink_signing_key_file: signing.key\npeer_key_file: peer.key\n")
+    for f in keys_dir.iterdir():
+        f.chmod(0o600)  # key and secrets files readable by others are refused
     d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
     d["duration_s"] = 20
     d["secrets"] = "keys/run.yaml"
@@ -216,6 +220,7 @@ def test_swarm_run_refuses_a_bad_secrets_file_before_it_starts_anything(tmp_path
     )
     bad = tmp_path / "bad.key"
     bad.write_text("not a key")
+    bad.chmod(0o600)
     controller = [SWARM, "controller", str(MISSIONS / "regular.yaml"), "--uav", "1", "--mavlink", "udpout:127.0.0.1:9"]
     proc = subprocess.run(
         [*controller, "--signing-key-file", str(bad)],
