@@ -142,6 +142,7 @@ class Neighbours:
     uav_owner: IntArray
     uav_x_m: FloatArray
     uav_y_m: FloatArray
+    uav_j: IntArray | None = None  # the sensed UAV's index, where the caller knows it (the engine)
 
 
 def period(

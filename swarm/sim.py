@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from autopilot_stub import dynamics
 from swarm import baseline, law, plan, planned, safety
-from swarm.geometry import Border, nearest_each, pairs_within
+from swarm.geometry import Border, Nearest, nearest_each, pairs_within
 from swarm.law import Command, Observation, Role
 from swarm.metrics import Trajectory
 from swarm.mission import BorderRange, Mission
@@ -68,6 +68,12 @@ def initial_state(mission: Mission) -> SwarmState:
 
 def observe(state: SwarmState, mission: Mission) -> Observation:
     """What ideal sensors and a lossless network tell every UAV."""
+    return _sense(state, mission)[0]
+
+
+def _sense(state: SwarmState, mission: Mission) -> tuple[Observation, list[Nearest], planned.Neighbours]:
+    """The observation, and the nearest border points (within R_s, or beyond it with an unlimited range) and the
+    neighbours it came from, which the safety filter takes too."""
     n = state.x_m.size
     x, y = state.x_m, state.y_m
     role = law.roles(n)
@@ -87,7 +93,7 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
             near_x, near_y = near.x_m, near.y_m
         borders[name] = (near_x, near_y)
     nb = ideal_neighbours(x, y, mission)
-    return law.observe(
+    obs = law.observe(
         x_m=x,
         y_m=y,
         heading_rad=state.heading_rad,
@@ -106,6 +112,7 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
         uav_x_m=nb.uav_x_m,
         uav_y_m=nb.uav_y_m,
     )
+    return obs, nearest, nb
 
 
 def ideal_neighbours(x: FloatArray, y: FloatArray, mission: Mission) -> planned.Neighbours:
@@ -121,7 +128,9 @@ def ideal_neighbours(x: FloatArray, y: FloatArray, mission: Mission) -> planned.
     if n >= 2 and math.hypot(x[0] - x[-1], y[0] - y[-1]) <= mission.sync_range_m:
         chain[4, 0], chain[4, -1], chain[5, 0], chain[5, -1] = x[-1], x[0], y[-1], y[0]
     prev_x, prev_y, next_x, next_y, partner_x, partner_y = chain
-    return planned.Neighbours(prev_x, prev_y, next_x, next_y, partner_x, partner_y, pairs.i, x[pairs.j], y[pairs.j])
+    return planned.Neighbours(
+        prev_x, prev_y, next_x, next_y, partner_x, partner_y, pairs.i, x[pairs.j], y[pairs.j], pairs.j
+    )
 
 
 def transition(state: SwarmState, mission: Mission) -> SwarmState:
@@ -130,11 +139,12 @@ def transition(state: SwarmState, mission: Mission) -> SwarmState:
         return _planned_transition(state, state.planning, mission)
     if mission.baseline is not None:
         return _baseline_transition(state, mission)
-    command = law.step(observe(state, mission), mission.law)
+    obs, nearest, nb = _sense(state, mission)
+    command = law.step(obs, mission.law)
     filtered = None
     if mission.safety.filter:
         frame = np.full(state.x_m.size, mission.plan.heading.initial_rad)
-        filtered = safe_command(state, command, frame, mission)
+        filtered = safe_command(state, command, frame, mission, nearest=nearest, neighbours=nb)
         command = filtered.command
     fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
     x, y = dynamics.advance(state.x_m, state.y_m, fly.heading_rad, fly.speed_m_s, mission.period_s)
@@ -152,16 +162,28 @@ def safety_params(mission: Mission) -> safety.SafetyParams:
 
 
 def safe_command(
-    state: SwarmState, command: Command, frame_rad: FloatArray, mission: Mission, active: BoolArray | None = None
+    state: SwarmState,
+    command: Command,
+    frame_rad: FloatArray,
+    mission: Mission,
+    *,
+    active: BoolArray | None = None,
+    nearest: Sequence[Nearest] | None = None,
+    neighbours: planned.Neighbours | None = None,
 ) -> safety.Filtered:
     """The safety filter (:mod:`swarm.safety`) on every UAV's command, with ideal sensors: every UAV within R_s is
-    a cooperating neighbour flying its last command, every real border's nearest point within R_s a barrier.
-    A UAV outside the valley has no border barrier (it could only push it further out)."""
+    a cooperating neighbour flying its last command, every real border's nearest point within R_s a barrier
+    (``nearest``, ``neighbours``: what the period's sensing already found). A UAV outside the valley has no border
+    barrier: it would hold the UAV outside."""
     x, y = state.x_m, state.y_m
+    n = x.size
     r_s = mission.sensing_radius_m
     valley = mission.valley
-    pairs = pairs_within(x, y, r_s)
-    j = pairs.j
+    if neighbours is None:
+        neighbours = ideal_neighbours(x, y, mission)
+    if nearest is None:
+        nearest = nearest_each((valley.upper, valley.lower), x, y, r_s)
+    j = neighbours.uav_j if neighbours.uav_j is not None else pairs_within(x, y, r_s).j
     vx, vy = state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
     params = safety_params(mission)
     own = safety.own_margin_m(
@@ -171,16 +193,20 @@ def safe_command(
         extra_m=mission.safety.margin_m,
     )
     own_m = np.broadcast_to(own, x.shape).astype(np.float64)
-    neighbours = safety.Neighbours(
-        pairs.i, x[j], y[j], vx[j], vy[j], own_m[j], np.ones(j.size, dtype=bool)
-    )
-    near = nearest_each((valley.upper, valley.lower), x, y, r_s)
-    inside = valley.contains(x, y)
-    every = np.arange(x.size)
-    owner = np.concatenate((every, every))
-    bx = np.concatenate((near[0].x_m, near[1].x_m))
-    by = np.concatenate((near[0].y_m, near[1].y_m))
-    seen = np.isfinite(bx) & np.concatenate((inside, inside))
+    rows = safety.Neighbours(neighbours.uav_owner, x[j], y[j], vx[j], vy[j], own_m[j], np.ones(j.size, dtype=bool))
+    up, low = nearest[0], nearest[1]
+    bx = np.concatenate((up.x_m, low.x_m))
+    by = np.concatenate((up.y_m, low.y_m))
+    with np.errstate(invalid="ignore"):
+        sensed = np.concatenate((up.distance_m, low.distance_m)) <= r_s
+        if valley.is_function_of_x:
+            # Inside a valley between two graphs, the nearest point of the upper border lies above the UAV
+            # (along the border's normal) and that of the lower one below it.
+            inside = ~((up.y_m < y) | (low.y_m > y))
+        else:
+            inside = valley.contains(x, y)
+    seen = sensed & np.concatenate((inside, inside))
+    owner = np.concatenate((np.arange(n), np.arange(n)))
     borders = safety.BorderPoints.toward_uav(owner[seen], bx[seen], by[seen])
     return safety.filter_command(
         x_m=x,
@@ -190,7 +216,7 @@ def safe_command(
         speed_before_m_s=state.speed_m_s,
         frame_rad=frame_rad,
         own_margin=own_m,
-        neighbours=neighbours,
+        neighbours=rows,
         borders=borders,
         params=params,
         active=active,
@@ -298,7 +324,7 @@ def _planned_transition(state: SwarmState, planning: Planning, mission: Mission)
     if mission.safety.filter:
         frame = np.array([ps.frame_rad for ps in planners])
         on = np.array([ps.law_on for ps in planners])
-        filtered = safe_command(state, command, frame, mission, active=on)
+        filtered = safe_command(state, command, frame, mission, active=on, neighbours=neighbours)
         command = filtered.command
     fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
     nx, ny = dynamics.advance(x, y, fly.heading_rad, fly.speed_m_s, mission.period_s)
