@@ -54,6 +54,7 @@ BoolArray = npt.NDArray[np.bool_]
 HALF_PI = 0.5 * math.pi
 TINY_SPEED_M_S = 1e-9  # below this a velocity is a hover
 BISECTIONS = 24
+SPEED_EDGES = 3  # tangents of the v_max disk across the turn cone (at most 90 degrees: 15 degrees off each)
 
 
 @dataclass(frozen=True)
@@ -260,7 +261,7 @@ def filter_command(
     starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
     rank = np.arange(sel.size) - starts[row_of]
     k_barriers = int(counts.max(initial=0))
-    K = k_barriers + 2
+    K = k_barriers + 2 + SPEED_EDGES
     A = np.zeros((m, K, 2))
     B = np.full((m, K), -1.0)
     barrier = np.zeros((m, K), dtype=bool)
@@ -275,8 +276,14 @@ def filter_command(
     bad = lo > hi
     lo = np.where(bad, rel - params.max_turn_rad, lo) + f
     hi = np.where(bad, rel + params.max_turn_rad, hi) + f
-    A[:, K - 2, 0], A[:, K - 2, 1], B[:, K - 2] = -np.sin(lo), np.cos(lo), 0.0
-    A[:, K - 1, 0], A[:, K - 1, 1], B[:, K - 1] = np.sin(hi), -np.cos(hi), 0.0
+    c = k_barriers
+    A[:, c, 0], A[:, c, 1], B[:, c] = -np.sin(lo), np.cos(lo), 0.0
+    A[:, c + 1, 0], A[:, c + 1, 1], B[:, c + 1] = np.sin(hi), -np.cos(hi), 0.0
+    # v_max: the disk's tangents across the cone (a polygon a few per cent beyond it; the answer is scaled back).
+    for e in range(SPEED_EDGES):
+        theta = lo + (hi - lo) * (e + 0.5) / SPEED_EDGES
+        A[:, c + 2 + e, 0], A[:, c + 2 + e, 1] = -np.cos(theta), -np.sin(theta)
+        B[:, c + 2 + e] = -params.speed_max_m_s
     u0 = np.stack((ux0[idx], uy0[idx]), axis=1)
 
     u, ok = _solve(u0, A, B)
@@ -302,6 +309,11 @@ def filter_command(
     scale = np.where(over, params.speed_max_m_s / np.where(speed > 0.0, speed, 1.0), 1.0)
     u *= scale[:, None]
     speed = speed * scale
+    if over.any():
+        # Scaled back to v_max: a barrier that wanted more (a neighbour coming at the UAV faster than it can flee)
+        # may no longer hold; that is no longer a feasible answer.
+        held = np.einsum("mkc,mc->mk", A, u) >= B - _tolerance(B)
+        infeasible |= ~np.all(held | ~barrier, axis=1)
     hover = speed < TINY_SPEED_M_S
     new_heading = np.where(hover, h0[idx], np.arctan2(u[:, 1], u[:, 0]))
     new_speed = np.where(hover, 0.0, speed)
