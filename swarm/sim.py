@@ -373,6 +373,7 @@ class SimRun:
     ended: str  # "completed", or why not
     wall_time_s: float  # the simulation loop alone
     plan_log: PlanLog | None = None  # missions with a plan
+    safety: dict[int, safety.Tally] | None = None  # per UAV (1-based), when the filter ran
 
 
 def run(
@@ -394,10 +395,19 @@ def run(
         phist[:, 0] = _plan_row(state.planning)
     done = 0
     ended = "completed"
+    # The safety filter's tally per UAV: periods, interventions, largest correction, infeasible, below v_min.
+    acted = np.zeros((5, n))
     start = clock()
     try:
         for k in range(total):
             state = transition(state, mission)
+            f = state.filtered
+            if f is not None:
+                acted[0] += 1
+                acted[1] += f.corrected
+                np.maximum(acted[2], f.correction_m_s, out=acted[2])
+                acted[3] += f.infeasible
+                acted[4] += f.command.speed_m_s < mission.law.speed_min_m_s
             hist[:, k + 1] = state.x_m, state.y_m, state.heading_rad, state.speed_m_s
             if state.planning is not None:
                 phist[:, k + 1] = _plan_row(state.planning)
@@ -417,7 +427,15 @@ def run(
         pk = phist[:, : done + 1]
         walls = plan.virtual_walls(state.planning.planners[0], mission.plan)
         log = PlanLog(pk[0], pk[4], pk[1].astype(np.int64), pk[2] > 0.5, pk[3] > 0.5, walls)
-    return SimRun(Trajectory(t, kept[0], kept[1], kept[2], kept[3]), ended, wall, log)
+    tallies = None
+    if mission.safety.filter and mission.baseline is None:
+        tallies = {
+            i + 1: safety.Tally(
+                int(acted[0, i]), int(acted[1, i]), float(acted[2, i]), int(acted[3, i]), int(acted[4, i])
+            )
+            for i in range(n)
+        }
+    return SimRun(Trajectory(t, kept[0], kept[1], kept[2], kept[3]), ended, wall, log, tallies)
 
 
 def _plan_row(planning: Planning) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
