@@ -257,13 +257,19 @@ def _largest(value: object) -> float | None:
 
 
 def safety_figures(res: Mapping[str, Any]) -> dict[str, float | None]:
-    """The safety filter's figures in a result.json, as ``safety: {interventions, max_correction_m_s}`` or
+    """The safety filter's figures in a result.json, as ``safety: {interventions, max_correction_m_s, ...}`` or
     dotted top-level keys, per UAV or in total; None while the filter does not report them."""
     nested = res.get("safety")
     sec: Mapping[str, Any] = nested if isinstance(nested, Mapping) else {}
     interventions = sec.get("interventions", res.get("safety.interventions"))
     correction = sec.get("max_correction_m_s", res.get("safety.max_correction_m_s"))
-    return {"safety_interventions": _total(interventions), "safety_max_correction_m_s": _largest(correction)}
+    return {
+        "safety_interventions": _total(interventions),
+        "safety_max_correction_m_s": _largest(correction),
+        # the filter found no command within the limits, or slowed a UAV below v_min (issue 10: reported)
+        "safety_infeasible": _total(sec.get("infeasible", res.get("safety.infeasible"))),
+        "safety_below_min_speed": _total(sec.get("below_min_speed", res.get("safety.below_min_speed"))),
+    }
 
 
 def shortfalls(run: Mapping[str, Any], safety_radius_m: float, min_coverage: float = MIN_COVERAGE) -> list[str]:
@@ -320,6 +326,8 @@ def aggregate(runs: Sequence[Mapping[str, Any]], row: str, mission_name: str, sa
         "wall_time_s": spread(r.get("wall_time_s") for r in flown),
         "safety_interventions": spread(r.get("safety_interventions") for r in flown),
         "safety_max_correction_m_s": spread(r.get("safety_max_correction_m_s") for r in flown),
+        "safety_infeasible": spread(r.get("safety_infeasible") for r in flown),
+        "safety_below_min_speed": spread(r.get("safety_below_min_speed") for r in flown),
         "target_met": bool(mine) and not unavailable and not failed,
         "target": target,
         "failed_seeds": [seed for seed, _ in failed],

@@ -184,11 +184,21 @@ def test_absolute_secrets(tmp_path: Path) -> None:
 
 
 def test_safety_figures_nested_dotted_per_uav_or_absent() -> None:
-    assert faults.safety_figures({}) == {"safety_interventions": None, "safety_max_correction_m_s": None}
-    nested = {"safety": {"interventions": {"1": 3, "2": 4}, "max_correction_m_s": [0.1, 0.7]}}
-    assert faults.safety_figures(nested) == {"safety_interventions": 7.0, "safety_max_correction_m_s": 0.7}
-    dotted = {"safety.interventions": 5, "safety.max_correction_m_s": 0.25}
-    assert faults.safety_figures(dotted) == {"safety_interventions": 5.0, "safety_max_correction_m_s": 0.25}
+    assert set(faults.safety_figures({}).values()) == {None}
+    nested = {"safety": {"interventions": {"1": 3, "2": 4}, "max_correction_m_s": [0.1, 0.7], "infeasible": 2}}
+    got = faults.safety_figures(nested)
+    assert (got["safety_interventions"], got["safety_max_correction_m_s"]) == (7.0, 0.7)
+    assert (got["safety_infeasible"], got["safety_below_min_speed"]) == (2.0, None)
+    dotted = faults.safety_figures({"safety.interventions": 5, "safety.max_correction_m_s": 0.25})
+    assert (dotted["safety_interventions"], dotted["safety_max_correction_m_s"]) == (5.0, 0.25)
+
+
+def test_safety_figures_of_the_filters_summary() -> None:
+    from swarm import safety
+
+    summary = safety.summary({1: safety.Tally(), 2: safety.Tally()}, True)
+    got = faults.safety_figures({"safety": summary})  # result.json["safety"], as swarm sim writes it
+    assert got["safety_interventions"] == 0.0 and got["safety_max_correction_m_s"] == 0.0
 
 
 def test_shortfalls() -> None:
