@@ -1,4 +1,4 @@
-"""`swarm` command line: sim, check (run, view and controller come with the MAVLink engine)."""
+"""`swarm` command line: sim, check (run, view and controller come with the MAVLink engine), keys."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from swarm import keys, metrics, mission, results, sim
+from swarm import keys, metrics, mission, results, signing, sim
 from swarm.faults import LinkFaults
 from swarm.plan import LawStart
 
@@ -421,6 +421,99 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_keys_new(args: argparse.Namespace) -> int:
+    """`swarm keys new FILE`: a fresh random signing key, in a file only its owner can read."""
+    import os
+
+    try:
+        path = keys.write_new_key(args.file, os.urandom(signing.KEY_LEN))
+    except keys.KeyFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"new signing key in {path} (mode 0600; it serves as a peer key file too)")
+    return EXIT_OK
+
+
+def cmd_keys_set(args: argparse.Namespace) -> int:
+    """`swarm keys setup|off [MISSION] [--vehicle URL]...`: SETUP_SIGNING to each vehicle, then a check."""
+    import time
+
+    from swarm import provision
+
+    off = args.keys_command == "off"
+    m = mission.load(args.mission) if args.mission else None
+    urls = list(args.vehicle) or list(m.vehicles if m is not None else ())
+    if not urls:
+        where = f"{args.mission} has no vehicles: list (it flies the stub)" if m is not None else "no vehicles"
+        print(f"error: {where}: give --vehicle URL (repeatable) or a mission with vehicles:", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    problems = [p for p in map(provision.url_problem, urls) if p is not None]
+    if problems:
+        print(f"error: --vehicle {problems[0]}" if args.vehicle else f"error: vehicles: {problems[0]}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        print(f"error: --timeout: expected seconds > 0, got {args.timeout:g}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        key = keys.resolve_signing_key(args.key_file, m.secrets_file if m is not None else None)
+        current_file = getattr(args, "current_key_file", None)
+        current = keys.read_signing_key(current_file) if current_file else None
+    except keys.KeyFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if key is None:
+        print(
+            "error: no signing key: give --key-file FILE (make one with `swarm keys new FILE`) or a mission whose "
+            "secrets file names one",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    label = "UAV" if not args.vehicle else "vehicle"
+    done = 0
+    for i, url in enumerate(urls, start=1):
+        outcome = provision.provision(
+            url,
+            None if off else key,
+            current or key,
+            timeout_s=args.timeout,
+            clock=time.monotonic,
+            unix_s=time.time,
+            baud=args.baud,
+        )
+        print(outcome.line(f"{label} {i}"), flush=True)
+        done += outcome.ok
+    print(f"signing {'off' if off else 'on'} on {done} of {len(urls)} vehicles")
+    return EXIT_OK if done == len(urls) else EXIT_FAILED
+
+
+def _add_keys_parser(sub: Any) -> None:
+    ky = sub.add_parser("keys", help="MAVLink 2 signing keys: make a key file, set it on the vehicles, take it off")
+    ksub = ky.add_subparsers(dest="keys_command", required=True)
+    new = ksub.add_parser("new", help="write a new random signing key to FILE (mode 0600, never overwrites)")
+    new.add_argument("file", help="the key file to create")
+    new.set_defaults(func=cmd_keys_new)
+    for name, what in (
+        ("setup", "give each vehicle the signing key (SETUP_SIGNING; on the ground, disarmed) and check it took it"),
+        ("off", "take signing off each vehicle (SETUP_SIGNING with a zero key, signed with the key it holds)"),
+    ):
+        kp = ksub.add_parser(name, help=what)
+        kp.add_argument("mission", nargs="?", help="mission YAML file: its vehicles: URLs, its secrets file's key")
+        kp.add_argument(
+            "--vehicle", action="append", default=[], metavar="URL", help="a vehicle's MAVLink URL (repeatable)"
+        )
+        kp.add_argument(
+            "--key-file",
+            help=f"the signing key{' the vehicles hold' if name == 'off' else ''} (default: the mission's secrets)",
+        )
+        if name == "setup":
+            kp.add_argument(
+                "--current-key-file", help="the key the vehicles hold now, if another (to sign SETUP_SIGNING with)"
+            )
+        kp.add_argument("--timeout", type=float, default=5.0, help="seconds per vehicle (default 5)")
+        kp.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+        kp.set_defaults(func=cmd_keys_set)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="swarm", description="Sweep-cover an unknown valley with a UAV swarm.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -498,6 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")
     c.set_defaults(func=cmd_check)
+    _add_keys_parser(sub)
     return p
 
 
@@ -505,7 +599,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
-    except mission.MissionError as exc:
+    except (mission.MissionError, keys.KeyFileError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
