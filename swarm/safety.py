@@ -52,7 +52,7 @@ IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
 HALF_PI = 0.5 * math.pi
-TINY_SPEED_M_S = 1e-9  # below this a velocity is a hover
+TINY_SPEED_M_S = 1e-6  # below this a velocity is a hover (its direction is rounding)
 BISECTIONS = 24
 SPEED_EDGES = 3  # tangents of the v_max disk across the turn cone (at most 90 degrees: 15 degrees off each)
 
@@ -112,6 +112,48 @@ class BorderPoints:
 
 
 @dataclass(frozen=True)
+class Obstacles:
+    """Every barrier of a batch as one table (what :func:`filter_command` works on), one row per (owner,
+    obstacle): a sensed UAV or a border point. ``kind``: COOPERATING, ALONE (a UAV that does not cooperate) or
+    BORDER. ``normal`` is the unit vector from the obstacle towards the side the UAV must stay on (NaN: from the
+    obstacle towards the UAV); ``base_m`` the distance to keep before margins (2 R_p for a UAV, R_p for a
+    border); ``margin_m`` the obstacle's own uncertainty (a border's is 0)."""
+
+    owner: IntArray
+    x_m: FloatArray
+    y_m: FloatArray
+    normal_x: FloatArray
+    normal_y: FloatArray
+    vel_x_m_s: FloatArray
+    vel_y_m_s: FloatArray
+    margin_m: FloatArray
+    base_m: FloatArray
+    kind: npt.NDArray[np.int8]
+
+    @staticmethod
+    def of(neighbours: Neighbours, borders: BorderPoints, safety_radius_m: float) -> Obstacles:
+        nb, bd = neighbours, borders
+        k, m = nb.owner.size, bd.owner.size
+        nan = np.full(k, np.nan)
+        zero = np.zeros(m)
+        return Obstacles(
+            np.concatenate((nb.owner, bd.owner)).astype(np.intp, copy=False),
+            np.concatenate((nb.x_m, bd.x_m)),
+            np.concatenate((nb.y_m, bd.y_m)),
+            np.concatenate((nan, bd.normal_x)),
+            np.concatenate((nan, bd.normal_y)),
+            np.concatenate((nb.vel_x_m_s, zero)),
+            np.concatenate((nb.vel_y_m_s, zero)),
+            np.concatenate((nb.margin_m, zero)),
+            np.concatenate((np.full(k, 2.0 * safety_radius_m), np.full(m, safety_radius_m))),
+            np.concatenate((np.where(nb.cooperating, COOPERATING, ALONE), np.full(m, BORDER))).astype(np.int8),
+        )
+
+
+COOPERATING, ALONE, BORDER = 0, 1, 2
+
+
+@dataclass(frozen=True)
 class Filtered:
     """The filter's answer for every UAV of the batch."""
 
@@ -119,7 +161,6 @@ class Filtered:
     corrected: BoolArray  # the law's command broke a barrier and was changed
     correction_m_s: FloatArray  # |u - u_law|
     infeasible: BoolArray  # no command within the limits kept every barrier: the safest was taken
-    worst_room_m: FloatArray  # the least room h over this UAV's barriers (inf without any)
 
 
 def own_margin_m(
@@ -163,45 +204,34 @@ def barrier_rows(
     vel_x_m_s: FloatArray,
     vel_y_m_s: FloatArray,
     own_margin: FloatArray,
-    neighbours: Neighbours,
-    borders: BorderPoints,
+    obstacles: Obstacles,
     params: SafetyParams,
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Every barrier as a row (owner, a_x, a_y, b, room h): a_x u_x + a_y u_y >= b keeps it."""
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+    """Every barrier as a row (owner, a_x, a_y, b): a_x u_x + a_y u_y >= b keeps it."""
     g = params.gain_per_s
-    r_p = params.safety_radius_m
-    nb, bd = neighbours, borders
+    ob = obstacles
+    i = ob.owner
     with np.errstate(all="ignore"):
-        # Neighbours.
-        i = nb.owner
-        dx, dy = x_m[i] - nb.x_m, y_m[i] - nb.y_m
+        dx, dy = x_m[i] - ob.x_m, y_m[i] - ob.y_m
         d = np.hypot(dx, dy)
-        ok_n = np.isfinite(d) & (d > 0.0)
-        nx, ny = dx / np.where(ok_n, d, 1.0), dy / np.where(ok_n, d, 1.0)
-        h_n = d - (2.0 * r_p + own_margin[i] + nb.margin_m)
-        vjn = nx * nb.vel_x_m_s + ny * nb.vel_y_m_s
-        vin = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
-        b_n = np.where(nb.cooperating, 0.5 * (vin + vjn) - 0.5 * g * h_n, vjn - g * h_n)
-        # Borders.
-        o = bd.owner
-        ex, ey = x_m[o] - bd.x_m, y_m[o] - bd.y_m
-        e = np.hypot(ex, ey)
-        given = np.isfinite(bd.normal_x) & np.isfinite(bd.normal_y)
-        safe_e = np.where(e > 0.0, e, 1.0)
-        bx = np.where(given, bd.normal_x, ex / safe_e)
-        by = np.where(given, bd.normal_y, ey / safe_e)
-        h_b = bx * ex + by * ey - (r_p + own_margin[o])
-        ok_b = np.isfinite(h_b) & (given | (e > 0.0))
-        b_b = -g * h_b
-    ok_n &= np.isfinite(b_n)
-    owner = np.concatenate((i[ok_n], o[ok_b]))
-    return (
-        owner,
-        np.concatenate((nx[ok_n], bx[ok_b])),
-        np.concatenate((ny[ok_n], by[ok_b])),
-        np.concatenate((b_n[ok_n], b_b[ok_b])),
-        np.concatenate((h_n[ok_n], h_b[ok_b])),
-    )
+        given = ob.normal_x == ob.normal_x  # not NaN
+        safe_d = np.where(d > 0.0, d, 1.0)
+        nx = np.where(given, ob.normal_x, dx / safe_d)
+        ny = np.where(given, ob.normal_y, dy / safe_d)
+        room = nx * dx + ny * dy - (ob.base_m + own_margin[i] + ob.margin_m)
+        v_other = nx * ob.vel_x_m_s + ny * ob.vel_y_m_s
+        v_own = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
+        # Cooperating: half about the mean reference velocity; alone and borders: all of it.
+        b = np.where(ob.kind == COOPERATING, 0.5 * (v_own + v_other - g * room), v_other - g * room)
+    # Rows that are not finite (NaN: not sensed) hold whatever the command; :func:`_usable` drops them.
+    return i, np.where(given | (d > 0.0), nx, np.nan), ny, b
+
+
+def _usable(
+    owner: IntArray, ax: FloatArray, ay: FloatArray, b: FloatArray
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+    ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(b)
+    return owner[ok], ax[ok], ay[ok], b[ok]
 
 
 def filter_command(
@@ -213,40 +243,51 @@ def filter_command(
     speed_before_m_s: FloatArray,
     frame_rad: FloatArray,
     own_margin: FloatArray,
-    neighbours: Neighbours,
-    borders: BorderPoints,
     params: SafetyParams,
+    neighbours: Neighbours | None = None,
+    borders: BorderPoints | None = None,
+    obstacles: Obstacles | None = None,
     active: BoolArray | None = None,
 ) -> Filtered:
     """The command every UAV of the batch flies: the law's ``command`` where it keeps every barrier, else the
     smallest change that does. Positions are where each UAV will be when its command acts (predicted); the
     reference velocity of a UAV is the one it flew last (``heading_before_rad``, ``speed_before_m_s``), from
-    which the turn limit counts too. UAVs not ``active`` are left alone."""
+    which the turn limit counts too. The barriers: ``obstacles``, or ``neighbours`` and ``borders``. UAVs not
+    ``active`` are left alone."""
     n = x_m.size
+    if obstacles is None:
+        obstacles = Obstacles.of(
+            Neighbours.none() if neighbours is None else neighbours,
+            BorderPoints.none() if borders is None else borders,
+            params.safety_radius_m,
+        )
     h0, v0 = command.heading_rad, command.speed_m_s
-    ux0, uy0 = v0 * np.cos(h0), v0 * np.sin(h0)
     ref_x = speed_before_m_s * np.cos(heading_before_rad)
     ref_y = speed_before_m_s * np.sin(heading_before_rad)
-    owner, ax, ay, b, room = barrier_rows(
+    owner, ax, ay, b = barrier_rows(
         x_m=x_m,
         y_m=y_m,
         vel_x_m_s=ref_x,
         vel_y_m_s=ref_y,
         own_margin=own_margin,
-        neighbours=neighbours,
-        borders=borders,
+        obstacles=obstacles,
         params=params,
     )
-    worst = np.full(n, math.inf)
-    np.minimum.at(worst, owner, room)
-    slack = ax * ux0[owner] + ay * uy0[owner] - b
-    broken = np.zeros(n, dtype=bool)
-    broken[owner[slack < -_tolerance(b)]] = True
+    ho = h0[owner]
+    vo = v0[owner]
+    slack = vo * (ax * np.cos(ho) + ay * np.sin(ho)) - b
+    broken_rows = slack < -1e-9 * (1.0 + np.abs(b))
+    none = np.zeros(n, dtype=bool)
+    if not broken_rows.any():
+        return Filtered(command, none, np.zeros(n), none)
+    broken = none.copy()
+    broken[owner[broken_rows]] = True
     if active is not None:
         broken &= active
-    none = np.zeros(n, dtype=bool)
     if not broken.any():
-        return Filtered(command, none, np.zeros(n), none, worst)
+        return Filtered(command, none, np.zeros(n), none)
+    ux0, uy0 = v0 * np.cos(h0), v0 * np.sin(h0)
+    owner, ax, ay, b = _usable(owner, ax, ay, b)
 
     idx = np.flatnonzero(broken)
     m = idx.size
@@ -324,7 +365,7 @@ def filter_command(
     correction[idx] = np.hypot(u[:, 0] - u0[:, 0], u[:, 1] - u0[:, 1])
     inf_all = np.zeros(n, dtype=bool)
     inf_all[idx] = infeasible
-    return Filtered(Command(heading, out_speed), broken, correction, inf_all, worst)
+    return Filtered(Command(heading, out_speed), broken, correction, inf_all)
 
 
 def _tolerance(b: FloatArray) -> FloatArray:

@@ -193,21 +193,29 @@ def safe_command(
         extra_m=mission.safety.margin_m,
     )
     own_m = np.broadcast_to(own, x.shape).astype(np.float64)
-    rows = safety.Neighbours(neighbours.uav_owner, x[j], y[j], vx[j], vy[j], own_m[j], np.ones(j.size, dtype=bool))
     up, low = nearest[0], nearest[1]
-    bx = np.concatenate((up.x_m, low.x_m))
-    by = np.concatenate((up.y_m, low.y_m))
     with np.errstate(invalid="ignore"):
-        sensed = np.concatenate((up.distance_m, low.distance_m)) <= r_s
-        if valley.is_function_of_x:
-            # Inside a valley between two graphs, the nearest point of the upper border lies above the UAV
-            # (along the border's normal) and that of the lower one below it.
-            inside = ~((up.y_m < y) | (low.y_m > y))
-        else:
-            inside = valley.contains(x, y)
-    seen = sensed & np.concatenate((inside, inside))
-    owner = np.concatenate((np.arange(n), np.arange(n)))
-    borders = safety.BorderPoints.toward_uav(owner[seen], bx[seen], by[seen])
+        # Inside a valley between two graphs, the nearest point of the upper border lies above the UAV (along
+        # the border's normal) and that of the lower one below it.
+        inside = ~((up.y_m < y) | (low.y_m > y)) if valley.is_function_of_x else valley.contains(x, y)
+        seen = np.concatenate(((up.distance_m <= r_s) & inside, (low.distance_m <= r_s) & inside))
+    every = np.arange(n)
+    k = j.size
+    zeros = np.zeros(2 * n)
+    nan = np.full(k + 2 * n, np.nan)
+    # Borders not sensed (or of a UAV outside) are NaN rows: the filter drops them.
+    obstacles = safety.Obstacles(
+        np.concatenate((neighbours.uav_owner, every, every)),
+        np.where(np.concatenate((np.ones(k, dtype=bool), seen)), np.concatenate((x[j], up.x_m, low.x_m)), np.nan),
+        np.concatenate((y[j], up.y_m, low.y_m)),
+        nan,
+        nan,
+        np.concatenate((vx[j], zeros)),
+        np.concatenate((vy[j], zeros)),
+        np.concatenate((own_m[j], zeros)),
+        np.concatenate((np.full(k, 2.0 * params.safety_radius_m), np.full(2 * n, params.safety_radius_m))),
+        np.concatenate((np.zeros(k, dtype=np.int8), np.full(2 * n, safety.BORDER, dtype=np.int8))),
+    )
     return safety.filter_command(
         x_m=x,
         y_m=y,
@@ -216,8 +224,7 @@ def safe_command(
         speed_before_m_s=state.speed_m_s,
         frame_rad=frame_rad,
         own_margin=own_m,
-        neighbours=rows,
-        borders=borders,
+        obstacles=obstacles,
         params=params,
         active=active,
     )

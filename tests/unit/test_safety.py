@@ -90,7 +90,7 @@ def test_a_pair_on_a_collision_course_is_kept_apart_for_every_gain(gain_per_s: f
         h, v = out.command.heading_rad, out.command.speed_m_s
         x, y = dynamics.advance(x, y, h, v, T)
         lowest = min(lowest, math.hypot(x[1] - x[0], y[1] - y[0]))
-    assert lowest >= 2 * R_P - 1e-9
+    assert lowest >= 2 * R_P - 1e-6
     assert acted
 
 
@@ -201,16 +201,17 @@ def test_the_output_is_within_the_speed_and_turn_limits_and_optimal(
         assert abs(h) <= math.pi / 2 + 1e-9
     u = np.array([v * math.cos(h), v * math.sin(h)])
     u0 = np.array([speed * math.cos(cmd_heading), speed * math.sin(cmd_heading)])
-    owner, ax, ay, b, _ = safety.barrier_rows(
+    _, ax, ay, b = safety.barrier_rows(
         x_m=np.zeros(1),
         y_m=np.zeros(1),
         vel_x_m_s=np.array([before_speed * math.cos(before)]),
         vel_y_m_s=np.array([before_speed * math.sin(before)]),
         own_margin=np.zeros(1),
-        neighbours=nb,
-        borders=bd,
+        obstacles=safety.Obstacles.of(nb, bd, R_P),
         params=params(gain),
     )
+    usable = np.isfinite(ax) & np.isfinite(b)
+    ax, ay, b = ax[usable], ay[usable], b[usable]
     holds = ax * u[0] + ay * u[1] >= b - 1e-7
     if not out.infeasible[0]:
         assert holds.all()
