@@ -11,7 +11,7 @@ import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_stub.world import World, WorldConfig
-from swarm import keys, mission, signing
+from swarm import keys, mission, provision, signing
 from swarm.keys import KeyFileError
 from swarm.mission import Mission, MissionError
 from tests.conftest import MISSIONS
@@ -245,3 +245,55 @@ def test_the_stub_refuses_setup_signing_while_armed(regular: Mission) -> None:
     (text,) = [m for f in g.sent() for m in M.MAVLink(None).parse_buffer(f) or [] if m.get_type() == "STATUSTEXT"]
     assert text.severity == M.MAV_SEVERITY_ERROR and "armed" in text.text
     assert g.vehicle.verifier is None and g.request(client)  # nothing changed: unsigned still taken
+
+
+def test_swarm_keys_takes_urls_pymavlink_can_open() -> None:
+    for url in ("udpin:0.0.0.0:14550", "udpout:127.0.0.1:14561", "tcp:[::1]:5760", "/dev/null", "/dev/null,57600"):
+        assert provision.url_problem(url) is None, url
+    for url, message in (
+        ("udpout:localhost", "udpout:localhost: expected udpout:HOST:PORT"),
+        ("tcp:host:99999", "expected tcp:HOST:PORT"),
+        ("udp127.0.0.1:14550", "or a serial device that exists"),
+        ("", "or a serial device that exists"),
+    ):
+        assert message in (provision.url_problem(url) or ""), url
+
+
+def _heartbeat(base_mode: int, key: bytes | None, kind: int = M.MAV_TYPE_QUADROTOR) -> tuple[Any, bytes]:
+    mav = M.MAVLink(None, srcSystem=3, srcComponent=1)
+    if key is not None:
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, 1000
+    autopilot = M.MAV_AUTOPILOT_INVALID if kind == M.MAV_TYPE_GCS else M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    frame = bytes(M.MAVLink_heartbeat_message(kind, autopilot, base_mode, 4, 3, 3).pack(mav))
+    (msg,) = M.MAVLink(None).parse_buffer(frame)
+    return msg, frame
+
+
+def test_an_armed_vehicle_gets_no_key_and_a_heartbeat_says_how_the_vehicle_signs() -> None:
+    armed = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    hb = provision.autopilot_heartbeat(*_heartbeat(armed, None), KEY)
+    assert hb is not None and (hb.system, hb.component, hb.armed, hb.signing) == (3, 1, True, "unsigned")
+    assert "armed" in (provision.refusal(hb) or "") and "disarm it first" in (provision.refusal(hb) or "")
+    on_ground = provision.autopilot_heartbeat(*_heartbeat(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, KEY), KEY)
+    assert on_ground is not None and provision.refusal(on_ground) is None
+    assert on_ground.signing == "signed with the key"
+    other = provision.autopilot_heartbeat(*_heartbeat(0, bytes(range(2, 34))), KEY)
+    assert other is not None and other.signing == "signed with another key"
+    assert provision.autopilot_heartbeat(*_heartbeat(0, None, kind=M.MAV_TYPE_GCS), KEY) is None  # a GCS's
+
+
+def test_the_check_takes_the_key_as_set_only_from_an_answer_signed_with_it() -> None:
+    def ack(key: bytes | None, stamp: int = 5000) -> bytes:
+        mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        if key is not None:
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, stamp
+        return bytes(M.MAVLink_command_ack_message(512, 0, 0, 0, 255, 190).pack(mav))
+
+    assert provision.judge_answer(ack(KEY), signing.Verifier(KEY, 5000)) is None
+    assert "did not take the key" in (provision.judge_answer(ack(None), signing.Verifier(KEY, 5000)) or "")
+    assert "another key" in (provision.judge_answer(ack(bytes(range(2, 34))), signing.Verifier(KEY, 5000)) or "")
+    old = provision.judge_answer(ack(KEY, stamp=10), signing.Verifier(KEY, 10 + signing.NEW_STREAM_WINDOW + 1))
+    assert "refused (stale_timestamp)" in (old or "")
+    # Off: an unsigned answer is what was asked for; a signed one says signing is still on.
+    assert provision.judge_answer(ack(None), None) is None
+    assert "still on" in (provision.judge_answer(ack(KEY), None) or "")
