@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from swarm import keys, metrics, mission, results, signing, sim
+from swarm import keys, metrics, mission, results, safety, signing, sim
 from swarm.faults import LinkFaults
 from swarm.plan import LawStart
 
@@ -92,6 +92,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         flight.trajectory, m, law_start_step=start if m.plan.law_start is not LawStart.AT_ONCE else None
     )
     res["mission_file"] = str(args.mission)
+    if flight.safety is not None:
+        res["safety"] = safety.summary(flight.safety, True)
     plan_info = _plan_info(flight, m)
     if plan_info:
         res["main_heading_changes"] = len(plan_info["main_heading_changes"])
@@ -391,6 +393,17 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(
             f"warning: {failed} of the paper's assumptions fail for this mission; the paper's guarantees "
             "do not apply (its own regular valley breaks Assumption 2)"
+        )
+    from swarm import margins
+
+    widths = mission.valley_widths(m)
+    room = margins.room(m, None if widths is None else widths[2])
+    verdict = {True: "holds", False: "FAILS", None: "not checked"}[room.holds]
+    print(f"  Safety room:   {verdict:11} {room.detail}")
+    if room.holds is False:
+        print(
+            "warning: at the declared margin no UAV can pass the narrowest passage keeping it; the safety filter "
+            "will fly the safest it can there (result.json counts it as infeasible)"
         )
     return EXIT_OK
 

@@ -1,0 +1,130 @@
+"""What a mission declares it does not know, as the safety filter's margins (swarm.safety), and whether its
+narrowest passage leaves room for them.
+
+The filter keeps R_p plus a margin from every border and 2 R_p plus both UAVs' margins from every neighbour. A
+margin is what the UAV knows it does not know. Some of it is declared by the mission and known before flight:
+
+- the position's uncertainty: ``safety.position_uncertainty_m``, or from the declared GPS/EKF noise
+  (``faults.gps``) its 3-sigma bound along a barrier's normal, the white part and the bias together;
+- the disturbance: ``safety.disturbance_m_s`` is a bound on a steady push (the room then settles d / gamma
+  short, so the margin is d / gamma); from the declared wind (``faults.wind``): its steady part pushes a vehicle
+  flying model (3) along (a copter's velocity loop holds against it: nothing), and its gusts, one draw per
+  control period, shrink the room by a random walk that the barrier pulls back by gamma T a period, whose
+  3-sigma bound is 3 sigma T / sqrt(1 - (1 - gamma T)^2);
+- ``safety.margin_m``, a margin of the user's own.
+
+The rest is measured in flight and not guessed here: the latency, the telemetry's and the peers' ages (the
+controllers report them in result.json). Without faults, in lockstep, every term is 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot_stub import dynamics
+from swarm.mission import Mission
+
+SIGMA_BOUND = 3.0  # a normal error beyond 3 sigma along one direction: 0.13 % of the periods
+
+
+@dataclass(frozen=True)
+class Declared:
+    position_m: float  # own position's uncertainty along a barrier's normal
+    disturbance_m: float  # what the declared disturbance takes from the room
+    extra_m: float  # safety.margin_m
+    gain_per_s: float
+
+    @property
+    def own_m(self) -> float:
+        """The margin beyond R_p that every UAV keeps before anything is measured."""
+        return self.position_m + self.disturbance_m + self.extra_m
+
+
+def declared(mission: Mission) -> Declared:
+    s = mission.safety
+    gain = s.gain(mission.period_s)
+    if s.position_uncertainty_m is not None:
+        position = s.position_uncertainty_m
+    elif mission.gps is not None:
+        position = SIGMA_BOUND * math.hypot(mission.gps.sigma_m, mission.gps.bias_sigma_m)
+    else:
+        position = 0.0
+    if s.disturbance_m_s is not None:
+        disturbance = s.disturbance_m_s / gain
+    elif mission.wind is not None:
+        w, T = mission.wind, mission.period_s
+        shrink = 1.0 - gain * T
+        gusts = SIGMA_BOUND * w.sigma_m_s * T / math.sqrt(1.0 - shrink * shrink)
+        steady = 0.0 if mission.vehicle is not None else math.hypot(w.mean_north_m_s, w.mean_east_m_s) / gain
+        disturbance = gusts + steady
+    else:
+        disturbance = 0.0
+    return Declared(position, disturbance, s.margin_m, gain)
+
+
+def response_time_s(mission: Mission) -> float:
+    """How far behind its setpoint a vehicle flies (s): ``safety.response_time_s``, or the declared velocity loop's
+    (the lag of its ramp response), or 0 for model (3). A command then acts, in effect, that much later, and the
+    law and the filter are evaluated where the vehicle will be by then."""
+    if mission.safety.response_time_s is not None:
+        return mission.safety.response_time_s
+    if mission.vehicle is None:
+        return 0.0
+    return loop_lag_s(mission.vehicle.velocity_loop, mission.period_s)
+
+
+def loop_lag_s(loop: dynamics.VelocityLoop, period_s: float, speed_m_s: float = 0.5) -> float:
+    """The lag of a velocity loop: the area between a small velocity step and the loop's response to it (for a
+    first-order lag, its time constant), from the loop's own pure function. A small step keeps the shaper's
+    acceleration limit out of it."""
+    dt = min(0.01, period_s / 10.0)
+    steps = round(20.0 / dt)
+    state = dynamics.state_of(np.zeros(1), np.zeros(1), np.zeros(1), alt_m=np.full(1, 10.0))
+    state = dynamics.State(
+        state.x_m,
+        state.y_m,
+        state.heading_rad,
+        state.speed_m_s,
+        state.alt_m,
+        state.climb_m_s,
+        dynamics.copter_of(state, loop),
+    )
+    limits = dynamics.Limits(0.0, 100.0, math.pi, period_s)
+    sp = dynamics.velocity_setpoint(np.array([speed_m_s]), np.zeros(1))
+    calm = np.zeros(1)
+    area = 0.0
+    for _ in range(steps):
+        state = dynamics.fly(state, sp, calm, calm, dt, limits, loop)
+        assert state.copter is not None
+        area += (speed_m_s - float(state.copter.vel_m_s[0, 0])) * dt
+    return max(0.0, area / speed_m_s)
+
+
+@dataclass(frozen=True)
+class RoomCheck:
+    holds: bool | None
+    detail: str
+
+
+def room(mission: Mission, narrowest_m: float | None) -> RoomCheck:
+    """Whether the narrowest passage (width ``narrowest_m``, None: not known) leaves a UAV room to pass at the
+    declared margin: 2 (R_p + margin) across it."""
+    d = declared(mission)
+    need = 2.0 * (mission.safety_radius_m + d.own_m)
+    terms = (
+        f"margin {d.own_m:.3f} m = position {d.position_m:.3f} + disturbance {d.disturbance_m:.3f} "
+        f"+ margin_m {d.extra_m:.3f} (gain {d.gain_per_s:g}/s); latency and peer ages add to it in flight "
+        "(measured, in result.json)"
+    )
+    if not mission.safety.filter:
+        return RoomCheck(None, "the safety filter is off; " + terms)
+    if narrowest_m is None:
+        return RoomCheck(None, "the narrowest passage is not known (the valley has no single cross-section); " + terms)
+    verdict = ">=" if narrowest_m >= need else "<"
+    return RoomCheck(
+        narrowest_m >= need,
+        f"narrowest passage {narrowest_m:.2f} m {verdict} 2 (R_p + margin) = {need:.3f} m; {terms}",
+    )
