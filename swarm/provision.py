@@ -125,6 +125,7 @@ class _Session:
             source_system=255,
             source_component=M.MAV_COMP_ID_MISSIONPLANNER,
             dialect="ardupilotmega",
+            retries=0,  # tcp: refused is an answer (pymavlink would retry, printing to our stdout, and sleep)
         )
         self.conn.mav.robust_parsing = True  # broken input comes back as BAD_DATA, never as an exception
         self._next_heartbeat = clock()
@@ -176,6 +177,8 @@ def provision(
         session = _Session(url, baud, clock)
     except (OSError, ValueError) as exc:
         return Outcome(url, False, f"cannot open: {getattr(exc, 'strerror', None) or exc}")
+    except ImportError as exc:  # pymavlink imports pyserial only for a serial device, and it is not ours to require
+        return Outcome(url, False, f"cannot open: pymavlink needs pyserial for a serial device ({exc})")
     try:
         return _provision(session, url, key, auth_key, deadline, unix_s, timeout_s)
     finally:
