@@ -181,6 +181,8 @@ def provision(
         return Outcome(url, False, f"cannot open: pymavlink needs pyserial for a serial device ({exc})")
     try:
         return _provision(session, url, key, auth_key, deadline, unix_s, timeout_s)
+    except OSError as exc:  # a device unplugged, a network gone: this vehicle failed, the next may not
+        return Outcome(url, False, f"link failed: {exc.strerror or exc}")
     finally:
         session.close()
 
