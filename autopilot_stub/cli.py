@@ -30,7 +30,8 @@ MAX_VEHICLES = 244  # system ids 1..244: MAVSDK's ground station is 245, ground 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="autopilot-stub",
-        description="A SITL-style MAVLink 2 autopilot world: the mission's valley and N vehicles flying model (3).",
+        description="A SITL-style MAVLink 2 autopilot world: the mission's valley and N vehicles flying model (3) "
+        "or the mission's copter (vehicle.velocity_loop).",
     )
     ap.add_argument("mission", help="the mission file (YAML)")
     ap.add_argument("--vehicles", type=int, default=None, help="how many vehicles (default: the mission's UAVs)")
@@ -224,7 +225,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f" seed {wind_seed}"
             )
         signed = ", signed" if signing_key is not None else ""
-        print(f"ready {n} vehicles, {mode}, period {mission.period_s:g} s{signed}{extra}")
+        copter = ", velocity loop" if mission.vehicle is not None else ""
+        if mission.gps is not None:
+            g = mission.gps
+            copter += f", gps sigma {g.sigma_m:g} m bias {g.bias_sigma_m:g} m over {g.bias_time_constant_s:g} s"
+        print(f"ready {n} vehicles, {mode}, period {mission.period_s:g} s{signed}{copter}{extra}")
         sys.stdout.flush()
         reason = stub.run()
     finally:

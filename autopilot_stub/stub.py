@@ -74,6 +74,8 @@ class Stub:
                 "autopilot": config.autopilot,
                 "wind": None if config.wind is None or not config.wind.active else vars(config.wind),
                 "wind_seed": config.wind_seed,
+                "velocity_loop": None if mission.vehicle is None else vars(mission.vehicle.velocity_loop),
+                "gps": None if mission.gps is None else vars(mission.gps),
                 "signing": config.signing_key is not None,  # never the key itself
             }
         )

@@ -36,14 +36,14 @@ import struct
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot_stub import dynamics, sensors
+from autopilot_stub import dynamics, gps, sensors
 from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed, signing_rejected
 from autopilot_stub.truth import CollisionTracker, TruthLog
 from autopilot_stub.vehicle import HOME_AMSL_M, PERSONALITIES, PX4_STREAM_GAP_US, US, Physical, Pose, Vehicle
@@ -144,6 +144,13 @@ class World:
         )
         self._wind_mean = (float(mean_x), float(mean_y))
         self._gust_x_m_s, self._gust_y_m_s = np.full(n, self._wind_mean[0]), np.full(n, self._wind_mean[1])
+        # The mission's copter (vehicle.velocity_loop) instead of model (3), and its position noise (faults.gps).
+        self.loop = mission.vehicle.velocity_loop if mission.vehicle is not None else None
+        if self.loop is not None:
+            self.state = replace(self.state, copter=dynamics.copter_of(self.state, self.loop))
+        self.gps_noise = mission.gps
+        self._gps_rngs = [np.random.default_rng(gps.seed_sequence(mission.fault_seed, i)) for i in range(n)]
+        self.gps_error = gps.no_error(n)
         r_s = mission.sensing_radius_m
         self.range_m = np.full(n, r_s)
         if mission.extreme_border_range is BorderRange.UNLIMITED and n == mission.n:
@@ -313,9 +320,20 @@ class World:
         )
         dt_s = dt_us / US if dt_us != self.period_us else self.mission.period_s
         self._prev_heading = self.state.heading_rad
-        self.state = dynamics.step(self.state, sp, dt_s, self._limits)
-        if self.wind is not None:
-            self._blow(sp, dt_s)
+        if self.gps_noise is not None and self.at_boundary:
+            # One draw per control period a vehicle flies in GUIDED velocity control, from its own stream (as
+            # the gusts): a bring-up of wall-clock length draws nothing, so lockstep repeats for a seed.
+            drawn = (sp.motion == dynamics.Motion.VELOCITY) & (self.state.alt_m > 0.0)
+            self.gps_error = gps.advance(self.gps_error, self._gps_rngs, drawn, self.mission.period_s, self.gps_noise)
+        if self.loop is None:
+            self.state = dynamics.step(self.state, sp, dt_s, self._limits)
+            if self.wind is not None:
+                self._blow(sp, dt_s)
+        else:
+            if self.wind is not None:
+                self._gusts(sp)
+            # With the loop the wind is a disturbance it fights, not a drift (dynamics.fly).
+            self.state = dynamics.fly(self.state, sp, self._gust_x_m_s, self._gust_y_m_s, dt_s, self._limits, self.loop)
         self._last_dt_s = dt_s
         self.now_us += dt_us
         s = self.state
@@ -339,10 +357,16 @@ class World:
         self.telemetry()
 
     def _blow(self, sp: dynamics.Setpoint, dt_s: float) -> None:
-        """The wind over this advance. A gust per control period, drawn as the period begins for each
-        vehicle flying a velocity then, from that vehicle's own stream: a step flown in fine ticks or at
-        once meets the same gust, and a vehicle's k-th velocity step the same one whenever it comes. A
-        vehicle that starts flying a velocity within a period meets the mean wind until the next."""
+        """Model (3)'s wind over this advance: the gusts carry the vehicles flying a velocity."""
+        carried = self._gusts(sp)
+        self.state = dynamics.drift(self.state, self._gust_x_m_s, self._gust_y_m_s, dt_s, carried)
+
+    def _gusts(self, sp: dynamics.Setpoint) -> npt.NDArray[np.bool_]:
+        """The wind of this advance (``_gust_*``) and who flies a velocity in it. A gust per control period,
+        drawn as the period begins for each vehicle flying a velocity then, from that vehicle's own stream: a
+        step flown in fine ticks or at once meets the same gust, and a vehicle's k-th velocity step the same
+        one whenever it comes. A vehicle that starts flying a velocity within a period meets the mean wind
+        until the next."""
         assert self.wind is not None
         carried = dynamics.velocity_flight(sp, self._limits)
         if self.at_boundary:
@@ -350,7 +374,7 @@ class World:
             for i in np.flatnonzero(carried).tolist():
                 gx, gy = dynamics.wind_velocity(self._wind_rngs[i], 1, self.wind.sigma_m_s, *self._wind_mean)
                 self._gust_x_m_s[i], self._gust_y_m_s[i] = float(gx[0]), float(gy[0])
-        self.state = dynamics.drift(self.state, self._gust_x_m_s, self._gust_y_m_s, dt_s, carried)
+        return carried
 
     def _record_step(self) -> None:
         s = self.state
@@ -365,10 +389,15 @@ class World:
         s = self.state
         idx = np.asarray(which, dtype=np.intp)
         x, y, h, v = s.x_m[idx], s.y_m[idx], s.heading_rad[idx], s.speed_m_s[idx]
+        if self.gps_noise is not None:  # what the vehicle believes; the truth, the ring and collisions stay true
+            x, y = x + self.gps_error.offset_x_m[idx], y + self.gps_error.offset_y_m[idx]
         north, east = frames.valley_to_ned(self.site, x, y)
         lat, lon = frames.ned_to_geodetic(self.site, north, east)
         yaw = frames.heading_to_yaw(self.site, h)
-        vn, ve = frames.velocity_ned(self.site, h, v)
+        if s.copter is None:
+            vn, ve = frames.velocity_ned(self.site, h, v)
+        else:  # a copter's velocity need not point where it faces
+            vn, ve = frames.valley_to_ned(self.site, s.copter.vel_m_s[idx, 0], s.copter.vel_m_s[idx, 1])
         yaw_rate = -wrap(h - self._prev_heading[idx]) / self._last_dt_s
         ms = self.now_us // 1000
         out = {}
@@ -488,7 +517,10 @@ class World:
 
     def _adsb(self, j: int, pose: Pose) -> Any:
         other = self.vehicles[j]
-        hdg = round(math.degrees(pose.yaw_rad) * 100.0) % 36000
+        course = pose.yaw_rad
+        if self.loop is not None and pose.speed_m_s > 0.0:
+            course = math.atan2(pose.vel_east_m_s, pose.vel_north_m_s)  # ADSB_VEHICLE.heading: over the ground
+        hdg = round(math.degrees(course) * 100.0) % 36000
         return M.MAVLink_adsb_vehicle_message(
             other.sysid,
             round(pose.lat_deg * 1e7),

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from autopilot_stub.dynamics import LOOP_KEYS, PRESETS, VelocityLoop
+from autopilot_stub.gps import GpsNoise
 from swarm import expr
 from swarm.faults import LinkFaults
 from swarm.frames import Site
@@ -65,6 +67,14 @@ class CoverageOf(StrEnum):
 
 class Formation(StrEnum):
     PARALLEL_LINES = "parallel_lines"
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """``vehicle:``, what the stub (and the engine) fly instead of model (3): a copter's velocity loop
+    (autopilot_stub.dynamics.fly)."""
+
+    velocity_loop: VelocityLoop
 
 
 @dataclass(frozen=True)
@@ -118,6 +128,8 @@ class Mission:
     wind: Wind | None = None  # the stub's wind (`faults.wind`), seeded with fault_seed
     secrets_file: Path | None = None  # `secrets:`, the run's keys (swarm.keys), relative to the mission file
     safety: SafetyConfig = field(default_factory=SafetyConfig)  # `safety:`, the safety filter (swarm.safety)
+    vehicle: VehicleModel | None = None  # `vehicle:`; None: model (3)
+    gps: GpsNoise | None = None  # the stub's position noise (`faults.gps`), seeded with fault_seed
 
     @property
     def n(self) -> int:
@@ -477,10 +489,58 @@ def _safety(top: _Reader, period_s: float) -> SafetyConfig:
     return config
 
 
-def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind | None]:
-    """The optional ``faults:`` section: seeded fault injection on the peer links, and wind."""
+def _gps(f: _Reader) -> GpsNoise | None:
+    """``faults.gps``: the stub's position noise (autopilot_stub.gps); None when it has none."""
+    if f.raw("gps", None) is None:
+        return None
+    g = f.section("gps")
+    d = GpsNoise()
+    noise = GpsNoise(
+        sigma_m=g.number("sigma_m", d.sigma_m, check=lambda v: v >= 0, expected="metres >= 0"),
+        bias_sigma_m=g.number("bias_sigma_m", d.bias_sigma_m, check=lambda v: v >= 0, expected="metres >= 0"),
+        bias_time_constant_s=g.number(
+            "bias_time_constant_s", d.bias_time_constant_s, check=lambda v: v > 0, expected="seconds > 0"
+        ),
+    )
+    g.done()
+    return noise if noise.active else None
+
+
+def _vehicle(top: _Reader) -> VehicleModel | None:
+    """``vehicle:``: ``velocity_loop`` is ``none`` (model (3)), a preset's name, or a mapping of the loop's
+    parameters, each defaulting to those of its ``preset`` (default ``arducopter``)."""
+    if top.raw("vehicle", None) is None:
+        return None
+    v = top.section("vehicle")
+    raw = v.raw("velocity_loop", "none")
+    path = v.sub("velocity_loop")
+    names = ", ".join(repr(k) for k in PRESETS)
+    loop: VelocityLoop | None
+    if raw == "none":
+        loop = None
+    elif isinstance(raw, str) and raw in PRESETS:
+        loop = PRESETS[raw]
+    elif isinstance(raw, dict):
+        lp = v.section("velocity_loop")
+        preset = lp.string("preset", "arducopter")
+        if preset not in PRESETS:
+            raise lp.error(lp.sub("preset"), f"one of {names}", preset)
+        base = PRESETS[preset]
+        values = {k: lp.number(k, float(np.asarray(getattr(base, k)))) for k in LOOP_KEYS}
+        lp.done()
+        loop = VelocityLoop(**values)
+        if (problem := loop.problem()) is not None:
+            raise MissionError(f"{top.file}: {path}.{problem}")
+    else:
+        raise v.error(path, f"'none', one of {names}, or a mapping of the loop's parameters", raw)
+    v.done()
+    return None if loop is None else VehicleModel(loop)
+
+
+def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind | None, GpsNoise | None]:
+    """The optional ``faults:`` section: seeded fault injection on the peer links, wind and GPS noise."""
     if top.raw("faults", None) is None:
-        return None, 0, None
+        return None, 0, None, None
     f = top.section("faults")
     seed = f.number("seed", 0, check=lambda s: s == int(s) and s >= 0, expected="a whole number >= 0")
     faults = None
@@ -490,8 +550,9 @@ def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind
         p.done()
     f.raw("mavlink", None)  # read by _mavlink_faults
     wind = _wind(f)
+    gps = _gps(f)
     f.done()
-    return (faults if faults is not None and faults.active else None), int(seed), wind
+    return (faults if faults is not None and faults.active else None), int(seed), wind, gps
 
 
 def _link_faults(p: _Reader, period_s: float) -> LinkFaults:
@@ -714,7 +775,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
             raise net.error(f"{net.sub('peers')}[{k}]", "a peer address HOST:PORT", addr)
     net.done()
     mavlink_faults, mavlink_uavs = _mavlink_faults(file, top.data.get("faults"), period, len(uavs))
-    peer_faults, fault_seed, wind = _faults(top, period)
+    peer_faults, fault_seed, wind, gps = _faults(top, period)
     duration = top.positive("duration_s")
     if duration / period > 10_000_000:
         raise top.error("duration_s", "at most 10,000,000 control periods", duration)
@@ -748,6 +809,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         if not the_plan.plain:
             raise top.error("baseline", "no plan beside it (the baseline flies no law)", "a plan too")
     secrets_file = _secrets(top)
+    vehicle = _vehicle(top)
     safety_config = _safety(top, period)
     top.done()
     if x_range is None:
@@ -772,6 +834,8 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         peer_faults=peer_faults,
         fault_seed=fault_seed,
         wind=wind,
+        gps=gps,
+        vehicle=vehicle,
         beams=int(beams),
         site=site,
         uavs=uavs,

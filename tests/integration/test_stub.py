@@ -189,7 +189,7 @@ def test_a_pymavlink_client_flies_a_vehicle_in_lockstep(tmp_path: Path) -> None:
     p = m.law
     px, py, h = float(traj.x_m[k, 0]), float(traj.y_m[k, 0]), float(traj.heading_rad[k, 0])
     expected_heading = [0.0, 0.0, p.max_turn_rad, 2 * p.max_turn_rad, 2 * p.max_turn_rad - p.max_turn_rad, 0.7]
-    expected_speed = [1.0, 1.0, 1.0, 1.0, p.speed_max_m_s, p.speed_min_m_s]
+    expected_speed = [1.0, 1.0, 1.0, 1.0, p.speed_max_m_s, 0.1]  # below v_min: flown (the safety filter slows)
     assert h == 0.0
     for j, (eh, ev) in enumerate(zip(expected_heading, expected_speed, strict=True)):
         nx, ny = dynamics.advance(np.array([px]), np.array([py]), np.array([eh]), np.array([ev]), m.period_s)

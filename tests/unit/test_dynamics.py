@@ -62,8 +62,8 @@ def test_velocity_command_stays_within_the_limits(
         assert out.speed_m_s[0] == max(0.0, speed - LIM.brake_m_s2 * dt)
         return
     v = out.speed_m_s[0]
-    assert LIM.speed_min_m_s <= v <= LIM.speed_max_m_s
-    assert v == min(max(commanded, LIM.speed_min_m_s), LIM.speed_max_m_s)
+    assert 0.0 < v <= LIM.speed_max_m_s
+    assert v == min(commanded, LIM.speed_max_m_s)  # below v_min too: the safety filter may slow a copter down
     turn = float(wrap(out.heading_rad[0] - heading))
     assert abs(turn) <= LIM.max_turn_rad * fraction + 1e-12
     # Model (3): the whole step along the new heading at the new speed.

@@ -160,10 +160,10 @@ def test_velocity_setpoints_fly_model_3_and_time_out_to_a_hover(regular: Mission
     assert math.isclose(v.physical.x_m, x0 + 4 * 2.0 * 0.5 * math.cos(heading), abs_tol=1e-5)
     assert math.isclose(v.physical.y_m, y0 + 4 * 2.0 * 0.5 * math.sin(heading), abs_tol=1e-5)
     assert v.lockstepped
-    # Too slow a command flies v_min, too fast v_max.
+    # A command slower than v_min (the safety filter's) is flown as it is, too fast v_max.
     b.velocity(0, 0.1 * float(vn) / 2.0, 0.1 * float(ve) / 2.0)
     b.world.advance(b.world.period_us)
-    assert v.physical.speed_m_s == regular.law.speed_min_m_s
+    assert math.isclose(v.physical.speed_m_s, 0.1, rel_tol=1e-6) and regular.law.speed_min_m_s > 0.1
     b.velocity(0, 10 * float(vn), 10 * float(ve))
     b.world.advance(b.world.period_us)
     assert v.physical.speed_m_s == regular.law.speed_max_m_s
