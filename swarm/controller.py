@@ -15,6 +15,16 @@ Clocks: in lockstep the autopilot's ``time_boot_ms`` is the clock: a step is due
 (and, with distance sensors, the whole ring) of a new time arrives, and the setpoint echoes that time.
 On the wall clock a step is due every ``period_s / speedup`` seconds. Timeouts and retries always use
 the wall clock passed in.
+
+Timing (the wall clock; in lockstep every figure is 0 by construction: the world waits for the step's
+setpoint, which acts from the step's position): TIMESYNC maps the autopilot's boot clock onto the
+controller's (swarm/timesync.py), so each step knows how old its telemetry is when it answers and the
+latency until its setpoint acts (that age plus the one-way delay to the autopilot). A state sent to the
+peers is stamped with when its position was measured, on a clock all UAVs share: the autopilot's GPS
+time (SYSTEM_TIME) where there is one, else the controller's wall clock. A peer's age is then how much
+older its position is than ours. With ``safety.prediction`` the law and the safety filter see every UAV
+where it will be when the setpoint acts: this UAV carried along its last command over the latency, each
+neighbour along its own over its age plus that latency.
 """
 
 from __future__ import annotations
@@ -35,16 +45,27 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from swarm import baseline, containment, frames, guard, law, plan, planned, protocol
+from swarm import baseline, containment, frames, guard, law, plan, planned, protocol, safety
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.heading import wrap_angle
 from swarm.law import Command, Role
-from swarm.link import COPTER_MODES, PX4_MAIN_MODE_OFFBOARD, WANTED, MavLink, Telemetry, mavlink
+from swarm.link import (
+    COPTER_MODES,
+    PX4_MAIN_MODE_OFFBOARD,
+    WANTED,
+    WANTED_EACH_SECOND,
+    MavLink,
+    Telemetry,
+    Traffic,
+    mavlink,
+)
 from swarm.mission import BorderSource, Mission
 from swarm.peers import PeerTable
 from swarm.plan import Beacon, PlannerState
 from swarm.protocol import PeerState, StateFlags
 from swarm.sensing import Beam, BorderPoints, border_points, split
+from swarm.sim import safety_params
+from swarm.timesync import Stat, TimeSync
 
 START_MARGIN_STEPS = 4
 HEARTBEAT_PERIOD_S = 1.0
@@ -54,6 +75,14 @@ AUTOPILOT_LOST_S = 3.0
 # PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
 # autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
 PX4_STREAM_PERIOD_S = 0.1
+# The recent steps whose latencies bound what prediction cannot remove (their spread: max - min).
+LATENCY_WINDOW_STEPS = 20
+# Wall clock, hovering or flying: the share of a period after a report in which the controller sleeps.
+QUIET_SHARE = 0.8
+TIMESYNC_WINDOW = 8
+# The coarsest autopilot clock we answer to: the stub's TIMESYNC answer carries the time of its last fine tick
+# (at most 50 ms back); ArduPilot's and PX4's are microseconds.
+TIMESYNC_RESOLUTION_S = 0.05  # exchanges: one per period while flying, so a few seconds of the autopilot's clock
 
 
 class Phase(enum.StrEnum):
@@ -92,6 +121,38 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True)
+class Near:
+    """A vehicle within R_s (valley frame, where it will be when this step's setpoint acts, with prediction)."""
+
+    x_m: float
+    y_m: float
+    vel_x_m_s: float
+    vel_y_m_s: float
+    age_s: float  # how much older what we know of its position is than our own (0: the sensor's, this burst)
+    speed_m_s: float
+    cooperating: bool  # it flies the law (and the filter): a fresh state, FLYING_LAW, its autopilot not lost
+
+
+@dataclass(frozen=True)
+class StepTiming:
+    """One step's timing, in the autopilot's seconds (all 0 in lockstep)."""
+
+    telemetry_age_s: float = 0.0  # now minus when the position answered was measured
+    latency_s: float = 0.0  # until the setpoint acts: the age plus the one-way delay to the autopilot
+    jitter_s: float = 0.0  # max - min of the recent latencies: the part prediction cannot remove
+    sample_gps_s: float | None = None  # when the position was measured, in GPS time (None without GPS time)
+    sample_wall_s: float = 0.0  # the same on this controller's wall clock
+
+
+def response_time_s(mission: Mission) -> float:
+    """How long the vehicle keeps (about) its velocity after a new setpoint: the mission's
+    ``safety.response_time_s``, else 0 (model (3) responds at once). The one place the vehicle model's
+    value is to come from."""
+    r = mission.safety.response_time_s
+    return 0.0 if r is None else float(r)
+
+
+@dataclass(frozen=True)
 class View:
     """One UAV's picture of the world at one step, in the valley frame."""
 
@@ -104,6 +165,12 @@ class View:
     partner: tuple[float, float] | None  # the other extreme UAV, while linked
     border_feet: list[tuple[float, float]] = field(default_factory=list)  # every sensed border point, nearest first
     stopped: list[tuple[float, float]] = field(default_factory=list)  # sensed vehicles that hover: obstacles
+    near: list[Near] = field(default_factory=list)  # the vehicles of ``uavs``, as the safety filter takes them
+    measured: tuple[float, float] | None = None  # where the telemetry put the UAV (x_m, y_m: predicted), if not there
+
+    @property
+    def measured_m(self) -> tuple[float, float]:
+        return self.measured if self.measured is not None else (self.x_m, self.y_m)
 
     @property
     def partner_x_m(self) -> float | None:
@@ -145,6 +212,15 @@ def predicted(st: PeerState, age_s: float) -> tuple[float, float]:
         st.x_m + st.speed_m_s * age_s * math.cos(st.heading_rad),
         st.y_m + st.speed_m_s * age_s * math.sin(st.heading_rad),
     )
+
+
+def traffic_velocity(site: frames.Site, tr: Traffic) -> tuple[float, float, float]:
+    """A traffic report's velocity in the valley frame and its speed; 0 where the report has none."""
+    if not (math.isfinite(tr.speed_m_s) and math.isfinite(tr.yaw_rad)):
+        return 0.0, 0.0, 0.0
+    vn, ve = tr.speed_m_s * math.cos(tr.yaw_rad), tr.speed_m_s * math.sin(tr.yaw_rad)
+    vx, vy = frames.ned_to_valley(site, vn, ve)
+    return float(vx), float(vy), tr.speed_m_s
 
 
 def beams_in_valley_frame(tel: Telemetry, heading_rad: float) -> list[Beam]:
@@ -288,6 +364,15 @@ class Controller:
     inbox: list[Beacon] = field(default_factory=list)  # peers' beacons not taken in yet
     heard_steps: dict[int, deque[int]] = field(default_factory=dict)  # each peer's last accepted steps
     contained: containment.Containment = field(default_factory=containment.Containment)
+    wall_clock: Callable[[], float] = time.time  # peers' stamps without GPS time, and the events' wall_time
+    timing: StepTiming = field(default_factory=StepTiming)  # this step's
+    recent_latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW_STEPS))
+    telemetry_age: Stat = field(default_factory=Stat)
+    latency: Stat = field(default_factory=Stat)
+    peer_age: Stat = field(default_factory=Stat)
+    tally: safety.Tally = field(default_factory=safety.Tally)
+    timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
+    timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -301,6 +386,8 @@ class Controller:
         if not m.plan.plain:
             self.planner = plan.initial_state(m.plan)
             self.beacon = Beacon(self.cfg.uav, -1, self.planner.heading.agreed, self.planner.law_on)
+        # The autopilot's clock runs at the simulator's speed-up against ours (1 in the field).
+        self.tel.timesync = TimeSync(rate=self.cfg.speedup, window=TIMESYNC_WINDOW, resolution_s=TIMESYNC_RESOLUTION_S)
 
     # -- helpers --------------------------------------------------------------------------------
 
@@ -387,7 +474,7 @@ class Controller:
             # before the next is due the socket buffers hold what arrives (waking for each of a burst's forty
             # datagrams would cost a hundred controllers more CPU than the law does), then it waits for it.
             period = self.cfg.mission.period_s / self.cfg.speedup
-            quiet_until = None if self.report_due_s is None else self.report_due_s - 0.2 * period
+            quiet_until = None if self.report_due_s is None else self.report_due_s - (1 - QUIET_SHARE) * period
             if quiet_until is not None and now_s < quiet_until:
                 time.sleep(min(timeout, quiet_until - now_s))
                 return
@@ -396,7 +483,9 @@ class Controller:
             if ready:
                 if self.woke_s is None:
                     self.woke_s = self.clock()
-                time.sleep(min(0.002, 0.05 * period))  # the rest of the burst, read in one go
+                # The rest of the burst, read in one go; but a TIMESYNC answer is timed by when it is read.
+                if self.timesync_waiting_ns not in self.tel.timesync_asked:
+                    time.sleep(min(0.002, 0.05 * period))
             return
         if fd is None:  # a serial port: poll
             timeout = min(timeout, 0.005)
@@ -417,6 +506,13 @@ class Controller:
         if now_s >= self.next_heartbeat_s:
             self.link.heartbeat()
             self.next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+            if not self.cfg.lockstep and self.phase is not Phase.CONNECTING:
+                self.link.timesync(now_s)
+        if self.timesync_due_s is not None and now_s >= self.timesync_due_s:
+            # Asked as the quiet part of the period ends, so that its answer finds the controller awake
+            # (waiting for the next report) and its arrival is timed right.
+            self.timesync_due_s = None
+            self.timesync_waiting_ns = self.link.timesync(now_s)
         self.watch_autopilot(now_s)
         self.bring_up(now_s)
         # ArduPilot climbs on its own after NAV_TAKEOFF (a velocity setpoint would cut the takeoff short);
@@ -447,6 +543,8 @@ class Controller:
             if retry:
                 for msg_id in WANTED:
                     link.request_interval(msg_id, m.period_s)
+                for msg_id in WANTED_EACH_SECOND:
+                    link.request_interval(msg_id, 1.0)
             if tel.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) is not None and tel.position_time_ms is not None:
                 self.set_phase(Phase.STREAMING if tel.is_px4 else Phase.WAIT_ARMABLE, now_s)
         elif self.phase is Phase.WAIT_ARMABLE:
@@ -527,6 +625,7 @@ class Controller:
         if fresh:
             self.report_due_s = now_s + period
             self.woke_s = None
+            self.timesync_due_s = now_s + QUIET_SHARE * period
         self.next_tick_s = now_s + 1.5 * period
         return t
 
@@ -548,6 +647,7 @@ class Controller:
             return
         self.last_step_ms = t
         k = self.step_index(t)
+        self.timing = self.measure(now_s)
         self.broadcast(k, now_s)
         if self.phase is Phase.HOVER and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
             self.start_step = max(self.airborne_since.values()) + START_MARGIN_STEPS
@@ -555,7 +655,7 @@ class Controller:
         if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step:
             self.set_phase(Phase.FLYING, now_s)
             self.law_step0 = k
-            self.emit("law_start", step=k, time_ms=t, wall_time=time.time())
+            self.emit("law_start", step=k, time_ms=t, wall_time=self.wall_clock())
         if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
             self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
             return
@@ -616,7 +716,14 @@ class Controller:
             flags |= StateFlags.FLYING_LAW
         if self.lost:
             flags |= StateFlags.AUTOPILOT_LOST
-        stamp = step * self.cfg.mission.period_s if self.cfg.lockstep else time.time()
+        # When the position was measured, on the clock the swarm shares (the module's docstring).
+        if self.cfg.lockstep:
+            stamp = step * self.cfg.mission.period_s
+        elif self.timing.sample_gps_s is not None:
+            stamp = self.timing.sample_gps_s
+            flags |= StateFlags.GPS_TIME
+        else:
+            stamp = self.timing.sample_wall_s
         self.peer_io.send(
             PeerState(
                 self.cfg.uav,
@@ -636,19 +743,28 @@ class Controller:
 
     def view(self, now_s: float) -> View:
         m = self.cfg.mission
-        x, y = self.position()
+        mx, my = self.position()
         if m.border_source is BorderSource.MAP:
-            borders = map_borders(m, x, y)
+            borders = map_borders(m, mx, my)
             feet = [p for p in (borders.upper, borders.lower) if p is not None]
-            feet.sort(key=lambda p: math.hypot(p[0] - x, p[1] - y))
+            feet.sort(key=lambda p: math.hypot(p[0] - mx, p[1] - my))
         else:
-            feet = border_points(x, y, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
+            feet = border_points(mx, my, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
             # With a plan the borders are told apart by where they lie from the main heading (planned.py).
-            borders = split(x, y, feet)
+            borders = split(mx, my, feet)
+        # The instant this step's setpoint will act, counted from when the position was measured.
+        lead = self.timing.latency_s if m.safety.prediction else 0.0
+        x, y = self.predicted_self(mx, my, lead)
         site = m.site
+        k = self.step_index(self.tel.position_time_ms or 0)
+        newest = {j: st for j in range(1, m.n + 1) if j != self.cfg.uav and (st := self.table.newest(j)) is not None}
+        ages = {j: self.peer_age_s(st, k) for j, st in newest.items()}
+        fresh = {j: st for j in newest if (st := self.table.fresh(j, self.peer_clock(now_s))) is not None}
+        by_sysid = {st.autopilot_sysid: j for j, st in newest.items() if st.autopilot_sysid}
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
         sensed: list[tuple[float, float]] = []
+        near: list[Near] = []
         seen: dict[int, tuple[float, float]] = {}  # moving vehicles, by ICAO address (its system id)
         stopped: list[tuple[float, float]] = []
         for icao, tr in self.tel.traffic.items():
@@ -656,33 +772,47 @@ class Controller:
                 continue
             n, e = frames.geodetic_to_ned(site, tr.lat_deg, tr.lon_deg)
             tx, ty = (float(v) for v in frames.ned_to_valley(site, n, e))
-            if math.hypot(tx - x, ty - y) <= m.sensing_radius_m:
-                sensed.append((tx, ty))
-                # A vehicle flying the law never goes slower than v_min; one that hovers has lost its
-                # controller and is an obstacle, not a neighbour.
-                if not tr.speed_m_s < 0.5 * m.law.speed_min_m_s:
-                    seen[icao] = (tx, ty)
-                else:
-                    stopped.append((tx, ty))
-        heard: dict[int, tuple[float, float]] = {}
-        k = self.step_index(self.tel.position_time_ms or 0)
-        for j in range(1, m.n + 1):
-            last = self.table.newest(j) if j != self.cfg.uav else None
-            if last is None:
+            if math.hypot(tx - mx, ty - my) > m.sensing_radius_m:
                 continue
-            if self.peer_age_s(last, k) > 0 and last.autopilot_sysid in seen:
+            # A vehicle flying the law never goes slower than v_min; one that hovers has lost its
+            # controller and is an obstacle, not a neighbour.
+            if tr.speed_m_s < 0.5 * m.law.speed_min_m_s:
+                stopped.append((tx, ty))
+                near.append(Near(tx, ty, 0.0, 0.0, 0.0, 0.0, False))
+                sensed.append((tx, ty))
+                continue
+            j = by_sysid.get(icao)
+            st = None if j is None else fresh.get(j)
+            if st is not None:  # a peer: it says what it flies
+                vx, vy = st.speed_m_s * math.cos(st.heading_rad), st.speed_m_s * math.sin(st.heading_rad)
+                speed = st.speed_m_s
+            else:  # only the sensor sees it: what the sensor says it flies
+                vx, vy, speed = traffic_velocity(site, tr)
+            if lead != 0.0:
+                tx, ty = tx + vx * lead, ty + vy * lead
+            seen[icao] = (tx, ty)
+            sensed.append((tx, ty))
+            near.append(Near(tx, ty, vx, vy, 0.0, speed, st is not None and self.cooperating(st)))
+        heard: dict[int, tuple[float, float]] = {}
+        for j, last in newest.items():
+            if ages[j] > 0 and last.autopilot_sysid in seen:
                 # Its message of this step is late or lost (or it fell silent), but the sensor shows its
                 # vehicle now (peers say their autopilot's system id): the sensor's position, not a guess.
                 heard[j] = seen[last.autopilot_sysid]
                 continue
-            st = self.table.fresh(j, self.peer_clock(now_s))
+            st = fresh.get(j)
             if st is not None:
-                heard[j] = predicted(st, self.peer_age_s(st, k))
+                heard[j] = predicted(st, ages[j] + lead)
+                if self.phase is Phase.FLYING:
+                    self.peer_age = self.peer_age.add(ages[j])
         # Then the network: peers within R_s that the sensor does not show (no ADS-B on board, say).
-        for pos in heard.values():
+        for j, pos in heard.items():
             close = math.hypot(pos[0] - x, pos[1] - y) <= m.sensing_radius_m
             if close and all(math.hypot(pos[0] - s[0], pos[1] - s[1]) > 1.0 for s in sensed):
                 sensed.append(pos)
+                st = fresh[j]  # a sensor position is in ``sensed`` already: this one came from the state
+                vx, vy = st.speed_m_s * math.cos(st.heading_rad), st.speed_m_s * math.sin(st.heading_rad)
+                near.append(Near(pos[0], pos[1], vx, vy, ages[j], st.speed_m_s, self.cooperating(st)))
         partner = None
         if self.cfg.role is not Role.MIDDLE:
             other = m.n if self.cfg.uav == 1 else 1
@@ -703,6 +833,58 @@ class Controller:
             partner,
             feet,
             stopped,
+            near,
+            None if (x, y) == (mx, my) else (mx, my),
+        )
+
+    def cooperating(self, st: PeerState) -> bool:
+        """A peer (its state fresh) that flies the law, and so runs the safety filter too. Its state of the
+        agreed start step was sent just before it began to fly: it counts."""
+        if st.flags & StateFlags.AUTOPILOT_LOST:
+            return False
+        starting = self.start_step is not None and st.step >= self.start_step and st.flags & StateFlags.AIRBORNE
+        return bool(st.flags & StateFlags.FLYING_LAW or starting)
+
+    def predicted_self(self, x_m: float, y_m: float, lead_s: float) -> tuple[float, float]:
+        """Where this UAV will be when this step's setpoint acts: carried along the command it flies until
+        then over ``lead_s``, and, a vehicle being slow to follow a new setpoint, along its measured velocity
+        for its response time."""
+        if lead_s != 0.0:
+            h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+            x_m, y_m = x_m + v * lead_s * math.cos(h), y_m + v * lead_s * math.sin(h)
+        response = response_time_s(self.cfg.mission) if self.cfg.mission.safety.prediction else 0.0
+        vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
+        if response > 0.0 and math.isfinite(vn) and math.isfinite(ve):
+            vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
+            x_m, y_m = x_m + float(vx) * response, y_m + float(vy) * response
+        return x_m, y_m
+
+    def measure(self, now_s: float) -> StepTiming:
+        """This step's timing (the module's docstring says what each figure is). Without a TIMESYNC answer
+        yet the position counts as measured when it arrived (the downlink's delay is then missed)."""
+        if self.cfg.lockstep:
+            return StepTiming()
+        tel = self.tel
+        sample_boot_s = (tel.position_time_ms or 0) / 1000.0
+        now_boot_s = tel.timesync.remote_at(now_s)
+        sample_local_s = tel.timesync.local_at(sample_boot_s)
+        if now_boot_s is None or sample_local_s is None:
+            self.table.counts["steps_without_timesync"] += 1
+            sample_local_s = tel.position_received_s if tel.position_received_s is not None else now_s
+            age_s = (now_s - sample_local_s) * self.cfg.speedup
+        else:
+            age_s = now_boot_s - sample_boot_s
+        latency_s = age_s + (tel.timesync.one_way_s or 0.0)
+        self.recent_latency_s.append(latency_s)
+        gps_s = None
+        if tel.gps_offset_us is not None and tel.position_time_ms is not None:
+            gps_s = (tel.position_time_ms * 1000 + tel.gps_offset_us) * 1e-6
+        return StepTiming(
+            age_s,
+            latency_s,
+            max(self.recent_latency_s) - min(self.recent_latency_s),
+            gps_s,
+            self.wall_clock() - (now_s - sample_local_s),
         )
 
     def peer_clock(self, now_s: float) -> float:
@@ -712,11 +894,21 @@ class Controller:
         return (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s * self.cfg.speedup
 
     def peer_age_s(self, st: PeerState, step: int) -> float:
-        """How old a peer's state is now: in steps of the shared clock in lockstep, by its sender's wall
-        clock in the field (the peers' autopilots booted at different times), in the autopilot's seconds."""
+        """How much older a peer's position is than ours (this step's), in the autopilot's seconds: in steps
+        of the shared clock in lockstep; in the field by the measurement times both stamp, on GPS time or,
+        without it, on the controllers' wall clocks (as well synchronised as those are). A peer on GPS time
+        while we have none: how long ago its state came."""
         if self.cfg.lockstep:
             return max(0.0, (step - st.step) * self.cfg.mission.period_s)
-        return min(max(0.0, (time.time() - st.time_s) * self.cfg.speedup), 5.0)
+        t = self.timing
+        if not st.flags & StateFlags.GPS_TIME:
+            age_s = (t.sample_wall_s - st.time_s) * self.cfg.speedup
+        elif t.sample_gps_s is not None:
+            age_s = t.sample_gps_s - st.time_s
+        else:
+            self.table.counts["peer_age_by_arrival"] += 1
+            age_s = self.table.age(st.sender, self.peer_clock(self.clock()))
+        return min(max(age_s, -5.0), 5.0)
 
     def steer(self, step: int, now_s: float) -> View:
         """This period's command (into ``self.command``), and the view it came from."""
@@ -774,13 +966,17 @@ class Controller:
             self.table.counts["guarded"] += 1
         return command
 
-    def contain(self, v: View, before: Command) -> Command:
-        """The command, or while the UAV is outside the valley the way back in (swarm/containment.py)."""
-        m = self.cfg.mission
+    def contain(self, v: View) -> None:
+        """Whether the UAV is outside the valley now, from where it was measured (swarm/containment.py)."""
         was = self.contained.outside
-        self.contained = containment.update(self.contained, v.x_m, v.y_m, v.border_feet)
+        x, y = v.measured_m
+        self.contained = containment.update(self.contained, x, y, v.border_feet)
         if self.contained.outside != was:
-            self.emit("outside" if self.contained.outside else "back_inside", x=round(v.x_m, 2), y=round(v.y_m, 2))
+            self.emit("outside" if self.contained.outside else "back_inside", x=round(x, 2), y=round(y, 2))
+
+    def way_back(self, before: Command) -> Command:
+        """The command, or while the UAV is outside the valley the way back in."""
+        m = self.cfg.mission
         back = containment.way_back_rad(self.contained)
         if back is None:
             return self.command
@@ -790,13 +986,85 @@ class Controller:
         speed = min(m.law.speed_max_m_s, max(m.law.speed_min_m_s, m.law.cruise_speed_x_m_s))
         return Command(np.array([wrap_angle(h0 + turn)]), np.array([speed]))
 
+    def safe(self, v: View, before: Command, frame_rad: float) -> Command:
+        """The law's command through the safety filter (swarm/safety.py), a batch of one: every vehicle within
+        R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
+        m = self.cfg.mission
+        cfg = m.safety
+        params = safety_params(m)
+        unknown_m = cfg.position_uncertainty_m or 0.0
+        # What prediction cannot remove (the latency's spread), or without prediction the whole latency.
+        unpredicted_s = self.timing.jitter_s if cfg.prediction else self.timing.latency_s
+        own = safety.own_margin_m(
+            position_uncertainty_m=unknown_m,
+            latency_s=unpredicted_s,
+            speed_m_s=m.law.speed_max_m_s,
+            disturbance_m_s=cfg.disturbance_m_s or 0.0,
+            gain_per_s=params.gain_per_s,
+            extra_m=cfg.margin_m,
+        )
+        near = v.near
+        peers = safety.Neighbours(
+            np.zeros(len(near), dtype=np.intp),
+            np.array([u.x_m for u in near], dtype=float),
+            np.array([u.y_m for u in near], dtype=float),
+            np.array([u.vel_x_m_s for u in near], dtype=float),
+            np.array([u.vel_y_m_s for u in near], dtype=float),
+            safety.peer_margin_m(
+                position_uncertainty_m=unknown_m,
+                age_s=np.array([abs(u.age_s) + unpredicted_s for u in near], dtype=float),
+                speed_m_s=np.array([u.speed_m_s for u in near], dtype=float),
+            ),
+            np.array([u.cooperating for u in near], dtype=bool),
+        )
+        feet = list(v.border_feet)
+        normals = [(math.nan, math.nan)] * len(feet)  # inside: from the border towards the UAV
+        crossed = self.contained.crossed
+        if crossed is not None:
+            # Outside, the direction to the crossed border points further out: that border's inward normal.
+            keep = [i for i, f in enumerate(feet) if math.hypot(f[0] - crossed[0], f[1] - crossed[1]) > 1e-9]
+            feet = [feet[i] for i in keep] + [(crossed[0], crossed[1])]
+            normals = [normals[i] for i in keep] + [(crossed[2], crossed[3])]
+        borders = safety.BorderPoints(
+            np.zeros(len(feet), dtype=np.intp),
+            np.array([f[0] for f in feet], dtype=float),
+            np.array([f[1] for f in feet], dtype=float),
+            np.array([q[0] for q in normals], dtype=float),
+            np.array([q[1] for q in normals], dtype=float),
+        )
+        out = safety.filter_command(
+            x_m=np.array([v.x_m]),
+            y_m=np.array([v.y_m]),
+            command=self.command,
+            heading_before_rad=np.asarray(before.heading_rad, dtype=float),
+            speed_before_m_s=np.asarray(before.speed_m_s, dtype=float),
+            frame_rad=np.array([frame_rad]),
+            own_margin=np.atleast_1d(own),
+            neighbours=peers,
+            borders=borders,
+            params=params,
+        )
+        speed = float(out.command.speed_m_s[0])
+        corrected = bool(out.corrected[0])
+        self.tally = self.tally.add(
+            corrected, float(out.correction_m_s[0]), bool(out.infeasible[0]), speed < m.law.speed_min_m_s
+        )
+        self.table.counts["safety"] += corrected
+        return out.command
+
     def act(self, time_ms: int, now_s: float) -> None:
         m = self.cfg.mission
         if self.phase is Phase.FLYING:
             before = self.command
+            self.telemetry_age = self.telemetry_age.add(self.timing.telemetry_age_s)
+            self.latency = self.latency.add(self.timing.latency_s)
             v = self.steer(self.step_index(time_ms), now_s)
-            if v.stopped:
-                frame = m.plan.heading.initial_rad if self.planner is None else self.planner.frame_rad
+            self.contain(v)
+            frame = m.plan.heading.initial_rad if self.planner is None else self.planner.frame_rad
+            law_flies = m.baseline is None and (self.planner is None or self.planner.law_on)
+            if m.safety.filter and law_flies:
+                self.command = self.safe(v, before, frame)
+            elif v.stopped and not m.safety.filter:
                 self.command, avoided = guard.avoid_stopped(
                     x_m=v.x_m,
                     y_m=v.y_m,
@@ -810,7 +1078,7 @@ class Controller:
                 )
                 if avoided:
                     self.table.counts["avoided_stopped"] += 1
-            self.command = self.contain(v, before)
+            self.command = self.way_back(before)
             heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
             vn, ve = frames.velocity_ned(m.site, heading, speed)
             yaw = float(frames.heading_to_yaw(m.site, heading))
@@ -818,13 +1086,9 @@ class Controller:
             self.steps_flown += 1
             if self.steps_flown % 20 == 0 or self.steps_flown == 1:
                 self.link.flush_log()  # a killed controller leaves a tlog up to the last 20 steps
-                self.emit(
-                    "progress",
-                    step=self.step_index(time_ms),
-                    flown=self.steps_flown,
-                    x=round(v.x_m, 2),
-                    y=round(v.y_m, 2),
-                )
+                x, y = v.measured_m
+                k = self.step_index(time_ms)
+                self.emit("progress", step=k, flown=self.steps_flown, x=round(x, 2), y=round(y, 2))
             # In lockstep the mission lasts its steps of the autopilot's clock, however many of them reached
             # us (a lossy link drops some); on the wall clock every tick is a step.
             last = self.law_step0 is not None and self.step_index(time_ms) - self.law_step0 + 1 >= m.steps
@@ -839,6 +1103,8 @@ class Controller:
                     flown=self.steps_flown,
                     counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
                     link=dict(self.tel.counts),
+                    timing=self.timing_figures(),
+                    safety=self.tally.as_dict(),
                     **extra,
                 )
                 self.set_phase(Phase.DONE, now_s)
@@ -847,6 +1113,20 @@ class Controller:
         yaw = self.tel.yaw_rad if math.isfinite(self.tel.yaw_rad) else 0.0
         vd = self.climb_rate() if self.phase not in (Phase.STREAMING, Phase.ARMING) else 0.0
         self.link.velocity((0.0, 0.0, vd), yaw, time_ms)
+
+    def timing_figures(self) -> dict[str, Any]:
+        """The "done" event's ``timing`` (result.json's ``timing.per_uav``), in the autopilot's seconds."""
+        ts = self.tel.timesync
+        clock = "gps" if self.tel.gps_offset_us is not None else "wall"
+        return {
+            "clock": "lockstep" if self.cfg.lockstep else clock,
+            "telemetry_age_s": self.telemetry_age.as_dict(),
+            "latency_s": self.latency.as_dict(),
+            "peer_age_s": self.peer_age.as_dict(),
+            "one_way_s": None if ts.one_way_s is None else round(ts.one_way_s, 6),
+            "round_trip_min_s": None if ts.round_trip_s is None else round(ts.round_trip_s, 6),
+            "timesync_exchanges": len(ts.exchanges),
+        }
 
     def climb_rate(self) -> float:
         """Down-velocity that holds the mission altitude (a gentle P loop; zero on the stub)."""

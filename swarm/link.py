@@ -19,7 +19,7 @@ import math
 import os
 import struct
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +29,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: it pick
 from pymavlink import mavutil
 
 from swarm.signing import Verifier, timestamp_now
+from swarm.timesync import TimeSync
 
 __all__ = ["COPTER_MODES", "VELOCITY_YAW_MASK", "WANTED", "MavLink", "Telemetry", "mavlink", "mavutil"]
 
@@ -50,6 +51,12 @@ WANTED = {
     mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: "the barrier sensor's beams",
     mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE: "nearby vehicles",
 }
+# Asked for once a second: SYSTEM_TIME pairs the autopilot's boot clock with GPS time (the clock the swarm
+# stamps its states on); the pairing changes only with drift.
+WANTED_EACH_SECOND = {mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: "GPS time against time since boot"}
+# SYSTEM_TIME.time_unix_usec before this (September 2001) is not GPS time: ArduPilot sends 0 without a fix,
+# other autopilots their time since boot or a build date.
+MIN_GPS_UNIX_US = 1_000_000_000_000_000
 
 
 @dataclass(frozen=True)
@@ -69,6 +76,7 @@ class Traffic:
     received_s: float
     position_seq: int  # our vehicle's position reports before it; the current burst's traffic has seq - 1
     speed_m_s: float = math.nan  # horizontal speed, when the report has a valid one
+    yaw_rad: float = math.nan  # its course over ground, clockwise from north, when the report has a valid one
 
 
 def beam_yaw_offset(orientation: int, quaternion: Any) -> float | None:
@@ -96,6 +104,7 @@ class Telemetry:
     armable: bool = False
     landed_state: int = 0
     position_time_ms: int | None = None
+    position_received_s: float | None = None  # when the last GLOBAL_POSITION_INT arrived (controller clock)
     lat_deg: float = math.nan
     lon_deg: float = math.nan
     relative_alt_m: float = math.nan
@@ -108,6 +117,9 @@ class Telemetry:
     beams: dict[int, BeamReading] = field(default_factory=dict)
     traffic: dict[int, Traffic] = field(default_factory=dict)
     acks: dict[int, int] = field(default_factory=dict)  # command id -> last MAV_RESULT
+    timesync: TimeSync = field(default_factory=TimeSync)  # the autopilot's boot clock on ours (TIMESYNC)
+    gps_offset_us: int | None = None  # GPS time - time since boot (SYSTEM_TIME), None without GPS time
+    timesync_asked: deque[int] = field(default_factory=lambda: deque(maxlen=8))  # our requests' ts1 (ns)
     counts: Counter[str] = field(default_factory=Counter)
 
     @property
@@ -128,6 +140,8 @@ class Telemetry:
         elif kind == "GLOBAL_POSITION_INT":
             self.position_seq += 1
             self.position_time_ms = int(msg.time_boot_ms)
+            self.position_received_s = now_s
+            self.timesync = self.timesync.seen(msg.time_boot_ms / 1000.0, now_s)
             self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
             self.relative_alt_m = msg.relative_alt * 1e-3
         elif kind == "LOCAL_POSITION_NED":
@@ -166,7 +180,23 @@ class Telemetry:
                     now_s,
                     self.position_seq,
                     msg.hor_velocity / 100.0 if msg.flags & mavlink.ADSB_FLAGS_VALID_VELOCITY else math.nan,
+                    math.radians(msg.heading / 100.0) if msg.flags & mavlink.ADSB_FLAGS_VALID_HEADING else math.nan,
                 )
+        elif kind == "SYSTEM_TIME":
+            unix_us = int(msg.time_unix_usec)
+            self.gps_offset_us = unix_us - int(msg.time_boot_ms) * 1000 if unix_us >= MIN_GPS_UNIX_US else None
+        elif kind == "TIMESYNC":
+            # An answer to ours carries our send time in ts1 and the autopilot's boot clock (ns) in tc1; tc1 = 0
+            # is the autopilot's own request (PX4 and ArduPilot sync with a companion computer too): not ours.
+            if msg.tc1 != 0:
+                if int(msg.ts1) not in self.timesync_asked:
+                    self.counts["timesync_not_ours"] += 1  # another client's request answered on this link
+                    return
+                self.timesync_asked.remove(int(msg.ts1))
+                before = self.timesync.rejected
+                self.timesync = self.timesync.add(msg.ts1 * 1e-9, msg.tc1 * 1e-9, now_s)
+                if self.timesync.rejected != before:
+                    self.counts["timesync_rejected"] += 1
         elif kind == "COMMAND_ACK":
             self.acks[int(msg.command)] = int(msg.result)
 
@@ -276,6 +306,14 @@ class MavLink:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         self.telemetry.acks.pop(command, None)
         self.conn.mav.command_long_send(self.target, 1, command, 0, *p[:7])
+
+    def timesync(self, now_s: float) -> int:
+        """A TIMESYNC request stamped with the controller's clock (its stamp, ns, returned); the answer feeds
+        ``telemetry.timesync``."""
+        stamp_ns = round(now_s * 1e9)
+        self.telemetry.timesync_asked.append(stamp_ns)
+        self.conn.mav.timesync_send(0, stamp_ns)
+        return stamp_ns
 
     def request_interval(self, message_id: int, interval_s: float) -> None:
         self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)

@@ -14,8 +14,9 @@ message authentication code (MAC). All integers little-endian.
     12     ...  body
     ...    16   MAC (HMAC-SHA256 of everything before it, truncated), when flag bit 0 is set
 
-STATE body (40 bytes): step u32, time_s f64 (the sender's clock: simulated time in lockstep, wall time
-in the field), x_m f64, y_m f64 (valley frame), heading_rad f32, speed_m_s f32, state flags u16,
+STATE body (40 bytes): step u32, time_s f64 (when the position was measured: simulated time in lockstep;
+in the field the autopilot's GPS time, SYSTEM_TIME.time_unix_usec, with state flag GPS_TIME, else the
+sender's wall clock), x_m f64, y_m f64 (valley frame), heading_rad f32, speed_m_s f32, state flags u16,
 autopilot system id u16 (0: unknown; what the sender's autopilot is called on MAVLink, so that a peer can
 tell it among its barrier sensor's ADSB_VEHICLE reports).
 
@@ -71,6 +72,7 @@ class StateFlags(enum.IntFlag):
     FLYING_LAW = 0x02  # its controller is flying the law (not waiting, not braking)
     AUTOPILOT_LOST = 0x04  # its controller has lost its autopilot's heartbeat
     SENSES_OWN_BORDER = 0x08  # an extreme UAV that sees the border it follows
+    GPS_TIME = 0x10  # time_s is the autopilot's GPS time (one clock for the swarm), not the sender's wall clock
 
 
 class DecodeError(ValueError):
@@ -195,5 +197,9 @@ def decode(data: bytes, key: bytes | None = None) -> PeerState:
 
 
 _KNOWN_FLAGS = int(
-    StateFlags.AIRBORNE | StateFlags.FLYING_LAW | StateFlags.AUTOPILOT_LOST | StateFlags.SENSES_OWN_BORDER
+    StateFlags.AIRBORNE
+    | StateFlags.FLYING_LAW
+    | StateFlags.AUTOPILOT_LOST
+    | StateFlags.SENSES_OWN_BORDER
+    | StateFlags.GPS_TIME
 )

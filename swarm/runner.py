@@ -32,7 +32,7 @@ from typing import IO, Any, TextIO
 import numpy as np
 import numpy.typing as npt
 
-from swarm import metrics, results, sim
+from swarm import metrics, results, safety, sim
 from swarm.faults import LinkFaults
 from swarm.metrics import Trajectory
 from swarm.mission import Mission
@@ -151,6 +151,9 @@ class Runner:
         self.plan_law_on: dict[int, int] = {}
         self.guarded: dict[int, int] = {}
         self.virtual_borders: dict[int, list[list[list[float]]]] = {}
+        # From each controller's "done" event: its timing figures and what its safety filter did.
+        self.timing: dict[int, dict[str, Any]] = {}
+        self.tallies: dict[int, safety.Tally] = {}
         self.failures: list[str] = []
         self.killed: set[str] = set()  # controllers killed on purpose (fault injection)
         self.relays: dict[int, Relay] = {}  # UAV -> the relay on its MAVLink link (a cut, faults)
@@ -319,6 +322,12 @@ class Runner:
             walls = ev.get("virtual_borders")
             if isinstance(walls, list):
                 self.virtual_borders[uav] = walls
+            timing = ev.get("timing")
+            if isinstance(timing, dict):
+                self.timing[uav] = timing
+            tally = ev.get("safety")
+            if isinstance(tally, dict):
+                self.tallies[uav] = safety.Tally.from_dict(tally)
         elif kind == "main_heading":
             epoch, step, proposer = int(ev["epoch"]), int(ev["step"]), int(ev.get("proposer", 0))
             first, heading_rad, winner = self.epochs.get(epoch, (step, float(ev["heading_rad"]), proposer))
@@ -511,6 +520,33 @@ class Runner:
         return traj, start
 
 
+TIMING_FIGURES = ("telemetry_age_s", "latency_s", "peer_age_s")
+
+
+def timing_summary(per_uav: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """result.json's ``timing``: each controller's figures (its "done" event) and, over the swarm, each
+    figure's mean (weighted by the steps behind it) and largest; autopilot seconds."""
+    out: dict[str, Any] = {}
+    for name in TIMING_FIGURES:
+        stats = [t.get(name) for t in per_uav.values()]
+        good = [
+            st
+            for st in stats
+            if isinstance(st, dict)
+            and isinstance(st.get("count"), int)
+            and st["count"] > 0
+            and isinstance(st.get("mean"), int | float)
+            and isinstance(st.get("max"), int | float)
+        ]
+        count = sum(int(st["count"]) for st in good)
+        out[name] = {
+            "mean": round(sum(float(st["mean"]) * int(st["count"]) for st in good) / count, 6) if count else None,
+            "max": max((float(st["max"]) for st in good), default=None),
+        }
+    out["per_uav"] = {str(k): v for k, v in sorted(per_uav.items())}
+    return out
+
+
 def _sample_at(ts: list[float], values: list[float], times: npt.NDArray[np.float64]) -> tuple[Any, Any]:
     """The newest value at or before each time: (which times have one, those values)."""
     if not ts:
@@ -636,6 +672,8 @@ def run(
             from swarm import record
 
             record.record_trajectory(mission, traj, out / "flight.rrd", first_step=first_step, plan_info=plan_info)
+    res["timing"] = timing_summary(runner.timing)
+    res["safety"] = safety.summary(runner.tallies, mission.safety.filter)
     results.write_json(out / "result.json", res)
     ok = ended == "completed" and res.get("collisions", 1) == 0 and res.get("coverage", 0.0) >= options.min_coverage
     return res, 0 if ok else 1
