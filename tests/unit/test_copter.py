@@ -302,20 +302,29 @@ def test_bad_vehicle_and_gps_keys_give_clear_errors(sections: dict[str, Any], me
 # -- the world -----------------------------------------------------------------------------------
 
 
-def _flight(m: Mission, tmp: Path, steps: int = 30) -> tuple[bytes, list[tuple[float, float]], World]:
+def _flight(
+    m: Mission, tmp: Path, steps: int = 30, seen: list[tuple[float, float]] | None = None
+) -> tuple[bytes, list[tuple[float, float]], World]:
     """One vehicle brought up and flown in whole steps by a deterministic client, as in lockstep: the truth and
-    the positions the vehicle reported (valley frame) at each step."""
+    the positions the vehicle reported (valley frame) at each step; with ``seen``, where the vehicle on the
+    ground is told by ADSB_VEHICLE that the flying one is, at each step."""
     truth = TruthLog(tmp / "truth.csv", None)
     frames_out: list[bytes] = []
+    watched: list[bytes] = []
     world = World(
         m,
         WorldConfig(2, {"STUB_READY_S": 0.0}, wind=m.wind, wind_seed=m.fault_seed),
-        lambda _v, _link, fr: frames_out.extend(fr),
+        lambda v, _link, fr: (frames_out if v == 0 else watched).extend(fr),
         truth,
     )
     client = M.MAVLink(None, srcSystem=255, srcComponent=190)
     client.robust_parsing = True
     opened = False
+    if seen is not None:
+        interval = M.MAVLink_command_long_message(
+            2, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_ADSB_VEHICLE, world.period_us, 0, 0, 0, 0, 0
+        )
+        world.receive(1, 2, interval.pack(client), decoder=2, datagram=True, new_link=True)
 
     def tx(msg: Any) -> None:
         nonlocal opened
@@ -345,6 +354,12 @@ def _flight(m: Mission, tmp: Path, steps: int = 30) -> tuple[bytes, list[tuple[f
         local = [x for x in msgs if x is not None and x.get_type() == "LOCAL_POSITION_NED"][-1]
         x, y = frames.ned_to_valley(m.site, local.x, local.y)
         reported.append((float(x), float(y)))
+        if seen is not None:
+            adsb = [a for a in map(client.parse_char, watched) if a is not None and a.get_type() == "ADSB_VEHICLE"]
+            watched.clear()
+            north, east = frames.geodetic_to_ned(m.site, adsb[-1].lat * 1e-7, adsb[-1].lon * 1e-7)
+            ax, ay = frames.ned_to_valley(m.site, north, east)
+            seen.append((float(ax), float(ay)))
     world.close("test")
     return (tmp / "truth.csv").read_bytes(), reported, world
 
@@ -373,6 +388,20 @@ def test_the_world_flies_the_copter_repeatably_and_reports_noise_over_the_truth(
     assert e.offset_x_m[1] == 0.0  # the vehicle on the ground drew nothing
     model3, _, _ = _flight(dataclasses.replace(m, vehicle=None, gps=None, wind=None), tmp_path / "d")
     assert model3 != a
+
+
+def test_others_see_a_vehicle_where_its_gps_puts_it(tmp_path: Path) -> None:
+    spec = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    spec["uavs"][1] = {"x": 2.0, "y": 21.0, "speed": 0.5}  # beside UAV 1's path, within R_s
+    spec["faults"] = {"seed": 2, "gps": {"sigma_m": 0.5}}
+    m = mission.from_dict({**spec, "vehicle": {"velocity_loop": "arducopter"}}, "near.yaml")
+    seen: list[tuple[float, float]] = []
+    truth, reported, _ = _flight(m, tmp_path, steps=6, seen=seen)
+    # ADSB_VEHICLE carries the position UAV 1 reports of itself (1e-7 degrees: about a centimetre), not the truth.
+    assert np.allclose(seen, reported, atol=0.02)
+    rows = [ln.split(",") for ln in truth.decode().splitlines()[1:]]
+    true = np.array([(float(r[3]), float(r[4])) for r in rows if r[2] == "1"])[-len(seen) :]
+    assert np.all(np.hypot(*(np.array(seen) - true).T) > 0.05)
 
 
 def test_without_a_vehicle_section_the_world_is_model_3(regular: Mission, tmp_path: Path) -> None:
