@@ -24,8 +24,14 @@ STUB = [sys.executable, "-m", "autopilot_stub"]
 READY = ("--lockstep", "--param", "STUB_READY_S=1")
 
 
-def swarm(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+def swarm(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run([SWARM, *args], capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def keys_cmd(*args: str) -> subprocess.CompletedProcess[str]:
+    """`swarm keys ARGS` with room per vehicle for a machine under load (the default is 5 s); a test that
+    expects a vehicle to answer nothing gives its own --timeout."""
+    return swarm("keys", *args, *(() if "--timeout" in args else ("--timeout", "30")))
 
 
 def new_key(path: Path) -> bytes:
@@ -59,7 +65,7 @@ def acks_until(port: int, frames: list[bytes], last_command: int) -> list[tuple[
     parser.robust_parsing = True
     got: list[tuple[Any, bytes]] = []
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.settimeout(10)
+        sock.settimeout(30)
         for frame in frames:
             sock.sendto(frame, ("127.0.0.1", port))
         while not got or got[-1][0].command != last_command:
@@ -88,7 +94,7 @@ def test_swarm_keys_sets_the_key_on_every_vehicle_of_a_mission_and_they_take_onl
         path = tmp_path / "field.yaml"
         path.write_text(yaml.safe_dump(d))
 
-        proc = swarm("keys", "setup", str(path))
+        proc = keys_cmd("setup", str(path))
         assert proc.returncode == 0, proc.stdout + proc.stderr
         lines = proc.stdout.splitlines()
         assert lines[:6] == [
@@ -110,7 +116,7 @@ def test_swarm_keys_sets_the_key_on_every_vehicle_of_a_mission_and_they_take_onl
         assert ack.result == M.MAV_RESULT_ACCEPTED
         assert signing.Verifier(key, 0).check(frame) is None
         # Provisioning again with the same key is harmless.
-        again = swarm("keys", "setup", str(path), "--vehicle", urls[1])
+        again = keys_cmd("setup", str(path), "--vehicle", urls[1])
         assert again.returncode == 0 and "(before: signed with the key)" in again.stdout
     events = s.read_events()
     counters = events[-1]["counters"]["uav"]
@@ -127,7 +133,7 @@ def test_an_armed_vehicle_is_left_alone_and_the_stub_refuses_a_key_while_armed(t
         bring_up(conn, 1)  # armed, in the air
         key_file = tmp_path / "signing.key"
         key = new_key(key_file)
-        proc = swarm("keys", "setup", "--vehicle", url, "--key-file", str(key_file))
+        proc = keys_cmd("setup", "--vehicle", url, "--key-file", str(key_file))
         assert proc.returncode == 1
         assert proc.stdout.splitlines() == [
             f"vehicle 1 {url} (system 1): FAILED: armed (HEARTBEAT's SAFETY_ARMED bit): keys are set on the ground, "
@@ -151,22 +157,22 @@ def test_keys_are_rotated_with_the_current_key_and_taken_off(tmp_path: Path) -> 
         first, second = tmp_path / "first.key", tmp_path / "second.key"
         new_key(first)
         key2 = new_key(second)
-        assert swarm("keys", "setup", "--vehicle", url, "--key-file", str(first)).returncode == 0
+        assert keys_cmd("setup", "--vehicle", url, "--key-file", str(first)).returncode == 0
         # A vehicle that holds a key takes nothing signed with another: it answers nothing at all.
-        proc = swarm("keys", "setup", "--vehicle", url, "--key-file", str(second), "--timeout", "1")
+        proc = keys_cmd("setup", "--vehicle", url, "--key-file", str(second), "--timeout", "1")
         assert proc.returncode == 1
         assert proc.stdout.splitlines()[0] == (
             f"vehicle 1 {url}: FAILED: no autopilot HEARTBEAT within 1 s (a vehicle that holds another key takes "
             "SETUP_SIGNING only signed with it: --current-key-file; or a wrong URL)"
         )
-        proc = swarm("keys", "setup", "--vehicle", url, "--key-file", str(second), "--current-key-file", str(first))
+        proc = keys_cmd("setup", "--vehicle", url, "--key-file", str(second), "--current-key-file", str(first))
         assert proc.returncode == 0 and "(before: signed with another key)" in proc.stdout, proc.stdout
         client = connect(url)
         client.setup_signing(key2, sign_outgoing=True)
         assert command(client, 1, M.MAV_CMD_REQUEST_MESSAGE, 148) == M.MAV_RESULT_ACCEPTED
         client.close()
         # Off: SETUP_SIGNING with the zero key, signed with the key held; then unsigned frames are taken again.
-        proc = swarm("keys", "off", "--vehicle", url, "--key-file", str(second))
+        proc = keys_cmd("off", "--vehicle", url, "--key-file", str(second))
         assert proc.returncode == 0, proc.stdout
         assert proc.stdout.splitlines() == [
             f"vehicle 1 {url} (system 1): signing off: an unsigned request was answered unsigned "
