@@ -63,7 +63,8 @@ def test_velocity_command_stays_within_the_limits(
         return
     v = out.speed_m_s[0]
     assert 0.0 < v <= LIM.speed_max_m_s
-    assert v == min(commanded, LIM.speed_max_m_s)  # below v_min too: the safety filter may slow a copter down
+    # Below v_min too: the safety filter may slow a copter down (numpy's hypot and math's may differ by an ulp).
+    assert math.isclose(v, min(commanded, LIM.speed_max_m_s), rel_tol=1e-15)
     turn = float(wrap(out.heading_rad[0] - heading))
     assert abs(turn) <= LIM.max_turn_rad * fraction + 1e-12
     # Model (3): the whole step along the new heading at the new speed.
