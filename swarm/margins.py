@@ -19,6 +19,7 @@ controllers report them in result.json). Without faults, in lockstep, every term
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -73,7 +74,16 @@ def response_time_s(mission: Mission) -> float:
         return mission.safety.response_time_s
     if mission.vehicle is None:
         return 0.0
-    return loop_lag_s(mission.vehicle.velocity_loop, mission.period_s)
+    loop = mission.vehicle.velocity_loop
+    try:
+        return _cached_lag_s(loop, mission.period_s)
+    except TypeError:  # per-vehicle parameters (arrays) do not hash
+        return loop_lag_s(loop, mission.period_s)
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_lag_s(loop: dynamics.VelocityLoop, period_s: float) -> float:
+    return loop_lag_s(loop, period_s)
 
 
 def loop_lag_s(loop: dynamics.VelocityLoop, period_s: float, speed_m_s: float = 0.5) -> float:

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from autopilot_stub import dynamics
-from swarm import baseline, law, plan, planned, safety
+from autopilot_stub import dynamics, gps
+from swarm import baseline, frames, law, margins, plan, planned, safety
+from swarm import wind as wind_streams
 from swarm.geometry import Border, Nearest, nearest_each, pairs_within
 from swarm.law import Command, Observation, Role
 from swarm.metrics import Trajectory
@@ -40,6 +41,19 @@ class Planning:
 
 
 @dataclass(frozen=True)
+class Physics:
+    """What the engine flies beyond model (3), as the stub does and from the same functions: the copter's
+    velocity loop (``vehicle:``), the wind (``faults.wind``) and the GPS/EKF error of the positions the UAVs
+    believe (``faults.gps``); each vehicle draws from its own generators, seeded from ``faults.seed`` as in the
+    stub."""
+
+    vehicle: dynamics.State  # true; with the loop, ``vehicle.copter`` holds its state
+    gps_error: gps.GpsError
+    gps_rngs: tuple[np.random.Generator, ...]
+    wind_rngs: tuple[np.random.Generator, ...]
+
+
+@dataclass(frozen=True)
 class SwarmState:
     """Ground truth of every UAV at one step; heading and speed are the last command."""
 
@@ -49,6 +63,7 @@ class SwarmState:
     speed_m_s: FloatArray
     planning: Planning | None = None  # None: the plain law (no plan in the mission)
     filtered: safety.Filtered | None = None  # what the safety filter did in the period that led here
+    physics: Physics | None = None  # None: model (3) exactly, ideal sensors
 
 
 def initial_state(mission: Mission) -> SwarmState:
@@ -57,13 +72,31 @@ def initial_state(mission: Mission) -> SwarmState:
     if not mission.plan.plain:
         start = plan.initial_state(mission.plan)
         planning = Planning(tuple(start for _ in u), (), np.zeros(len(u), dtype=bool), 0)
-    return SwarmState(
-        x_m=np.array([s.x_m for s in u], dtype=float),
-        y_m=np.array([s.y_m for s in u], dtype=float),
-        heading_rad=np.array([s.heading_rad for s in u], dtype=float),
-        speed_m_s=np.array([s.speed_m_s for s in u], dtype=float),
-        planning=planning,
-    )
+    x = np.array([s.x_m for s in u], dtype=float)
+    y = np.array([s.y_m for s in u], dtype=float)
+    heading = np.array([s.heading_rad for s in u], dtype=float)
+    speed = np.array([s.speed_m_s for s in u], dtype=float)
+    physics = None
+    if mission.vehicle is not None or mission.wind is not None or mission.gps is not None:
+        vehicle = dynamics.state_of(x, y, heading, speed, np.full(x.size, mission.site.altitude_m))
+        if mission.vehicle is not None:
+            vehicle = dynamics.State(
+                vehicle.x_m,
+                vehicle.y_m,
+                vehicle.heading_rad,
+                vehicle.speed_m_s,
+                vehicle.alt_m,
+                vehicle.climb_m_s,
+                dynamics.copter_of(vehicle, mission.vehicle.velocity_loop),
+            )
+        seed = mission.fault_seed
+        physics = Physics(
+            vehicle,
+            gps.no_error(x.size),
+            tuple(np.random.default_rng(gps.seed_sequence(seed, i)) for i in range(x.size)),
+            tuple(np.random.default_rng(wind_streams.seed_sequence(seed, i)) for i in range(x.size)),
+        )
+    return SwarmState(x_m=x, y_m=y, heading_rad=heading, speed_m_s=speed, planning=planning, physics=physics)
 
 
 def observe(state: SwarmState, mission: Mission) -> Observation:
@@ -71,9 +104,13 @@ def observe(state: SwarmState, mission: Mission) -> Observation:
     return _sense(state, mission)[0]
 
 
-def _sense(state: SwarmState, mission: Mission) -> tuple[Observation, list[Nearest], planned.Neighbours]:
+def _sense(
+    state: SwarmState, mission: Mission, truth: Believed | None = None
+) -> tuple[Observation, list[Nearest], planned.Neighbours]:
     """The observation, and the nearest border points (within R_s, or beyond it with an unlimited range) and the
-    neighbours it came from, which the safety filter takes too."""
+    neighbours it came from, which the safety filter takes too. With ``truth`` the state's positions are the ones
+    the UAVs believe (and predict); the barrier sensor measures from the true ones, and a UAV places what it
+    sees by where it believes itself."""
     n = state.x_m.size
     x, y = state.x_m, state.y_m
     role = law.roles(n)
@@ -82,7 +119,13 @@ def _sense(state: SwarmState, mission: Mission) -> tuple[Observation, list[Neare
     borders = {}
     valley = mission.valley
     # Both borders in one batch: on a small swarm that costs little more than one.
-    nearest = nearest_each((valley.upper, valley.lower), x, y, math.inf if unlimited else r_s)
+    if truth is None:
+        nearest = nearest_each((valley.upper, valley.lower), x, y, math.inf if unlimited else r_s)
+    else:
+        nearest = [
+            truth.placed(near)
+            for near in nearest_each((valley.upper, valley.lower), truth.x_m, truth.y_m, math.inf if unlimited else r_s)
+        ]
     for name, near, own in (("upper", nearest[0], Role.UPPER), ("lower", nearest[1], Role.LOWER)):
         if unlimited:
             # Only the extreme UAV that follows this border sees it beyond R_s.
@@ -133,22 +176,91 @@ def ideal_neighbours(x: FloatArray, y: FloatArray, mission: Mission) -> planned.
     )
 
 
+@dataclass(frozen=True)
+class Believed:
+    """Where the UAVs really are, and the error of the positions they believe: what they sense of the borders
+    is measured from the true position and placed by the believed one."""
+
+    x_m: FloatArray
+    y_m: FloatArray
+    error_x_m: FloatArray
+    error_y_m: FloatArray
+
+    def placed(self, near: Nearest) -> Nearest:
+        return Nearest(near.x_m + self.error_x_m, near.y_m + self.error_y_m, near.distance_m)
+
+
+def _believed(state: SwarmState, mission: Mission) -> tuple[SwarmState, Believed | None]:
+    """The state as the UAVs see it: positions with their GPS/EKF error and, with prediction, carried forward by
+    the vehicle's response time along its velocity (where a command acts, in effect: see margins.response_time_s).
+    Without physics: the state itself."""
+    ph = state.physics
+    if ph is None:
+        return state, None
+    err = ph.gps_error
+    ex, ey = err.offset_x_m, err.offset_y_m
+    bx, by = state.x_m + ex, state.y_m + ey
+    lag = margins.response_time_s(mission) if mission.safety.prediction else 0.0
+    if lag > 0.0:
+        if ph.vehicle.copter is not None:
+            vx, vy = ph.vehicle.copter.vel_m_s[:, 0], ph.vehicle.copter.vel_m_s[:, 1]
+        else:
+            vx, vy = state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
+        bx, by = bx + lag * vx, by + lag * vy
+    seen = SwarmState(bx, by, state.heading_rad, state.speed_m_s, state.planning, state.filtered, ph)
+    return seen, Believed(state.x_m, state.y_m, ex, ey)
+
+
 def transition(state: SwarmState, mission: Mission) -> SwarmState:
-    """One control period: sense, run the law, fly model (3)."""
-    if state.planning is not None:
-        return _planned_transition(state, state.planning, mission)
-    if mission.baseline is not None:
+    """One control period: sense, run the law and the safety filter, fly model (3) (or the mission's physics)."""
+    if mission.baseline is not None and state.planning is None:
         return _baseline_transition(state, mission)
-    obs, nearest, nb = _sense(state, mission)
+    seen, truth = _believed(state, mission)
+    if state.planning is not None:
+        return _planned_transition(state, seen, truth, state.planning, mission)
+    obs, nearest, nb = _sense(seen, mission, truth)
     command = law.step(obs, mission.law)
     filtered = None
     if mission.safety.filter:
         frame = np.full(state.x_m.size, mission.plan.heading.initial_rad)
-        filtered = safe_command(state, command, frame, mission, nearest=nearest, neighbours=nb)
+        filtered = safe_command(seen, command, frame, mission, nearest=nearest, neighbours=nb)
         command = filtered.command
-    fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
-    x, y = dynamics.advance(state.x_m, state.y_m, fly.heading_rad, fly.speed_m_s, mission.period_s)
-    return SwarmState(x, y, command.heading_rad, command.speed_m_s, filtered=filtered)
+    x, y, physics = _fly(state, command, mission)
+    return SwarmState(x, y, command.heading_rad, command.speed_m_s, filtered=filtered, physics=physics)
+
+
+def _fly(state: SwarmState, command: Command, mission: Mission) -> tuple[FloatArray, FloatArray, Physics | None]:
+    """One period of flight: model (3) (what ``timing`` says), or the mission's physics as the stub flies it."""
+    ph = state.physics
+    if ph is None:
+        fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
+        x, y = dynamics.advance(state.x_m, state.y_m, fly.heading_rad, fly.speed_m_s, mission.period_s)
+        return x, y, None
+    T = mission.period_s
+    n = state.x_m.size
+    sp = dynamics.velocity_setpoint(
+        command.speed_m_s * np.cos(command.heading_rad), command.speed_m_s * np.sin(command.heading_rad)
+    )
+    limits = dynamics.Limits(mission.law.speed_min_m_s, mission.law.speed_max_m_s, mission.law.max_turn_rad, T)
+    wx, wy = np.zeros(n), np.zeros(n)
+    w = mission.wind
+    if w is not None:
+        mean_x, mean_y = (float(v) for v in frames.ned_to_valley(mission.site, w.mean_north_m_s, w.mean_east_m_s))
+        carried = dynamics.velocity_flight(sp, limits)
+        wx, wy = np.full(n, mean_x), np.full(n, mean_y)
+        for i in np.flatnonzero(carried).tolist():
+            gx, gy = dynamics.wind_velocity(ph.wind_rngs[i], 1, w.sigma_m_s, mean_x, mean_y)
+            wx[i], wy[i] = float(gx[0]), float(gy[0])
+    if mission.vehicle is not None:
+        vehicle = dynamics.fly(ph.vehicle, sp, wx, wy, T, limits, mission.vehicle.velocity_loop)
+    else:
+        vehicle = dynamics.step(ph.vehicle, sp, T, limits)
+        if w is not None:
+            vehicle = dynamics.drift(vehicle, wx, wy, T, dynamics.velocity_flight(sp, limits))
+    err = ph.gps_error
+    if mission.gps is not None:
+        err = gps.advance(err, ph.gps_rngs, np.ones(n, dtype=bool), T, mission.gps)
+    return vehicle.x_m, vehicle.y_m, Physics(vehicle, err, ph.gps_rngs, ph.wind_rngs)
 
 
 def safety_params(mission: Mission) -> safety.SafetyParams:
@@ -299,7 +411,9 @@ def _sense_borders(
     )
 
 
-def _planned_transition(state: SwarmState, planning: Planning, mission: Mission) -> SwarmState:
+def _planned_transition(
+    state: SwarmState, seen: SwarmState, truth: Believed | None, planning: Planning, mission: Mission
+) -> SwarmState:
     """One control period with the mission's plan (:mod:`swarm.plan`), for every UAV what a controller
     does for its own: take in the peers' beacons of the last period, sense the borders it follows and
     avoids, decide (law start, main heading, border sample), fly the law in its heading frame, and let
@@ -307,13 +421,17 @@ def _planned_transition(state: SwarmState, planning: Planning, mission: Mission)
     controller process calls for its own UAV."""
     p = mission.plan
     n = state.x_m.size
-    x, y = state.x_m, state.y_m
+    x, y = seen.x_m, seen.y_m
     k = planning.step
     planners = [
         plan.receive(ps, p, [b for b in planning.outbox if b.sender != i + 1], k)
         for i, ps in enumerate(planning.planners)
     ]
-    view = _sense_borders(x, y, planners, mission)
+    view = (
+        _sense_borders(x, y, planners, mission)
+        if truth is None
+        else _placed(_sense_borders(truth.x_m, truth.y_m, planners, mission), truth)
+    )
     neighbours = ideal_neighbours(x, y, mission)
     planners, outbox, command, guarded = planned.period(
         planners,
@@ -331,10 +449,9 @@ def _planned_transition(state: SwarmState, planning: Planning, mission: Mission)
     if mission.safety.filter:
         frame = np.array([ps.frame_rad for ps in planners])
         on = np.array([ps.law_on for ps in planners])
-        filtered = safe_command(state, command, frame, mission, active=on, neighbours=neighbours)
+        filtered = safe_command(seen, command, frame, mission, active=on, neighbours=neighbours)
         command = filtered.command
-    fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
-    nx, ny = dynamics.advance(x, y, fly.heading_rad, fly.speed_m_s, mission.period_s)
+    nx, ny, physics = _fly(state, command, mission)
     return SwarmState(
         nx,
         ny,
@@ -342,6 +459,24 @@ def _planned_transition(state: SwarmState, planning: Planning, mission: Mission)
         command.speed_m_s,
         Planning(tuple(planners), tuple(outbox), guarded, k + 1),
         filtered,
+        physics,
+    )
+
+
+def _placed(view: planned.BorderView, truth: Believed) -> planned.BorderView:
+    """What the barrier sensor measured from the true positions, placed by the believed ones."""
+    ex, ey = truth.error_x_m, truth.error_y_m
+    o = view.seen_owner
+    return planned.BorderView(
+        view.upper_x_m + ex,
+        view.upper_y_m + ey,
+        view.lower_x_m + ex,
+        view.lower_y_m + ey,
+        view.fn_x_m + ex,
+        view.fn_y_m + ey,
+        o,
+        view.seen_x_m + ex[o],
+        view.seen_y_m + ey[o],
     )
 
 
