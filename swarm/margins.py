@@ -5,7 +5,8 @@ The filter keeps R_p plus a margin from every border and 2 R_p plus both UAVs' m
 margin is what the UAV knows it does not know. Some of it is declared by the mission and known before flight:
 
 - the position's uncertainty: ``safety.position_uncertainty_m``, or from the declared GPS/EKF noise
-  (``faults.gps``) its 3-sigma bound along a barrier's normal, the white part and the bias together;
+  (``faults.gps``) its 3-sigma bound along a barrier's normal: the white part as the UAV's estimate leaves it
+  (swarm.estimate) and the bias together;
 - the disturbance: ``safety.disturbance_m_s`` is a bound on a steady push (the room then settles d / gamma
   short, so the margin is d / gamma); from the declared wind (``faults.wind``): its steady part pushes a vehicle
   flying model (3) along (a copter's velocity loop holds against it: nothing), and its gusts, one draw per
@@ -26,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot_stub import dynamics
+from swarm import estimate
 from swarm.mission import Mission
 
 SIGMA_BOUND = 3.0  # a normal error beyond 3 sigma along one direction: 0.13 % of the periods
@@ -50,7 +52,8 @@ def declared(mission: Mission) -> Declared:
     if s.position_uncertainty_m is not None:
         position = s.position_uncertainty_m
     elif mission.gps is not None:
-        position = SIGMA_BOUND * math.hypot(mission.gps.sigma_m, mission.gps.bias_sigma_m)
+        # The white part as the UAV's estimate leaves it (swarm.estimate); the bias whole.
+        position = SIGMA_BOUND * math.hypot(estimate.residual_sigma_m(mission.gps.sigma_m), mission.gps.bias_sigma_m)
     else:
         position = 0.0
     if s.disturbance_m_s is not None:
@@ -67,11 +70,18 @@ def declared(mission: Mission) -> Declared:
 
 
 def response_time_s(mission: Mission) -> float:
-    """How far behind its setpoint a vehicle flies (s): ``safety.response_time_s``, or the declared velocity loop's
-    (the lag of its ramp response), or 0 for model (3). A command then acts, in effect, that much later, and the
-    law and the filter are evaluated where the vehicle will be by then."""
+    """How far ahead along its velocity the law and the filter see a vehicle (s): ``safety.response_time_s``,
+    0 by default. Not the velocity loop's lag (:func:`loop_lag_s`): a vehicle that lags its setpoints is not
+    where that point is, it trails it, and cuts inside every bend the point flies; measured on the regular
+    mission with the ArduPilot-fitted loop in the engine, seeing it there gave 4 collisions (min separation
+    -0.49 m) where the measured prediction error as a margin (swarm.safety.residual_margin_m) gave none."""
     if mission.safety.response_time_s is not None:
         return mission.safety.response_time_s
+    return 0.0
+
+
+def vehicle_lag_s(mission: Mission) -> float:
+    """The declared velocity loop's lag (0 for model (3)), for the docs and ``swarm check``."""
     if mission.vehicle is None:
         return 0.0
     loop = mission.vehicle.velocity_loop

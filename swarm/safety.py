@@ -206,8 +206,9 @@ def barrier_rows(
     own_margin: FloatArray,
     obstacles: Obstacles,
     params: SafetyParams,
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
-    """Every barrier as a row (owner, a_x, a_y, b): a_x u_x + a_y u_y >= b keeps it."""
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Every barrier as a row (owner, a_x, a_y, b, give): a_x u_x + a_y u_y >= b keeps it; ``give`` is how much
+    lower b would be without the row's margins (only R_p, or 2 R_p, to keep)."""
     g = params.gain_per_s
     ob = obstacles
     i = ob.owner
@@ -218,20 +219,23 @@ def barrier_rows(
         safe_d = np.where(d > 0.0, d, 1.0)
         nx = np.where(given, ob.normal_x, dx / safe_d)
         ny = np.where(given, ob.normal_y, dy / safe_d)
-        room = nx * dx + ny * dy - (ob.base_m + own_margin[i] + ob.margin_m)
+        margin = own_margin[i] + ob.margin_m
+        room = nx * dx + ny * dy - (ob.base_m + margin)
         v_other = nx * ob.vel_x_m_s + ny * ob.vel_y_m_s
         v_own = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
         # Cooperating: half about the mean reference velocity; alone and borders: all of it.
-        b = np.where(ob.kind == COOPERATING, 0.5 * (v_own + v_other - g * room), v_other - g * room)
+        coop = ob.kind == COOPERATING
+        b = np.where(coop, 0.5 * (v_own + v_other - g * room), v_other - g * room)
+        give = np.where(coop, 0.5 * g, g) * margin
     # Rows that are not finite (NaN: not sensed) hold whatever the command; :func:`_usable` drops them.
-    return i, np.where(given | (d > 0.0), nx, np.nan), ny, b
+    return i, np.where(given | (d > 0.0), nx, np.nan), ny, b, give
 
 
 def _usable(
-    owner: IntArray, ax: FloatArray, ay: FloatArray, b: FloatArray
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
-    ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(b)
-    return owner[ok], ax[ok], ay[ok], b[ok]
+    owner: IntArray, ax: FloatArray, ay: FloatArray, b: FloatArray, give: FloatArray
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(b) & np.isfinite(give)
+    return owner[ok], ax[ok], ay[ok], b[ok], give[ok]
 
 
 def filter_command(
@@ -264,7 +268,7 @@ def filter_command(
     h0, v0 = command.heading_rad, command.speed_m_s
     ref_x = speed_before_m_s * np.cos(heading_before_rad)
     ref_y = speed_before_m_s * np.sin(heading_before_rad)
-    owner, ax, ay, b = barrier_rows(
+    owner, ax, ay, b, give = barrier_rows(
         x_m=x_m,
         y_m=y_m,
         vel_x_m_s=ref_x,
@@ -287,7 +291,7 @@ def filter_command(
     if not broken.any():
         return Filtered(command, none, np.zeros(n), none)
     ux0, uy0 = v0 * np.cos(h0), v0 * np.sin(h0)
-    owner, ax, ay, b = _usable(owner, ax, ay, b)
+    owner, ax, ay, b, give = _usable(owner, ax, ay, b, give)
 
     idx = np.flatnonzero(broken)
     m = idx.size
@@ -305,8 +309,10 @@ def filter_command(
     K = k_barriers + 2 + SPEED_EDGES
     A = np.zeros((m, K, 2))
     B = np.full((m, K), -1.0)
+    G = np.zeros((m, K))
     barrier = np.zeros((m, K), dtype=bool)
     A[row_of, rank, 0], A[row_of, rank, 1], B[row_of, rank] = ax[sel], ay[sel], b[sel]
+    G[row_of, rank] = give[sel]
     barrier[row_of, rank] = True
     # The cone of headings the UAV may fly: the turn limit from its last heading, within 90 degrees of the main
     # heading (if its last heading is already beyond that, the turn limit alone).
@@ -330,9 +336,28 @@ def filter_command(
     u, ok = _solve(u0, A, B)
     infeasible = ~ok
     if infeasible.any():
-        # The safest: relax every barrier by the least common amount s that makes them feasible. At u = 0 (a
-        # hover) the cone holds and a barrier needs s >= b_k: s = max(b) is always enough.
+        # The safest, first: give up the same share of every margin, the least that makes the barriers feasible
+        # (what is uncertain goes before R_p itself).
         bad_rows = np.flatnonzero(infeasible)
+        Ab, Bb, Gb = A[bad_rows], B[bad_rows], G[bad_rows]
+        _, bare = _solve(u0[bad_rows], Ab, Bb - Gb)
+        share_lo, share_hi = np.zeros(bad_rows.size), np.ones(bad_rows.size)
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (share_lo + share_hi)
+            _, fits = _solve(u0[bad_rows], Ab, Bb - mid[:, None] * Gb)
+            share_hi = np.where(fits, mid, share_hi)
+            share_lo = np.where(fits, share_lo, mid)
+        ub, fits = _solve(u0[bad_rows], Ab, Bb - share_hi[:, None] * Gb)
+        fits &= bare
+        u[bad_rows] = np.where(fits[:, None], ub, u[bad_rows])
+        B[bad_rows] = Bb - np.where(fits, share_hi, 1.0)[:, None] * Gb
+        still = bad_rows[~fits]
+    else:
+        still = np.zeros(0, dtype=np.intp)
+    if still.size:
+        # Then, with no margin left: relax every barrier by the least common amount s that makes them feasible.
+        # At u = 0 (a hover) the cone holds and a barrier needs s >= b_k: s = max(b) is always enough.
+        bad_rows = still
         Ab, Bb, bar = A[bad_rows], B[bad_rows], barrier[bad_rows]
         s_lo = np.zeros(bad_rows.size)
         s_hi = np.maximum(0.0, np.where(bar, Bb, -np.inf).max(axis=1)) + 1e-9
@@ -467,3 +492,23 @@ def summary(per_uav: dict[int, Tally], enabled: bool) -> dict[str, object]:
         "below_min_speed": sum(t.below_min_speed for t in tallies),
         "per_uav": {str(k): t.as_dict() for k, t in sorted(per_uav.items())},
     }
+
+
+RESIDUAL_MEMORY_S = 10.0  # a bound on the prediction error forgets a past error over this time
+
+
+def residual_bound_m(bound_m: FloatArray, residual_m: FloatArray, period_s: float) -> FloatArray:
+    """The bound on how far a UAV's own prediction of its motion has been off lately: the newest error, or the
+    old bound decaying over RESIDUAL_MEMORY_S. Measured in flight, per UAV: the prediction (the believed position
+    of the last period carried by its command for T) against where it then finds itself covers what the
+    prediction leaves out, whatever it is: the vehicle's lag, wind, latency that varies, position noise."""
+    keep = math.exp(-period_s / RESIDUAL_MEMORY_S)
+    out: FloatArray = np.fmax(np.asarray(residual_m, dtype=np.float64), keep * np.asarray(bound_m, dtype=np.float64))
+    return out
+
+
+def residual_margin_m(residual_bound: FloatArray, params: SafetyParams) -> FloatArray:
+    """The margin a prediction error of up to ``residual_bound`` a period calls for: each period the room may
+    come out that much short of the barrier's (1 - gamma T) h, so it settles at -residual / (gamma T) without it."""
+    out: FloatArray = np.asarray(residual_bound, dtype=np.float64) / (params.gain_per_s * params.period_s)
+    return out

@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from autopilot_stub import dynamics, gps
-from swarm import baseline, frames, law, margins, plan, planned, safety
+from swarm import baseline, estimate, frames, law, margins, plan, planned, safety
 from swarm import wind as wind_streams
 from swarm.geometry import Border, Nearest, nearest_each, pairs_within
 from swarm.law import Command, Observation, Role
@@ -51,6 +51,12 @@ class Physics:
     gps_error: gps.GpsError
     gps_rngs: tuple[np.random.Generator, ...]
     wind_rngs: tuple[np.random.Generator, ...]
+    # Each UAV's own prediction of where it would be seen now (its believed, predicted position of the last period
+    # plus the command it flew for T), and the bound on how far off such predictions have been (swarm.safety).
+    expected_x_m: FloatArray | None = None
+    expected_y_m: FloatArray | None = None
+    residual_m: FloatArray | None = None
+    estimate: estimate.Estimate | None = None  # the believed positions (swarm.estimate), with GPS noise declared
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,7 @@ class SwarmState:
     planning: Planning | None = None  # None: the plain law (no plan in the mission)
     filtered: safety.Filtered | None = None  # what the safety filter did in the period that led here
     physics: Physics | None = None  # None: model (3) exactly, ideal sensors
+    entered: BoolArray | None = None  # which UAVs have been inside the valley (None: not tracked yet)
 
 
 def initial_state(mission: Mission) -> SwarmState:
@@ -191,24 +198,30 @@ class Believed:
 
 
 def _believed(state: SwarmState, mission: Mission) -> tuple[SwarmState, Believed | None]:
-    """The state as the UAVs see it: positions with their GPS/EKF error and, with prediction, carried forward by
-    the vehicle's response time along its velocity (where a command acts, in effect: see margins.response_time_s).
-    Without physics: the state itself."""
+    """The state as the UAVs see it: positions with their GPS/EKF error (estimated from the noisy fixes and the
+    known motion, swarm.estimate) and, with ``safety.response_time_s``, carried forward along the velocity by
+    it. Without physics: the state itself."""
     ph = state.physics
     if ph is None:
         return state, None
     err = ph.gps_error
-    ex, ey = err.offset_x_m, err.offset_y_m
-    bx, by = state.x_m + ex, state.y_m + ey
+    bx, by = state.x_m + err.offset_x_m, state.y_m + err.offset_y_m
+    if ph.estimate is not None:
+        bx, by = ph.estimate.x_m, ph.estimate.y_m
     lag = margins.response_time_s(mission) if mission.safety.prediction else 0.0
     if lag > 0.0:
-        if ph.vehicle.copter is not None:
-            vx, vy = ph.vehicle.copter.vel_m_s[:, 0], ph.vehicle.copter.vel_m_s[:, 1]
-        else:
-            vx, vy = state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
+        vx, vy = _velocity(state)
         bx, by = bx + lag * vx, by + lag * vy
-    seen = SwarmState(bx, by, state.heading_rad, state.speed_m_s, state.planning, state.filtered, ph)
-    return seen, Believed(state.x_m, state.y_m, ex, ey)
+    seen = SwarmState(bx, by, state.heading_rad, state.speed_m_s, state.planning, state.filtered, ph, state.entered)
+    return seen, Believed(state.x_m, state.y_m, bx - state.x_m, by - state.y_m)
+
+
+def _velocity(state: SwarmState) -> tuple[FloatArray, FloatArray]:
+    """Each vehicle's velocity as its telemetry says: the loop's flown velocity, or model (3)'s command."""
+    ph = state.physics
+    if ph is not None and ph.vehicle.copter is not None:
+        return ph.vehicle.copter.vel_m_s[:, 0].copy(), ph.vehicle.copter.vel_m_s[:, 1].copy()
+    return state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
 
 
 def transition(state: SwarmState, mission: Mission) -> SwarmState:
@@ -220,17 +233,57 @@ def transition(state: SwarmState, mission: Mission) -> SwarmState:
         return _planned_transition(state, seen, truth, state.planning, mission)
     obs, nearest, nb = _sense(seen, mission, truth)
     command = law.step(obs, mission.law)
-    filtered = None
-    if mission.safety.filter:
-        frame = np.full(state.x_m.size, mission.plan.heading.initial_rad)
-        filtered = safe_command(seen, command, frame, mission, nearest=nearest, neighbours=nb)
-        command = filtered.command
-    x, y, physics = _fly(state, command, mission)
-    return SwarmState(x, y, command.heading_rad, command.speed_m_s, filtered=filtered, physics=physics)
+    frame = np.full(state.x_m.size, mission.plan.heading.initial_rad)
+    command, filtered, entered, residual = _filtered(
+        state, seen, command, frame, mission, nearest=nearest, neighbours=nb
+    )
+    x, y, physics = _fly(state, seen, command, residual, mission)
+    return SwarmState(x, y, command.heading_rad, command.speed_m_s, filtered=filtered, physics=physics, entered=entered)
 
 
-def _fly(state: SwarmState, command: Command, mission: Mission) -> tuple[FloatArray, FloatArray, Physics | None]:
-    """One period of flight: model (3) (what ``timing`` says), or the mission's physics as the stub flies it."""
+def _filtered(
+    state: SwarmState,
+    seen: SwarmState,
+    command: Command,
+    frame_rad: FloatArray,
+    mission: Mission,
+    *,
+    active: BoolArray | None = None,
+    nearest: Sequence[Nearest] | None = None,
+    neighbours: planned.Neighbours | None = None,
+) -> tuple[Command, safety.Filtered | None, BoolArray | None, FloatArray | None]:
+    """The law's command through the safety filter (when the mission has it on), with each UAV's measured
+    prediction error: the command, what the filter did, who has entered the valley, the error bounds."""
+    if not mission.safety.filter:
+        return command, None, state.entered, None
+    ph = state.physics
+    residual = None
+    if ph is not None:
+        residual = np.zeros(state.x_m.size) if ph.residual_m is None else ph.residual_m
+        if ph.expected_x_m is not None and ph.expected_y_m is not None:
+            off = np.hypot(seen.x_m - ph.expected_x_m, seen.y_m - ph.expected_y_m)
+            residual = safety.residual_bound_m(residual, off, mission.period_s)
+    entered = state.entered
+    filtered, inside = safe_command(
+        seen,
+        command,
+        frame_rad,
+        mission,
+        active=active,
+        nearest=nearest,
+        neighbours=neighbours,
+        entered=entered,
+        residual_m=residual,
+    )
+    entered = inside if entered is None else entered | inside
+    return filtered.command, filtered, entered, residual
+
+
+def _fly(
+    state: SwarmState, seen: SwarmState, command: Command, residual_m: FloatArray | None, mission: Mission
+) -> tuple[FloatArray, FloatArray, Physics | None]:
+    """One period of flight: model (3) (what ``timing`` says), or the mission's physics as the stub flies it.
+    With physics each UAV also expects to be seen at its believed position carried by its command for T."""
     ph = state.physics
     if ph is None:
         fly = law.flown(Command(state.heading_rad, state.speed_m_s), command, mission.law)
@@ -258,9 +311,31 @@ def _fly(state: SwarmState, command: Command, mission: Mission) -> tuple[FloatAr
         if w is not None:
             vehicle = dynamics.drift(vehicle, wx, wy, T, dynamics.velocity_flight(sp, limits))
     err = ph.gps_error
+    est = ph.estimate
     if mission.gps is not None:
         err = gps.advance(err, ph.gps_rngs, np.ones(n, dtype=bool), T, mission.gps)
-    return vehicle.x_m, vehicle.y_m, Physics(vehicle, err, ph.gps_rngs, ph.wind_rngs)
+        # The known motion of the period: the loop's velocity telemetry (its mean over the period), or model (3)'s
+        # command; then the new fix.
+        if vehicle.copter is not None:
+            v0x, v0y = _velocity(state)
+            mx = 0.5 * T * (v0x + vehicle.copter.vel_m_s[:, 0])
+            my = 0.5 * T * (v0y + vehicle.copter.vel_m_s[:, 1])
+        else:
+            mx = T * vehicle.speed_m_s * np.cos(vehicle.heading_rad)
+            my = T * vehicle.speed_m_s * np.sin(vehicle.heading_rad)
+        est = estimate.update(
+            est
+            if est is not None
+            else estimate.Estimate(state.x_m + ph.gps_error.offset_x_m, state.y_m + ph.gps_error.offset_y_m),
+            vehicle.x_m + err.offset_x_m,
+            vehicle.y_m + err.offset_y_m,
+            mx,
+            my,
+            estimate.gain(mission.gps.sigma_m),
+        )
+    ex = seen.x_m + T * command.speed_m_s * np.cos(command.heading_rad)
+    ey = seen.y_m + T * command.speed_m_s * np.sin(command.heading_rad)
+    return vehicle.x_m, vehicle.y_m, Physics(vehicle, err, ph.gps_rngs, ph.wind_rngs, ex, ey, residual_m, est)
 
 
 def safety_params(mission: Mission) -> safety.SafetyParams:
@@ -282,11 +357,15 @@ def safe_command(
     active: BoolArray | None = None,
     nearest: Sequence[Nearest] | None = None,
     neighbours: planned.Neighbours | None = None,
-) -> safety.Filtered:
+    entered: BoolArray | None = None,
+    residual_m: FloatArray | None = None,
+) -> tuple[safety.Filtered, BoolArray]:
     """The safety filter (:mod:`swarm.safety`) on every UAV's command, with ideal sensors: every UAV within R_s is
     a cooperating neighbour flying its last command, every real border's nearest point within R_s a barrier
-    (``nearest``, ``neighbours``: what the period's sensing already found). A UAV outside the valley has no border
-    barrier: it would hold the UAV outside."""
+    (``nearest``, ``neighbours``: what the period's sensing already found). A UAV that has been inside the valley
+    (``entered``) and is outside now has the crossed border's barrier turned round: it flies back in. One that has
+    not entered yet has no border barrier (it would hold it outside). ``residual_m``: each UAV's bound on its own
+    prediction error, a margin it keeps (swarm.safety.residual_margin_m). Also returns which UAVs are inside."""
     x, y = state.x_m, state.y_m
     n = x.size
     r_s = mission.sensing_radius_m
@@ -298,30 +377,45 @@ def safe_command(
     j = neighbours.uav_j if neighbours.uav_j is not None else pairs_within(x, y, r_s).j
     vx, vy = state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
     params = safety_params(mission)
-    own = safety.own_margin_m(
-        position_uncertainty_m=mission.safety.position_uncertainty_m or 0.0,
-        disturbance_m_s=mission.safety.disturbance_m_s or 0.0,
-        gain_per_s=params.gain_per_s,
-        extra_m=mission.safety.margin_m,
-    )
-    own_m = np.broadcast_to(own, x.shape).astype(np.float64)
+    own_m = np.full(n, margins.declared(mission).own_m)
+    if residual_m is not None:
+        own_m = own_m + safety.residual_margin_m(residual_m, params)
     up, low = nearest[0], nearest[1]
     with np.errstate(invalid="ignore"):
         # Inside a valley between two graphs, the nearest point of the upper border lies above the UAV (along
         # the border's normal) and that of the lower one below it.
-        inside = ~((up.y_m < y) | (low.y_m > y)) if valley.is_function_of_x else valley.contains(x, y)
-        seen = np.concatenate(((up.distance_m <= r_s) & inside, (low.distance_m <= r_s) & inside))
+        if valley.is_function_of_x:
+            over_up, under_low = up.y_m < y, low.y_m > y
+            inside = ~(over_up | under_low)
+        else:
+            inside = valley.contains(x, y)
+            # Outside a closed outline: the nearer border is the one crossed.
+            nearer_up = ~(up.distance_m > low.distance_m)
+            over_up, under_low = ~inside & nearer_up, ~inside & ~nearer_up
+        back = np.zeros(n, dtype=bool) if entered is None else entered & ~inside
+        seen = np.concatenate(((up.distance_m <= r_s) & (inside | back), (low.distance_m <= r_s) & (inside | back)))
+        # Turned round for the border crossed: the inward normal points from the UAV towards the border's foot.
+        flip = np.concatenate((back & over_up, back & under_low))
     every = np.arange(n)
     k = j.size
     zeros = np.zeros(2 * n)
     nan = np.full(k + 2 * n, np.nan)
-    # Borders not sensed (or of a UAV outside) are NaN rows: the filter drops them.
+    fx, fy = np.concatenate((x[j], up.x_m, low.x_m)), np.concatenate((y[j], up.y_m, low.y_m))
+    normal_x, normal_y = nan, nan
+    if flip.any():
+        owner2 = np.concatenate((every, every))
+        dx, dy = fx[k:] - x[owner2], fy[k:] - y[owner2]
+        d = np.hypot(dx, dy)
+        with np.errstate(all="ignore"):
+            normal_x = np.concatenate((nan[:k], np.where(flip, dx / d, np.nan)))
+            normal_y = np.concatenate((nan[:k], np.where(flip, dy / d, np.nan)))
+    # Borders not sensed (or of a UAV that has not entered) are NaN rows: the filter drops them.
     obstacles = safety.Obstacles(
         np.concatenate((neighbours.uav_owner, every, every)),
-        np.where(np.concatenate((np.ones(k, dtype=bool), seen)), np.concatenate((x[j], up.x_m, low.x_m)), np.nan),
-        np.concatenate((y[j], up.y_m, low.y_m)),
-        nan,
-        nan,
+        np.where(np.concatenate((np.ones(k, dtype=bool), seen)), fx, np.nan),
+        fy,
+        normal_x,
+        normal_y,
         np.concatenate((vx[j], zeros)),
         np.concatenate((vy[j], zeros)),
         np.concatenate((own_m[j], zeros)),
@@ -339,7 +433,7 @@ def safe_command(
         obstacles=obstacles,
         params=params,
         active=active,
-    )
+    ), inside
 
 
 def _sense_borders(
@@ -445,13 +539,12 @@ def _planned_transition(
         view=view,
         neighbours=neighbours,
     )
-    filtered = None
-    if mission.safety.filter:
-        frame = np.array([ps.frame_rad for ps in planners])
-        on = np.array([ps.law_on for ps in planners])
-        filtered = safe_command(seen, command, frame, mission, active=on, neighbours=neighbours)
-        command = filtered.command
-    nx, ny, physics = _fly(state, command, mission)
+    frame = np.array([ps.frame_rad for ps in planners])
+    on = np.array([ps.law_on for ps in planners])
+    command, filtered, entered, residual = _filtered(
+        state, seen, command, frame, mission, active=on, neighbours=neighbours
+    )
+    nx, ny, physics = _fly(state, seen, command, residual, mission)
     return SwarmState(
         nx,
         ny,
@@ -460,6 +553,7 @@ def _planned_transition(
         Planning(tuple(planners), tuple(outbox), guarded, k + 1),
         filtered,
         physics,
+        entered,
     )
 
 
