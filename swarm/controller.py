@@ -45,7 +45,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from swarm import baseline, containment, frames, guard, law, plan, planned, protocol, safety
+from swarm import baseline, containment, frames, guard, law, margins, plan, planned, protocol, safety
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.heading import wrap_angle
 from swarm.law import Command, Role
@@ -142,14 +142,6 @@ class StepTiming:
     jitter_s: float = 0.0  # max - min of the recent latencies: the part prediction cannot remove
     sample_gps_s: float | None = None  # when the position was measured, in GPS time (None without GPS time)
     sample_wall_s: float = 0.0  # the same on this controller's wall clock
-
-
-def response_time_s(mission: Mission) -> float:
-    """How long the vehicle keeps (about) its velocity after a new setpoint: the mission's
-    ``safety.response_time_s``, else 0 (model (3) responds at once). The one place the vehicle model's
-    value is to come from."""
-    r = mission.safety.response_time_s
-    return 0.0 if r is None else float(r)
 
 
 @dataclass(frozen=True)
@@ -752,9 +744,12 @@ class Controller:
             feet = border_points(mx, my, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
             # With a plan the borders are told apart by where they lie from the main heading (planned.py).
             borders = split(mx, my, feet)
-        # The instant this step's setpoint will act, counted from when the position was measured.
+        # The instant this step's setpoint will act, counted from when the position was measured, and how long
+        # the vehicle then takes to follow it: where the law and the filter see every UAV.
         lead = self.timing.latency_s if m.safety.prediction else 0.0
-        x, y = self.predicted_self(mx, my, lead)
+        response = margins.response_time_s(m) if m.safety.prediction else 0.0
+        x, y = self.predicted_self(mx, my, lead, response)
+        lead += response  # the neighbours: along what they fly, all the way
         site = m.site
         k = self.step_index(self.tel.position_time_ms or 0)
         newest = {j: st for j in range(1, m.n + 1) if j != self.cfg.uav and (st := self.table.newest(j)) is not None}
@@ -845,18 +840,17 @@ class Controller:
         starting = self.start_step is not None and st.step >= self.start_step and st.flags & StateFlags.AIRBORNE
         return bool(st.flags & StateFlags.FLYING_LAW or starting)
 
-    def predicted_self(self, x_m: float, y_m: float, lead_s: float) -> tuple[float, float]:
+    def predicted_self(self, x_m: float, y_m: float, lead_s: float, response_s: float) -> tuple[float, float]:
         """Where this UAV will be when this step's setpoint acts: carried along the command it flies until
         then over ``lead_s``, and, a vehicle being slow to follow a new setpoint, along its measured velocity
         for its response time."""
         if lead_s != 0.0:
             h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
             x_m, y_m = x_m + v * lead_s * math.cos(h), y_m + v * lead_s * math.sin(h)
-        response = response_time_s(self.cfg.mission) if self.cfg.mission.safety.prediction else 0.0
         vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
-        if response > 0.0 and math.isfinite(vn) and math.isfinite(ve):
+        if response_s > 0.0 and math.isfinite(vn) and math.isfinite(ve):
             vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
-            x_m, y_m = x_m + float(vx) * response, y_m + float(vy) * response
+            x_m, y_m = x_m + float(vx) * response_s, y_m + float(vy) * response_s
         return x_m, y_m
 
     def measure(self, now_s: float) -> StepTiming:
@@ -990,18 +984,16 @@ class Controller:
         """The law's command through the safety filter (swarm/safety.py), a batch of one: every vehicle within
         R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
         m = self.cfg.mission
-        cfg = m.safety
         params = safety_params(m)
-        unknown_m = cfg.position_uncertainty_m or 0.0
+        declared = margins.declared(m)  # what the mission says it does not know (the same for every UAV)
         # What prediction cannot remove (the latency's spread), or without prediction the whole latency.
-        unpredicted_s = self.timing.jitter_s if cfg.prediction else self.timing.latency_s
+        unpredicted_s = self.timing.jitter_s if m.safety.prediction else self.timing.latency_s
         own = safety.own_margin_m(
-            position_uncertainty_m=unknown_m,
+            position_uncertainty_m=declared.position_m,
             latency_s=unpredicted_s,
             speed_m_s=m.law.speed_max_m_s,
-            disturbance_m_s=cfg.disturbance_m_s or 0.0,
             gain_per_s=params.gain_per_s,
-            extra_m=cfg.margin_m,
+            extra_m=declared.disturbance_m + declared.extra_m,
         )
         near = v.near
         peers = safety.Neighbours(
@@ -1011,7 +1003,7 @@ class Controller:
             np.array([u.vel_x_m_s for u in near], dtype=float),
             np.array([u.vel_y_m_s for u in near], dtype=float),
             safety.peer_margin_m(
-                position_uncertainty_m=unknown_m,
+                position_uncertainty_m=declared.own_m,
                 age_s=np.array([abs(u.age_s) + unpredicted_s for u in near], dtype=float),
                 speed_m_s=np.array([u.speed_m_s for u in near], dtype=float),
             ),

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -46,6 +47,22 @@ def test_regular_mission_flies_as_in_the_engine(regular_run: tuple[dict[str, obj
     m = mission.load(MISSIONS / "regular.yaml")
     engine = metrics.evaluate(sim.run(m).trajectory, m)
     assert abs(float(res["min_separation"]) - engine["min_separation"]) <= 0.1
+
+
+def test_lockstep_timing_is_zero_by_construction_and_the_filter_reports(
+    regular_run: tuple[dict[str, object], Path],
+) -> None:
+    res, _ = regular_run
+    timing = res["timing"]
+    assert isinstance(timing, dict)
+    assert timing["telemetry_age_s"] == {"mean": 0.0, "max": 0.0} and timing["latency_s"] == {"mean": 0.0, "max": 0.0}
+    per_uav = timing["per_uav"]
+    assert sorted(per_uav) == [str(i) for i in range(1, 7)]
+    assert all(t["clock"] == "lockstep" and t["latency_s"]["count"] == 500 for t in per_uav.values())
+    sec = res["safety"]
+    assert isinstance(sec, dict) and sec["filter"] is True
+    assert all(t["steps"] == 500 for t in sec["per_uav"].values())
+    assert sec["interventions"] == sum(t["interventions"] for t in sec["per_uav"].values())
 
 
 def test_run_leaves_its_files(regular_run: tuple[dict[str, object], Path]) -> None:
@@ -313,3 +330,59 @@ def test_a_controller_killed_with_sigkill_loses_nothing_and_its_vehicle_is_avoid
         [*rerun_cli(), "rrd", "verify", str(out / "flight.rrd")], capture_output=True, timeout=120, check=False
     )
     assert verify.returncode == 0
+
+
+def _fly(tmp_path: Path, name: str, changes: dict[str, object], *args: str) -> tuple[dict[str, Any], Path]:
+    d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    d.update(changes)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(d))
+    out = tmp_path / name
+    proc = subprocess.run(
+        [SWARM, "run", str(path), "--out", str(out), "--no-recording", "--no-figure", "--timeout", "200", *args],
+        capture_output=True,
+        text=True,
+        timeout=260,
+        check=False,
+    )
+    res = json.loads((out / "result.json").read_text())
+    assert res["ended"] == "completed", proc.stdout[-1500:] + proc.stderr[-1500:]
+    return res, out
+
+
+def test_in_lockstep_prediction_changes_nothing_and_without_the_filter_the_engine_is_flown(tmp_path: Path) -> None:
+    """Every prediction term measures 0 in lockstep (the step's setpoint acts from the step's position, peers'
+    states are of the same step): the same trajectory to the byte. Without the filter it is the paper's law,
+    as the engine flies it (up to the barrier sensor's ring: the engine's borders are exact)."""
+    plain = {"duration_s": 60, "safety": {"filter": "off", "prediction": "off"}}
+    predicted = {"duration_s": 60, "safety": {"filter": "off", "prediction": "on"}}
+    res, out_plain = _fly(tmp_path, "plain", plain)
+    _, out_predicted = _fly(tmp_path, "predicted", predicted)
+    assert (out_plain / "trajectory.csv").read_bytes() == (out_predicted / "trajectory.csv").read_bytes()
+    m = mission.load(tmp_path / "plain.yaml")
+    engine = metrics.evaluate(sim.run(m).trajectory, m)
+    assert res["steps"] == engine["steps"] == 120 and res["safety"]["interventions"] == 0
+    assert abs(float(res["min_separation"]) - engine["min_separation"]) <= 0.1
+
+
+def test_a_wall_clock_run_reports_each_uavs_timing(tmp_path: Path) -> None:
+    """On the wall clock every controller measures its telemetry's age, the latency until its setpoint acts
+    and its peers' ages (the stub answers TIMESYNC and sends GPS time in SYSTEM_TIME), and reports them."""
+    res, out = _fly(tmp_path, "wall", {"duration_s": 8}, "--speedup", "5", "--min-coverage", "0")
+    assert res["lockstep"] is False
+    per_uav = res["timing"]["per_uav"]
+    assert sorted(per_uav) == [str(i) for i in range(1, 7)]
+    for uav, t in per_uav.items():
+        done = next(
+            json.loads(line)
+            for line in (out / f"controller-{uav}.jsonl").read_text().splitlines()
+            if json.loads(line)["event"] == "done"
+        )
+        assert t["clock"] == "gps" and t["timesync_exchanges"] > 0 and t["one_way_s"] >= 0
+        assert t["telemetry_age_s"]["count"] == t["latency_s"]["count"] == done["flown"]
+        # A report is never younger than nothing, and its setpoint acts after it was answered.
+        assert t["telemetry_age_s"]["min"] >= 0 and t["latency_s"]["min"] >= t["telemetry_age_s"]["min"]
+        assert t["peer_age_s"]["count"] > 0
+        assert res["safety"]["per_uav"][uav]["steps"] == done["flown"]
+    for name in ("telemetry_age_s", "latency_s", "peer_age_s"):
+        assert res["timing"][name]["max"] >= res["timing"][name]["mean"] >= 0

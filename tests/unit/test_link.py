@@ -139,3 +139,37 @@ def test_map_borders_are_the_ideal_sensor() -> None:
     site = m.site
     n, e = frames.valley_to_ned(site, 5.0, 1.0)
     assert frames.ned_to_valley(site, n, e)[0] == pytest.approx(5.0)
+
+
+def test_system_time_gives_gps_time_only_when_it_is_gps_time() -> None:
+    t = Telemetry(system_id=3)
+    t.ingest(packed(mavlink.MAVLink_system_time_message(0, 5000)), 1.0)  # ArduPilot without a fix
+    assert t.gps_offset_us is None
+    t.ingest(packed(mavlink.MAVLink_system_time_message(1_700_000_000_000_000, 5000)), 2.0)
+    assert t.gps_offset_us == 1_700_000_000_000_000 - 5_000_000
+
+
+def test_timesync_answers_feed_the_clock_estimator_and_others_are_counted() -> None:
+    t = Telemetry(system_id=3)
+    t.timesync_asked.append(10_000_000_000)  # our request, sent at 10 s on our clock
+    t.ingest(packed(mavlink.MAVLink_timesync_message(0, 123)), 10.0)  # the autopilot's own request: not ours
+    t.ingest(packed(mavlink.MAVLink_timesync_message(77_000_000_000, 999)), 10.0)  # an answer to someone else
+    assert t.counts["timesync_not_ours"] == 1 and not t.timesync.synced
+    t.ingest(packed(mavlink.MAVLink_timesync_message(77_010_000_000, 10_000_000_000)), 10.02)
+    assert t.timesync.remote_at(10.01) == pytest.approx(77.01)
+    assert not t.timesync_asked  # answered once: a replay of it is not ours either
+    # A position report in hand is a bound: the autopilot's clock is not behind its stamp.
+    t.ingest(packed(mavlink.MAVLink_global_position_int_message(80_000, 0, 0, 0, 0, 0, 0, 0, 0)), 10.5)
+    assert t.timesync.remote_at(10.5) == pytest.approx(80.0)
+
+
+def test_adsb_traffic_carries_its_course_when_valid() -> None:
+    t = Telemetry(system_id=3)
+    flags = mavlink.ADSB_FLAGS_VALID_COORDS | mavlink.ADSB_FLAGS_VALID_VELOCITY | mavlink.ADSB_FLAGS_VALID_HEADING
+    msg = mavlink.MAVLink_adsb_vehicle_message(5, 1, 2, 0, 0, 9000, 150, 0, b"UAV5", 0, 0, flags, 0)
+    t.ingest(packed(msg), 1.0)
+    assert t.traffic[5].yaw_rad == pytest.approx(math.pi / 2) and t.traffic[5].speed_m_s == pytest.approx(1.5)
+    no_course = flags & ~mavlink.ADSB_FLAGS_VALID_HEADING
+    msg = mavlink.MAVLink_adsb_vehicle_message(6, 1, 2, 0, 0, 9000, 150, 0, b"UAV6", 0, 0, no_course, 0)
+    t.ingest(packed(msg), 1.0)
+    assert math.isnan(t.traffic[6].yaw_rad)
