@@ -12,9 +12,10 @@ whole vehicle (a copter) whose horizontal motion in GUIDED velocity control *is*
   than T turns proportionally less). Model (3) changes speed and heading at once at the start of a step,
   and so does this: with ``dt_s == period_s`` and a command already within the limits, ``step`` gives
   ``advance(x, y, heading, speed, T)`` to rounding;
-- a commanded velocity below ``hold_below_m_s`` means "hold": the copter brakes to a hover, as
-  ArduPilot does on a zero velocity, and as the stub does after GUID_TIMEOUT. Braking is the one
-  gradual change: a constant deceleration ``brake_m_s2`` along the heading, which it keeps;
+- a commanded velocity below ``hold_below_m_s`` is a hover, flown at once like any other command of model
+  (3) (the safety filter's hover; the copter's velocity loop flies it gradually). The autopilot's own holds
+  (HOLD: BRAKE, LOITER, after GUID_TIMEOUT) brake: the one gradual change of model (3), a constant
+  deceleration ``brake_m_s2`` along the heading, which it keeps;
 - the vertical axis is the copter's own (takeoff, climb and descent rates, landing); the paper's
   model is planar.
 
@@ -220,10 +221,13 @@ def _step(s: State, sp: Setpoint, dt: float, lim: Limits) -> State:
     stop_dist = np.where(
         speed > lim.brake_m_s2 * dt, 0.5 * (speed + braked) * dt, speed * speed / (2.0 * lim.brake_m_s2)
     )
+    # A velocity command of zero (below hold_below_m_s) is flown as model (3) flies any other: at once. Only the
+    # autopilot's own holds (HOLD: BRAKE, LOITER, GUID_TIMEOUT) brake.
     on_ground = motion == Motion.GROUND
-    brake_speed = np.where(on_ground, 0.0, braked)
+    stopped = on_ground | ((motion == Motion.VELOCITY) & (cmd_speed < lim.hold_below_m_s))
+    brake_speed = np.where(stopped, 0.0, braked)
     new_speed = np.where(moving, new_speed, brake_speed)
-    flown_speed = np.where(moving, new_speed, np.where(on_ground, 0.0, stop_dist / dt))
+    flown_speed = np.where(moving, new_speed, np.where(stopped, 0.0, stop_dist / dt))
     nx, ny = advance(x, y, new_heading, flown_speed, dt)
 
     climb_cmd = np.minimum(np.maximum(_finite(sp.climb_m_s, 0.0), -lim.descent_m_s), lim.climb_m_s)

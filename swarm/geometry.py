@@ -256,6 +256,20 @@ class PolylineBorder:
         rows = np.arange(d2.shape[0])
         return _masked(qx[rows, best], qy[rows, best], np.sqrt(d2[rows, best]), max_range_m)
 
+    def near_points(
+        self, x_m: FloatArray, y_m: FloatArray, max_range_m: float
+    ) -> tuple[IntArray, FloatArray, FloatArray]:
+        """For each query point, the nearest point of every segment within ``max_range_m``, as (query, x, y) rows:
+        what a ring of range sensors sees of a corner (both walls), where :meth:`nearest` gives one of them."""
+        px = np.asarray(x_m, dtype=float)[:, None]
+        py = np.asarray(y_m, dtype=float)[:, None]
+        u = np.clip(((px - self._ax) * self._dx + (py - self._ay) * self._dy) / self._len2, 0.0, 1.0)
+        qx = self._ax + u * self._dx
+        qy = self._ay + u * self._dy
+        within = (qx - px) ** 2 + (qy - py) ** 2 <= max_range_m * max_range_m
+        rows, cols = np.nonzero(within)
+        return rows.astype(np.intp), qx[rows, cols], qy[rows, cols]
+
 
 @dataclass(frozen=True)
 class OffsetBorder:

@@ -148,3 +148,41 @@ def room(mission: Mission, narrowest_m: float | None) -> RoomCheck:
         narrowest_m >= need,
         f"narrowest passage {narrowest_m:.2f} m {verdict} 2 (R_p + margin) = {need:.3f} m; {terms}",
     )
+
+
+def stopping_table(mission: Mission) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """How far the mission's vehicle goes before it stops when told to, against its speed (swarm.safety): from the
+    declared velocity loop, flown by its own pure function; None for model (3), which stops at once."""
+    if mission.vehicle is None:
+        return None
+    loop = mission.vehicle.velocity_loop
+    try:
+        return _cached_stopping(loop, mission.period_s, mission.law.speed_max_m_s)
+    except TypeError:  # per-vehicle parameters (arrays) do not hash
+        return _stopping(loop, mission.period_s, mission.law.speed_max_m_s)
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_stopping(
+    loop: dynamics.VelocityLoop, period_s: float, speed_max_m_s: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    return _stopping(loop, period_s, speed_max_m_s)
+
+
+def _stopping(
+    loop: dynamics.VelocityLoop, period_s: float, speed_max_m_s: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    speeds = np.linspace(0.0, speed_max_m_s, 11)[1:]
+    n = speeds.size
+    dt = min(0.01, period_s / 10.0)
+    base = dynamics.state_of(np.zeros(n), np.zeros(n), np.zeros(n), speeds, np.full(n, 10.0))
+    state = dynamics.State(
+        base.x_m, base.y_m, base.heading_rad, base.speed_m_s, base.alt_m, base.climb_m_s, dynamics.copter_of(base, loop)
+    )
+    limits = dynamics.Limits(0.0, 100.0, math.pi, period_s)
+    # Told to stop: a velocity setpoint of (almost) zero along its way, which the loop flies to a hover.
+    sp = dynamics.velocity_setpoint(np.full(n, 0.011), np.zeros(n))
+    calm = np.zeros(n)
+    for _ in range(round(15.0 / dt)):
+        state = dynamics.fly(state, sp, calm, calm, dt, limits, loop)
+    return (0.0, *(float(v) for v in speeds)), (0.0, *(float(d) for d in state.x_m))

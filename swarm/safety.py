@@ -64,6 +64,9 @@ class SafetyParams:
     max_turn_rad: float  # dtheta_max per period
     period_s: float  # T
     gain_per_s: float  # gamma, in (0, 1/T]: the share of the room a period may use up
+    # How far the vehicle goes before it stops when told to, against its speed: (speeds, distances), increasing;
+    # None: at once (model (3)). With it, every barrier is kept at the stopping point too (see stopping_lead_s).
+    stopping: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 < self.gain_per_s * self.period_s <= 1.0 + 1e-12:
@@ -252,12 +255,15 @@ def filter_command(
     borders: BorderPoints | None = None,
     obstacles: Obstacles | None = None,
     active: BoolArray | None = None,
+    vel_x_m_s: FloatArray | None = None,
+    vel_y_m_s: FloatArray | None = None,
 ) -> Filtered:
     """The command every UAV of the batch flies: the law's ``command`` where it keeps every barrier, else the
     smallest change that does. Positions are where each UAV will be when its command acts (predicted); the
     reference velocity of a UAV is the one it flew last (``heading_before_rad``, ``speed_before_m_s``), from
-    which the turn limit counts too. The barriers: ``obstacles``, or ``neighbours`` and ``borders``. UAVs not
-    ``active`` are left alone."""
+    which the turn limit counts too; ``vel_*`` the velocity it flies now, as measured (default: that reference),
+    whose stopping point the barriers keep too when ``params.stopping`` says it cannot stop at once. The
+    barriers: ``obstacles``, or ``neighbours`` and ``borders``. UAVs not ``active`` are left alone."""
     n = x_m.size
     if obstacles is None:
         obstacles = Obstacles.of(
@@ -277,6 +283,45 @@ def filter_command(
         obstacles=obstacles,
         params=params,
     )
+    if params.stopping is not None:
+        # A vehicle that cannot stop at once: every barrier kept at the point where it would stop if told to
+        # now, which moves as its commands do (for a first-order lag p + tau v moves exactly at u).
+        vx = ref_x if vel_x_m_s is None else vel_x_m_s
+        vy = ref_y if vel_y_m_s is None else vel_y_m_s
+        lead = stopping_lead_s(np.hypot(vx, vy), params)
+        ob = obstacles
+        other = stopping_lead_s(np.hypot(ob.vel_x_m_s, ob.vel_y_m_s), params)
+        # A border point is the foot of the border's normal seen from where the UAV is: the border's line there
+        # (not the point) is what the stopping point must stay behind.
+        given = ob.normal_x == ob.normal_x
+        with np.errstate(all="ignore"):
+            fx, fy = x_m[ob.owner] - ob.x_m, y_m[ob.owner] - ob.y_m
+            fd = np.hypot(fx, fy)
+            line = (ob.kind == BORDER) & ~given & (fd > 0.0)
+            nx = np.where(line, fx / np.where(fd > 0.0, fd, 1.0), ob.normal_x)
+            ny = np.where(line, fy / np.where(fd > 0.0, fd, 1.0), ob.normal_y)
+        moved = Obstacles(
+            ob.owner,
+            ob.x_m + other * ob.vel_x_m_s,
+            ob.y_m + other * ob.vel_y_m_s,
+            nx,
+            ny,
+            ob.vel_x_m_s,
+            ob.vel_y_m_s,
+            ob.margin_m,
+            ob.base_m,
+            ob.kind,
+        )
+        rows = barrier_rows(
+            x_m=x_m + lead * vx,
+            y_m=y_m + lead * vy,
+            vel_x_m_s=ref_x,
+            vel_y_m_s=ref_y,
+            own_margin=own_margin,
+            obstacles=moved,
+            params=params,
+        )
+        owner, ax, ay, b, give = (np.concatenate((a, c)) for a, c in zip((owner, ax, ay, b, give), rows, strict=True))
     ho = h0[owner]
     vo = v0[owner]
     slack = vo * (ax * np.cos(ho) + ay * np.sin(ho)) - b
@@ -391,6 +436,18 @@ def filter_command(
     inf_all = np.zeros(n, dtype=bool)
     inf_all[idx] = infeasible
     return Filtered(Command(heading, out_speed), broken, correction, inf_all)
+
+
+def stopping_lead_s(speed_m_s: FloatArray, params: SafetyParams) -> FloatArray:
+    """The time that, times a vehicle's velocity, reaches the point where it stops when told to (0 at once)."""
+    if params.stopping is None:
+        return np.zeros(np.shape(speed_m_s))
+    speeds, dists = params.stopping
+    v = np.asarray(speed_m_s, dtype=np.float64)
+    d = np.interp(v, speeds, dists)
+    with np.errstate(all="ignore"):
+        out: FloatArray = np.where(v > 1e-9, d / np.where(v > 1e-9, v, 1.0), 0.0)
+    return out
 
 
 def _tolerance(b: FloatArray) -> FloatArray:

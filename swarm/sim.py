@@ -19,7 +19,7 @@ import numpy.typing as npt
 from autopilot_stub import dynamics, gps
 from swarm import baseline, estimate, frames, law, margins, plan, planned, safety
 from swarm import wind as wind_streams
-from swarm.geometry import Border, Nearest, nearest_each, pairs_within
+from swarm.geometry import Border, Nearest, PolylineBorder, Valley, nearest_each, pairs_within
 from swarm.law import Command, Observation, Role
 from swarm.metrics import Trajectory
 from swarm.mission import BorderRange, Mission
@@ -345,6 +345,7 @@ def safety_params(mission: Mission) -> safety.SafetyParams:
         max_turn_rad=mission.law.max_turn_rad,
         period_s=mission.period_s,
         gain_per_s=mission.safety.gain(mission.period_s),
+        stopping=margins.stopping_table(mission),
     )
 
 
@@ -377,6 +378,7 @@ def safe_command(
     j = neighbours.uav_j if neighbours.uav_j is not None else pairs_within(x, y, r_s).j
     vx, vy = state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
     params = safety_params(mission)
+    flown = _velocity(state)
     own_m = np.full(n, margins.declared(mission).own_m)
     if residual_m is not None:
         own_m = own_m + safety.residual_margin_m(residual_m, params)
@@ -390,7 +392,8 @@ def safe_command(
         else:
             inside = valley.contains(x, y)
             # Outside a closed outline: the nearer border is the one crossed.
-            nearer_up = ~(up.distance_m > low.distance_m)
+            du = np.where(np.isnan(up.distance_m), np.inf, up.distance_m)
+            nearer_up = du <= np.where(np.isnan(low.distance_m), np.inf, low.distance_m)
             over_up, under_low = ~inside & nearer_up, ~inside & ~nearer_up
         back = np.zeros(n, dtype=bool) if entered is None else entered & ~inside
         seen = np.concatenate(((up.distance_m <= r_s) & (inside | back), (low.distance_m <= r_s) & (inside | back)))
@@ -410,6 +413,7 @@ def safe_command(
             normal_x = np.concatenate((nan[:k], np.where(flip, dx / d, np.nan)))
             normal_y = np.concatenate((nan[:k], np.where(flip, dy / d, np.nan)))
     # Borders not sensed (or of a UAV that has not entered) are NaN rows: the filter drops them.
+    extra = _corner_rows(valley, x, y, r_s, inside)
     obstacles = safety.Obstacles(
         np.concatenate((neighbours.uav_owner, every, every)),
         np.where(np.concatenate((np.ones(k, dtype=bool), seen)), fx, np.nan),
@@ -422,6 +426,8 @@ def safe_command(
         np.concatenate((np.full(k, 2.0 * params.safety_radius_m), np.full(2 * n, params.safety_radius_m))),
         np.concatenate((np.zeros(k, dtype=np.int8), np.full(2 * n, safety.BORDER, dtype=np.int8))),
     )
+    if extra is not None:
+        obstacles = _joined(obstacles, extra, params.safety_radius_m)
     return safety.filter_command(
         x_m=x,
         y_m=y,
@@ -433,7 +439,40 @@ def safe_command(
         obstacles=obstacles,
         params=params,
         active=active,
+        vel_x_m_s=flown[0],
+        vel_y_m_s=flown[1],
     ), inside
+
+
+def _corner_rows(
+    valley: Valley, x: FloatArray, y: FloatArray, r_s: float, inside: BoolArray
+) -> tuple[IntArray, FloatArray, FloatArray] | None:
+    """Sampled borders have corners, where the nearest point of a border is one wall of two: every segment's
+    nearest point within R_s (what a ring of range sensors sees there), for the UAVs inside."""
+    rows = [b.near_points(x, y, r_s) for b in (valley.upper, valley.lower) if isinstance(b, PolylineBorder)]
+    if not rows:
+        return None
+    owner = np.concatenate([r[0] for r in rows])
+    keep = inside[owner]
+    return owner[keep], np.concatenate([r[1] for r in rows])[keep], np.concatenate([r[2] for r in rows])[keep]
+
+
+def _joined(ob: safety.Obstacles, extra: tuple[IntArray, FloatArray, FloatArray], r_p: float) -> safety.Obstacles:
+    owner, bx, by = extra
+    m = owner.size
+    nan, zero = np.full(m, np.nan), np.zeros(m)
+    return safety.Obstacles(
+        np.concatenate((ob.owner, owner)),
+        np.concatenate((ob.x_m, bx)),
+        np.concatenate((ob.y_m, by)),
+        np.concatenate((ob.normal_x, nan)),
+        np.concatenate((ob.normal_y, nan)),
+        np.concatenate((ob.vel_x_m_s, zero)),
+        np.concatenate((ob.vel_y_m_s, zero)),
+        np.concatenate((ob.margin_m, zero)),
+        np.concatenate((ob.base_m, np.full(m, r_p))),
+        np.concatenate((ob.kind, np.full(m, safety.BORDER, dtype=np.int8))),
+    )
 
 
 def _sense_borders(

@@ -2,6 +2,9 @@
 
     python tools/bench_sim.py [--steps-scale 1.0]
 
+Each size is timed with the safety filter on (the default) and off (``safety: {filter: off}``, the engine as
+it was before the filter), and the ratio printed: the filter's cost.
+
 The valley is the regular one widened with n so that n UAVs can line up across its entrance; they
 start in the zig-zag of the regular mission. Targets on a 2-core machine: n = 6 under 0.2 ms per
 step, n = 1000 under 5 ms per step.
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -18,7 +22,7 @@ from typing import Any
 
 import yaml
 
-from swarm import mission, sim
+from swarm import mission, safety, sim
 
 ROOT = Path(__file__).resolve().parent.parent
 REGULAR = ROOT / "missions" / "regular.yaml"
@@ -62,11 +66,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps-scale", type=float, default=1.0, help="scale the number of timed steps")
     args = ap.parse_args()
-    print(f"{'UAVs':>6} {'steps':>6} {'ms/step':>9} {'us/UAV/step':>12}")
+    print(f"{'UAVs':>6} {'steps':>6} {'ms/step':>9} {'us/UAV/step':>12} {'filter off':>11} {'ratio':>6}")
     for n, steps in ((6, 2000), (50, 1000), (200, 400), (1000, 100)):
         k = max(10, int(steps * args.steps_scale))
-        per = time_per_step(widened(n), k)
-        print(f"{n:>6} {k:>6} {per * 1e3:>9.3f} {per * 1e6 / n:>12.1f}")
+        m = widened(n)
+        per = time_per_step(m, k)
+        off = time_per_step(dataclasses.replace(m, safety=safety.SafetyConfig(filter=False)), k)
+        print(f"{n:>6} {k:>6} {per * 1e3:>9.3f} {per * 1e6 / n:>12.1f} {off * 1e3:>11.3f} {per / off:>6.2f}")
     m = mission.load(REGULAR)
     start = time.perf_counter()
     run = sim.run(m)

@@ -58,8 +58,8 @@ def test_velocity_command_stays_within_the_limits(
     out = dynamics.step(s, setpoint(Motion.VELOCITY, vx=vx, vy=vy), dt, LIM)
     commanded = math.hypot(vx, vy)
     if commanded < LIM.hold_below_m_s:
-        assert out.heading_rad[0] == heading  # hold: brake, keep the heading
-        assert out.speed_m_s[0] == max(0.0, speed - LIM.brake_m_s2 * dt)
+        assert out.heading_rad[0] == heading  # a hover, at once: keep the heading, stay put
+        assert out.speed_m_s[0] == 0.0 and out.x_m[0] == x and out.y_m[0] == y
         return
     v = out.speed_m_s[0]
     assert 0.0 < v <= LIM.speed_max_m_s
