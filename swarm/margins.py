@@ -81,10 +81,10 @@ def response_time_s(mission: Mission) -> float:
 
 
 def vehicle_lag_s(mission: Mission) -> float:
-    """The declared velocity loop's lag (0 for model (3)), for the docs and ``swarm check``."""
-    if mission.vehicle is None:
+    """The velocity loop's lag (0 for model (3)), for the docs and ``swarm check``."""
+    loop = vehicle_loop(mission)
+    if loop is None:
         return 0.0
-    loop = mission.vehicle.velocity_loop
     try:
         return _cached_lag_s(loop, mission.period_s)
     except TypeError:  # per-vehicle parameters (arrays) do not hash
@@ -150,12 +150,23 @@ def room(mission: Mission, narrowest_m: float | None) -> RoomCheck:
     )
 
 
+def vehicle_loop(mission: Mission) -> dynamics.VelocityLoop | None:
+    """The velocity loop the mission's vehicles fly: the declared one (``vehicle.velocity_loop``); for real
+    vehicles (``vehicles:``) with none declared, ArduPilot Copter's as fitted (a real copter never stops at once);
+    None for the stub's model (3)."""
+    if mission.vehicle is not None:
+        return mission.vehicle.velocity_loop
+    if mission.vehicles:
+        return dynamics.ARDUCOPTER
+    return None
+
+
 def stopping_table(mission: Mission) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
     """How far the mission's vehicle goes before it stops when told to, against its speed (swarm.safety): from the
     declared velocity loop, flown by its own pure function; None for model (3), which stops at once."""
-    if mission.vehicle is None:
+    loop = vehicle_loop(mission)
+    if loop is None:
         return None
-    loop = mission.vehicle.velocity_loop
     try:
         return _cached_stopping(loop, mission.period_s, mission.law.speed_max_m_s)
     except TypeError:  # per-vehicle parameters (arrays) do not hash
