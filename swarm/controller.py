@@ -1024,6 +1024,11 @@ class Controller:
             np.array([q[0] for q in normals], dtype=float),
             np.array([q[1] for q in normals], dtype=float),
         )
+        # The velocity flown now, as measured (a vehicle that cannot stop at once keeps its stopping point clear).
+        vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
+        flown = None
+        if math.isfinite(vn) and math.isfinite(ve):
+            flown = tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in frames.ned_to_valley(m.site, vn, ve))
         out = safety.filter_command(
             x_m=np.array([v.x_m]),
             y_m=np.array([v.y_m]),
@@ -1035,6 +1040,8 @@ class Controller:
             neighbours=peers,
             borders=borders,
             params=params,
+            vel_x_m_s=None if flown is None else flown[0],
+            vel_y_m_s=None if flown is None else flown[1],
         )
         speed = float(out.command.speed_m_s[0])
         corrected = bool(out.corrected[0])
