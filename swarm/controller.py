@@ -45,7 +45,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from swarm import baseline, containment, frames, guard, law, margins, plan, planned, protocol, safety
+from swarm import baseline, containment, estimate, frames, guard, law, margins, plan, planned, protocol, safety
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.heading import wrap_angle
 from swarm.law import Command, Role
@@ -72,6 +72,7 @@ HEARTBEAT_PERIOD_S = 1.0
 RETRY_S = 1.0
 CONNECT_TIMEOUT_S = 60.0
 AUTOPILOT_LOST_S = 3.0
+RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
 # PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
 # autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
 PX4_STREAM_PERIOD_S = 0.1
@@ -363,6 +364,10 @@ class Controller:
     latency: Stat = field(default_factory=Stat)
     peer_age: Stat = field(default_factory=Stat)
     tally: safety.Tally = field(default_factory=safety.Tally)
+    estimate: estimate.Estimate | None = None  # own position, with GPS noise declared (swarm.estimate)
+    last_velocity: tuple[float, float] | None = None  # the flown velocity at the last step (valley frame)
+    expected: tuple[float, float] | None = None  # where the last command should put the UAV's predicted position
+    residual_m: float = 0.0  # the bound on how far off that has been (swarm.safety.residual_bound_m)
     timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
     timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
 
@@ -402,8 +407,43 @@ class Controller:
         return round(time_ms / 1000.0 / self.cfg.mission.period_s)
 
     def position(self) -> tuple[float, float]:
-        """Own position in the valley frame: LOCAL_POSITION_NED (float metres) placed on the site by
-        HOME_POSITION when both are fresh, else GLOBAL_POSITION_INT (whose 1e-7 degrees are ~1 cm)."""
+        """Own position in the valley frame: the fix (:meth:`fix`), or with GPS noise declared this step's
+        estimate from the fixes and the known motion (swarm.estimate)."""
+        if self.estimate is not None:
+            return float(self.estimate.x_m[0]), float(self.estimate.y_m[0])
+        return self.fix()
+
+    def update_estimate(self) -> None:
+        """Once a step, with GPS/EKF noise declared (``faults.gps``): carry the estimate along the motion since
+        the last step (the velocity telemetry's mean over the period for a copter, the command flown for model
+        (3)) and move it a share of the way to the new fix."""
+        m = self.cfg.mission
+        if m.gps is None:
+            return
+        fx, fy = self.fix()
+        vel = self.flown_velocity()
+        if margins.vehicle_loop(m) is not None and vel is not None:
+            last = self.last_velocity if self.last_velocity is not None else vel
+            mx, my = 0.5 * m.period_s * (last[0] + vel[0]), 0.5 * m.period_s * (last[1] + vel[1])
+        else:
+            h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+            mx, my = m.period_s * v * math.cos(h), m.period_s * v * math.sin(h)
+        self.last_velocity = vel
+        self.estimate = estimate.update(
+            self.estimate, np.array([fx]), np.array([fy]), np.array([mx]), np.array([my]), estimate.gain(m.gps.sigma_m)
+        )
+
+    def flown_velocity(self) -> tuple[float, float] | None:
+        """The velocity the vehicle flies now, as its telemetry says, in the valley frame."""
+        vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
+        if not (math.isfinite(vn) and math.isfinite(ve)):
+            return None
+        vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
+        return float(vx), float(vy)
+
+    def fix(self) -> tuple[float, float]:
+        """The position the autopilot reports, in the valley frame: LOCAL_POSITION_NED (float metres) placed on
+        the site by HOME_POSITION when both are fresh, else GLOBAL_POSITION_INT (whose 1e-7 degrees are ~1 cm)."""
         site, tel = self.cfg.mission.site, self.tel
         if tel.home is not None and tel.local_time_ms == tel.position_time_ms:
             home_lat, home_lon, home_n, home_e = tel.home
@@ -640,6 +680,7 @@ class Controller:
         self.last_step_ms = t
         k = self.step_index(t)
         self.timing = self.measure(now_s)
+        self.update_estimate()
         self.broadcast(k, now_s)
         if self.phase is Phase.HOVER and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
             self.start_step = max(self.airborne_since.values()) + START_MARGIN_STEPS
@@ -986,14 +1027,23 @@ class Controller:
         m = self.cfg.mission
         params = safety_params(m)
         declared = margins.declared(m)  # what the mission says it does not know (the same for every UAV)
-        # What prediction cannot remove (the latency's spread), or without prediction the whole latency.
-        unpredicted_s = self.timing.jitter_s if m.safety.prediction else self.timing.latency_s
+        # What this UAV measures it does not know: how far its own prediction (the command flown for T from
+        # where it saw itself) was off lately; it covers the latency's spread, lag, wind, noise. Without
+        # prediction, the whole latency as well.
+        if self.expected is not None:
+            off = math.hypot(v.x_m - self.expected[0], v.y_m - self.expected[1]) - RESIDUAL_RESOLUTION_M
+            self.residual_m = float(
+                safety.residual_bound_m(np.array([self.residual_m]), np.array([max(0.0, off)]), m.period_s)[0]
+            )
+        unpredicted_s = 0.0 if m.safety.prediction else self.timing.latency_s
         own = safety.own_margin_m(
             position_uncertainty_m=declared.position_m,
             latency_s=unpredicted_s,
             speed_m_s=m.law.speed_max_m_s,
             gain_per_s=params.gain_per_s,
-            extra_m=declared.disturbance_m + declared.extra_m,
+            extra_m=declared.disturbance_m
+            + declared.extra_m
+            + float(safety.residual_margin_m(np.array(self.residual_m), params)),
         )
         near = v.near
         peers = safety.Neighbours(
@@ -1003,7 +1053,7 @@ class Controller:
             np.array([u.vel_x_m_s for u in near], dtype=float),
             np.array([u.vel_y_m_s for u in near], dtype=float),
             safety.peer_margin_m(
-                position_uncertainty_m=declared.own_m,
+                position_uncertainty_m=declared.position_m,
                 age_s=np.array([abs(u.age_s) + unpredicted_s for u in near], dtype=float),
                 speed_m_s=np.array([u.speed_m_s for u in near], dtype=float),
             ),
@@ -1045,6 +1095,8 @@ class Controller:
         )
         speed = float(out.command.speed_m_s[0])
         corrected = bool(out.corrected[0])
+        h = float(out.command.heading_rad[0])
+        self.expected = (v.x_m + m.period_s * speed * math.cos(h), v.y_m + m.period_s * speed * math.sin(h))
         self.tally = self.tally.add(
             corrected, float(out.correction_m_s[0]), bool(out.infeasible[0]), speed < m.law.speed_min_m_s
         )
