@@ -72,6 +72,10 @@ HEARTBEAT_PERIOD_S = 1.0
 RETRY_S = 1.0
 CONNECT_TIMEOUT_S = 60.0
 AUTOPILOT_LOST_S = 3.0
+# Positions reach the controller rounded: GLOBAL_POSITION_INT and ADS-B in 1e-7 degrees (1.1 cm of latitude),
+# along any direction up to sqrt(2) of that. Kept by every UAV, so by both of a pair.
+TELEMETRY_RESOLUTION_M = 0.016
+SENT_KEPT = 16  # setpoints remembered for prediction: far more than a latency of a few periods needs
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
 # PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
 # autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
@@ -368,6 +372,8 @@ class Controller:
     last_velocity: tuple[float, float] | None = None  # the flown velocity at the last step (valley frame)
     expected: tuple[float, float] | None = None  # where the last command should put the UAV's predicted position
     residual_m: float = 0.0  # the bound on how far off that has been (swarm.safety.residual_bound_m)
+    # The setpoints on their way: (when each acts, on the autopilot's clock; its velocity, valley frame).
+    sent: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=SENT_KEPT))
     timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
     timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
 
@@ -886,13 +892,28 @@ class Controller:
         then over ``lead_s``, and, a vehicle being slow to follow a new setpoint, along its measured velocity
         for its response time."""
         if lead_s != 0.0:
-            h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
-            x_m, y_m = x_m + v * lead_s * math.cos(h), y_m + v * lead_s * math.sin(h)
+            sample_s = (self.tel.position_time_ms or 0) / 1000.0
+            dx, dy = self.motion_s(sample_s, sample_s + lead_s)
+            x_m, y_m = x_m + dx, y_m + dy
         vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
         if response_s > 0.0 and math.isfinite(vn) and math.isfinite(ve):
             vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
             x_m, y_m = x_m + float(vx) * response_s, y_m + float(vy) * response_s
         return x_m, y_m
+
+    def motion_s(self, start_s: float, end_s: float) -> tuple[float, float]:
+        """How far the commands sent will have moved the vehicle between two instants of the autopilot's clock:
+        each flies from when it acts (its position's measurement time plus its latency, as measured when it was
+        sent) until the next acts. With a latency longer than a period, more than one command is on its way."""
+        h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+        sent = list(self.sent) or [(start_s, v * math.cos(h), v * math.sin(h))]
+        dx = dy = 0.0
+        for k, (acts_s, vx, vy) in enumerate(sent):
+            lo = start_s if k == 0 else max(start_s, acts_s)
+            hi = end_s if k + 1 == len(sent) else min(end_s, sent[k + 1][0])
+            if hi > lo:
+                dx, dy = dx + vx * (hi - lo), dy + vy * (hi - lo)
+        return dx, dy
 
     def measure(self, now_s: float) -> StepTiming:
         """This step's timing (the module's docstring says what each figure is). Without a TIMESYNC answer
@@ -1043,6 +1064,7 @@ class Controller:
             gain_per_s=params.gain_per_s,
             extra_m=declared.disturbance_m
             + declared.extra_m
+            + TELEMETRY_RESOLUTION_M
             + float(safety.residual_margin_m(np.array(self.residual_m), params)),
         )
         near = v.near
@@ -1134,6 +1156,8 @@ class Controller:
             vn, ve = frames.velocity_ned(m.site, heading, speed)
             yaw = float(frames.heading_to_yaw(m.site, heading))
             self.link.velocity((float(vn), float(ve), self.climb_rate()), yaw, time_ms)
+            acts_s = time_ms / 1000.0 + self.timing.latency_s
+            self.sent.append((acts_s, speed * math.cos(heading), speed * math.sin(heading)))
             self.steps_flown += 1
             if self.steps_flown % 20 == 0 or self.steps_flown == 1:
                 self.link.flush_log()  # a killed controller leaves a tlog up to the last 20 steps
