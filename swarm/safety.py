@@ -54,6 +54,7 @@ BoolArray = npt.NDArray[np.bool_]
 HALF_PI = 0.5 * math.pi
 TINY_SPEED_M_S = 1e-6  # below this a velocity is a hover (its direction is rounding)
 BISECTIONS = 24
+BIG = 1e9  # a barrier's b that always holds (a row left out)
 SPEED_EDGES = 3  # tangents of the v_max disk across the turn cone (at most 90 degrees: 15 degrees off each)
 
 
@@ -209,9 +210,9 @@ def barrier_rows(
     own_margin: FloatArray,
     obstacles: Obstacles,
     params: SafetyParams,
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Every barrier as a row (owner, a_x, a_y, b, give): a_x u_x + a_y u_y >= b keeps it; ``give`` is how much
-    lower b would be without the row's margins (only R_p, or 2 R_p, to keep)."""
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+    """Every barrier as a row (owner, a_x, a_y, b, give, wall): a_x u_x + a_y u_y >= b keeps it; ``give`` is how
+    much lower b would be without the row's margins (only R_p, or 2 R_p, to keep); ``wall``: a border's."""
     g = params.gain_per_s
     ob = obstacles
     i = ob.owner
@@ -231,14 +232,14 @@ def barrier_rows(
         b = np.where(coop, 0.5 * (v_own + v_other - g * room), v_other - g * room)
         give = np.where(coop, 0.5 * g, g) * margin
     # Rows that are not finite (NaN: not sensed) hold whatever the command; :func:`_usable` drops them.
-    return i, np.where(given | (d > 0.0), nx, np.nan), ny, b, give
+    return i, np.where(given | (d > 0.0), nx, np.nan), ny, b, give, ob.kind == BORDER
 
 
 def _usable(
-    owner: IntArray, ax: FloatArray, ay: FloatArray, b: FloatArray, give: FloatArray
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    owner: IntArray, ax: FloatArray, ay: FloatArray, b: FloatArray, give: FloatArray, wall: BoolArray
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
     ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(b) & np.isfinite(give)
-    return owner[ok], ax[ok], ay[ok], b[ok], give[ok]
+    return owner[ok], ax[ok], ay[ok], b[ok], give[ok], wall[ok]
 
 
 def filter_command(
@@ -274,7 +275,7 @@ def filter_command(
     h0, v0 = command.heading_rad, command.speed_m_s
     ref_x = speed_before_m_s * np.cos(heading_before_rad)
     ref_y = speed_before_m_s * np.sin(heading_before_rad)
-    owner, ax, ay, b, give = barrier_rows(
+    owner, ax, ay, b, give, wall = barrier_rows(
         x_m=x_m,
         y_m=y_m,
         vel_x_m_s=ref_x,
@@ -321,7 +322,9 @@ def filter_command(
             obstacles=moved,
             params=params,
         )
-        owner, ax, ay, b, give = (np.concatenate((a, c)) for a, c in zip((owner, ax, ay, b, give), rows, strict=True))
+        owner, ax, ay, b, give, wall = (
+            np.concatenate((a, c)) for a, c in zip((owner, ax, ay, b, give, wall), rows, strict=True)
+        )
     ho = h0[owner]
     vo = v0[owner]
     slack = vo * (ax * np.cos(ho) + ay * np.sin(ho)) - b
@@ -336,7 +339,7 @@ def filter_command(
     if not broken.any():
         return Filtered(command, none, np.zeros(n), none)
     ux0, uy0 = v0 * np.cos(h0), v0 * np.sin(h0)
-    owner, ax, ay, b, give = _usable(owner, ax, ay, b, give)
+    owner, ax, ay, b, give, wall = _usable(owner, ax, ay, b, give, wall)
 
     idx = np.flatnonzero(broken)
     m = idx.size
@@ -356,8 +359,10 @@ def filter_command(
     B = np.full((m, K), -1.0)
     G = np.zeros((m, K))
     barrier = np.zeros((m, K), dtype=bool)
+    walls = np.zeros((m, K), dtype=bool)
     A[row_of, rank, 0], A[row_of, rank, 1], B[row_of, rank] = ax[sel], ay[sel], b[sel]
     G[row_of, rank] = give[sel]
+    walls[row_of, rank] = wall[sel]
     barrier[row_of, rank] = True
     # The cone of headings the UAV may fly: the turn limit from its last heading, within 90 degrees of the main
     # heading (if its last heading is already beyond that, the turn limit alone).
@@ -400,12 +405,20 @@ def filter_command(
     else:
         still = np.zeros(0, dtype=np.intp)
     if still.size:
-        # Then, with no margin left: relax every barrier by the least common amount s that makes them feasible.
-        # At u = 0 (a hover) the cone holds and a barrier needs s >= b_k: s = max(b) is always enough.
+        # Then, with no margin left: relax the barriers by the least common amount s that makes them feasible;
+        # the other UAVs' first, if the borders alone can be kept (a neighbour takes its half of a pair, a
+        # wall gives nothing). At u = 0 (a hover) the cone holds and a barrier needs s >= b_k: s = max(b) is
+        # always enough.
         bad_rows = still
-        Ab, Bb, bar = A[bad_rows], B[bad_rows], barrier[bad_rows]
+        Ab, Bb = A[bad_rows], B[bad_rows]
+        u_walls, walls_hold = _solve(u0[bad_rows], Ab, np.where(barrier[bad_rows] & ~walls[bad_rows], -BIG, Bb))
+        bar = barrier[bad_rows] & ~(walls[bad_rows] & walls_hold[:, None])
+        # Enough: where the walls alone hold, at their answer every other barrier relaxed by what it misses there
+        # holds too; elsewhere at the hover.
+        at = np.where(walls_hold[:, None], u_walls, 0.0)
+        miss = Bb - np.einsum("mkc,mc->mk", Ab, at)
         s_lo = np.zeros(bad_rows.size)
-        s_hi = np.maximum(0.0, np.where(bar, Bb, -np.inf).max(axis=1)) + 1e-9
+        s_hi = np.maximum(0.0, np.where(bar, miss, -np.inf).max(axis=1)) + 1e-9
         for _ in range(BISECTIONS):
             mid = 0.5 * (s_lo + s_hi)
             _, fits = _solve(u0[bad_rows], Ab, Bb - np.where(bar, mid[:, None], 0.0))

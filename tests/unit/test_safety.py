@@ -201,7 +201,7 @@ def test_the_output_is_within_the_speed_and_turn_limits_and_optimal(
         assert abs(h) <= math.pi / 2 + 1e-9
     u = np.array([v * math.cos(h), v * math.sin(h)])
     u0 = np.array([speed * math.cos(cmd_heading), speed * math.sin(cmd_heading)])
-    _, ax, ay, b, _ = safety.barrier_rows(
+    _, ax, ay, b, _, _ = safety.barrier_rows(
         x_m=np.zeros(1),
         y_m=np.zeros(1),
         vel_x_m_s=np.array([before_speed * math.cos(before)]),
