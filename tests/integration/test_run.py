@@ -211,7 +211,9 @@ def test_a_vehicles_mission_flies_given_endpoints_on_the_wall_clock(tmp_path: Pa
     traj = results.read_trajectory_csv(out / "trajectory.csv")
     truth = results.read_trajectory_csv(tmp_path / "stub-truth.csv")
     moved = traj.x_m[-1] - traj.x_m[0]
-    assert all(3.0 < float(v) < 8 * 2.5 for v in moved)
+    # Forward, all of them: real vehicles are taken for copters that cannot stop at once (swarm.margins), and the
+    # safety filter holds some back in the zig-zag start.
+    assert all(1.0 < float(v) < 8 * 2.5 for v in moved), (moved.tolist(), res.get("safety"))
     assert float(truth.x_m[-1].max()) >= float(traj.x_m[-1].max()) - 1.0
 
 
