@@ -93,10 +93,13 @@ def test_trajectory_follows_model_3(regular: mission.Mission) -> None:
     assert np.all(np.abs(np.diff(traj.heading_rad, axis=0)) <= regular.law.max_turn_rad + 1e-12)
 
 
-def regular_with(**law: object) -> mission.Mission:
+def regular_with(*, safety_filter: bool = False, **law: object) -> mission.Mission:
+    """The regular mission with other readings of the law; the law's alone (the safety filter off) unless
+    ``safety_filter``: these are statements about the paper's law."""
     d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
     d = copy.deepcopy(d)
     d["law"].update(law)
+    d["safety"] = {"filter": safety_filter}
     return mission.from_dict(d, "regular-variant")
 
 
@@ -125,6 +128,12 @@ def test_other_spacing_factors_separate_worse(factor: float, regular: mission.Mi
 def test_sync_gain_makes_the_extreme_uavs_collide_in_the_narrow_part() -> None:
     res = evaluate(regular_with(sync_gain=0.2))
     assert int(res["collisions"]) > 0
+
+
+def test_the_safety_filter_keeps_apart_what_those_readings_bring_together() -> None:
+    assert int(evaluate(regular_with(sync_gain=0.2, safety_filter=True))["collisions"]) == 0
+    res = evaluate(regular_with(own_border_term="literal", safety_filter=True))
+    assert not [e for e in res["collision_episodes"] if e["worst_m"] < 0]
 
 
 def test_cruise_along_valley_x_is_an_option_that_flies() -> None:
