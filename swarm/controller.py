@@ -370,7 +370,9 @@ class Controller:
     tally: safety.Tally = field(default_factory=safety.Tally)
     estimate: estimate.Estimate | None = None  # own position, with GPS noise declared (swarm.estimate)
     last_velocity: tuple[float, float] | None = None  # the flown velocity at the last step (valley frame)
-    expected: tuple[float, float] | None = None  # where the last command should put the UAV's predicted position
+    # The last step's predicted position, the velocity sent from it and when it acts (the autopilot's clock): where
+    # the UAV should find itself next (the prediction error, a margin).
+    expected: tuple[float, float, float, float, float] | None = None
     residual_m: float = 0.0  # the bound on how far off that has been (swarm.safety.residual_bound_m)
     # The setpoints on their way: (when each acts, on the autopilot's clock; its velocity, valley frame).
     sent: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=SENT_KEPT))
@@ -1051,8 +1053,13 @@ class Controller:
         # What this UAV measures it does not know: how far its own prediction (the command flown for T from
         # where it saw itself) was off lately; it covers the latency's spread, lag, wind, noise. Without
         # prediction, the whole latency as well.
-        if self.expected is not None:
-            off = math.hypot(v.x_m - self.expected[0], v.y_m - self.expected[1]) - RESIDUAL_RESOLUTION_M
+        acts_s = (self.tel.position_time_ms or 0) / 1000.0 + self.timing.latency_s
+        if self.expected is not None and acts_s > self.expected[4]:
+            # Where the last command should have carried the UAV's predicted position by now (a step whose
+            # telemetry was lost is two periods on, not one).
+            ex, ey, evx, evy, then_s = self.expected
+            gone = acts_s - then_s
+            off = math.hypot(v.x_m - ex - evx * gone, v.y_m - ey - evy * gone) - RESIDUAL_RESOLUTION_M
             self.residual_m = float(
                 safety.residual_bound_m(np.array([self.residual_m]), np.array([max(0.0, off)]), m.period_s)[0]
             )
@@ -1117,8 +1124,6 @@ class Controller:
         )
         speed = float(out.command.speed_m_s[0])
         corrected = bool(out.corrected[0])
-        h = float(out.command.heading_rad[0])
-        self.expected = (v.x_m + m.period_s * speed * math.cos(h), v.y_m + m.period_s * speed * math.sin(h))
         self.tally = self.tally.add(
             corrected, float(out.correction_m_s[0]), bool(out.infeasible[0]), speed < m.law.speed_min_m_s
         )
@@ -1158,6 +1163,7 @@ class Controller:
             self.link.velocity((float(vn), float(ve), self.climb_rate()), yaw, time_ms)
             acts_s = time_ms / 1000.0 + self.timing.latency_s
             self.sent.append((acts_s, speed * math.cos(heading), speed * math.sin(heading)))
+            self.expected = (v.x_m, v.y_m, speed * math.cos(heading), speed * math.sin(heading), acts_s)
             self.steps_flown += 1
             if self.steps_flown % 20 == 0 or self.steps_flown == 1:
                 self.link.flush_log()  # a killed controller leaves a tlog up to the last 20 steps
