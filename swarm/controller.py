@@ -30,6 +30,7 @@ neighbour along its own over its age plus that latency.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import enum
 import json
 import math
@@ -76,6 +77,7 @@ AUTOPILOT_LOST_S = 3.0
 # along any direction up to sqrt(2) of that. Kept by every UAV, so by both of a pair.
 TELEMETRY_RESOLUTION_M = 0.016
 SENT_KEPT = 16  # setpoints remembered for prediction: far more than a latency of a few periods needs
+HOLD_MEMORY_S = 10.0  # a gap in the steps answered is forgotten over this time
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
 # PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
 # autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
@@ -370,6 +372,8 @@ class Controller:
     tally: safety.Tally = field(default_factory=safety.Tally)
     estimate: estimate.Estimate | None = None  # own position, with GPS noise declared (swarm.estimate)
     last_velocity: tuple[float, float] | None = None  # the flown velocity at the last step (valley frame)
+    answered_step: int | None = None  # the step last answered
+    hold_periods: float = 1.0  # how many periods a command has lately had to fly before the next acted (decaying)
     # The last step's predicted position, the velocity sent from it and when it acts (the autopilot's clock): where
     # the UAV should find itself next (the prediction error, a margin).
     expected: tuple[float, float, float, float, float] | None = None
@@ -687,6 +691,14 @@ class Controller:
             return
         self.last_step_ms = t
         k = self.step_index(t)
+        if self.phase is Phase.FLYING and self.answered_step is not None and k > self.answered_step:
+            # A step whose telemetry never came: the setpoint before was held (by the autopilot, or by a relay
+            # answering for us) for every period in between. The filter plans each command for as long.
+            gap = float(k - self.answered_step)
+            self.hold_periods = max(
+                gap, 1.0 + (self.hold_periods - 1.0) * math.exp(-self.cfg.mission.period_s / HOLD_MEMORY_S)
+            )
+        self.answered_step = k
         self.timing = self.measure(now_s)
         self.update_estimate()
         self.broadcast(k, now_s)
@@ -1049,6 +1061,10 @@ class Controller:
         R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
         m = self.cfg.mission
         params = safety_params(m)
+        if self.hold_periods > 1.0:
+            # A command may fly for hold_periods periods before the next one acts: the same share of the room
+            # over that whole time.
+            params = dataclasses.replace(params, gain_per_s=params.gain_per_s / self.hold_periods)
         declared = margins.declared(m)  # what the mission says it does not know (the same for every UAV)
         # What this UAV measures it does not know: how far its own prediction (the command flown for T from
         # where it saw itself) was off lately; it covers the latency's spread, lag, wind, noise. Without
