@@ -65,7 +65,6 @@ from swarm.peers import PeerTable
 from swarm.plan import Beacon, PlannerState
 from swarm.protocol import PeerState, StateFlags
 from swarm.sensing import Beam, BorderPoints, border_points, split
-from swarm.sim import safety_params
 from swarm.timesync import Stat, TimeSync
 
 START_MARGIN_STEPS = 4
@@ -83,7 +82,6 @@ RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's
 # autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
 PX4_STREAM_PERIOD_S = 0.1
 # The recent steps whose latencies bound what prediction cannot remove (their spread: max - min).
-LATENCY_WINDOW_STEPS = 20
 # Wall clock, hovering or flying: the share of a period after a report in which the controller sleeps.
 QUIET_SHARE = 0.8
 TIMESYNC_WINDOW = 8
@@ -146,7 +144,6 @@ class StepTiming:
 
     telemetry_age_s: float = 0.0  # now minus when the position answered was measured
     latency_s: float = 0.0  # until the setpoint acts: the age plus the one-way delay to the autopilot
-    jitter_s: float = 0.0  # max - min of the recent latencies: the part prediction cannot remove
     sample_gps_s: float | None = None  # when the position was measured, in GPS time (None without GPS time)
     sample_wall_s: float = 0.0  # the same on this controller's wall clock
 
@@ -365,7 +362,6 @@ class Controller:
     contained: containment.Containment = field(default_factory=containment.Containment)
     wall_clock: Callable[[], float] = time.time  # peers' stamps without GPS time, and the events' wall_time
     timing: StepTiming = field(default_factory=StepTiming)  # this step's
-    recent_latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW_STEPS))
     telemetry_age: Stat = field(default_factory=Stat)
     latency: Stat = field(default_factory=Stat)
     peer_age: Stat = field(default_factory=Stat)
@@ -945,14 +941,12 @@ class Controller:
         else:
             age_s = now_boot_s - sample_boot_s
         latency_s = age_s + (tel.timesync.one_way_s or 0.0)
-        self.recent_latency_s.append(latency_s)
         gps_s = None
         if tel.gps_offset_us is not None and tel.position_time_ms is not None:
             gps_s = (tel.position_time_ms * 1000 + tel.gps_offset_us) * 1e-6
         return StepTiming(
             age_s,
             latency_s,
-            max(self.recent_latency_s) - min(self.recent_latency_s),
             gps_s,
             self.wall_clock() - (now_s - sample_local_s),
         )
@@ -1060,7 +1054,7 @@ class Controller:
         """The law's command through the safety filter (swarm/safety.py), a batch of one: every vehicle within
         R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
         m = self.cfg.mission
-        params = safety_params(m)
+        params = margins.safety_params(m)
         if self.hold_periods > 1.0:
             # A command may fly for hold_periods periods before the next one acts: the same share of the room
             # over that whole time.

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot_stub import dynamics
-from swarm import estimate
+from swarm import estimate, safety
 from swarm.mission import Mission
 
 SIGMA_BOUND = 3.0  # a normal error beyond 3 sigma along one direction: 0.13 % of the periods
@@ -71,56 +71,13 @@ def declared(mission: Mission) -> Declared:
 
 def response_time_s(mission: Mission) -> float:
     """How far ahead along its velocity the law and the filter see a vehicle (s): ``safety.response_time_s``,
-    0 by default. Not the velocity loop's lag (:func:`loop_lag_s`): a vehicle that lags its setpoints is not
-    where that point is, it trails it, and cuts inside every bend the point flies; measured on the regular
+    0 by default. Not the velocity loop's lag: a vehicle that lags its setpoints is not where that point is,
+    it trails it, and cuts inside every bend the point flies; measured on the regular
     mission with the ArduPilot-fitted loop in the engine, seeing it there gave 4 collisions (min separation
     -0.49 m) where the measured prediction error as a margin (swarm.safety.residual_margin_m) gave none."""
     if mission.safety.response_time_s is not None:
         return mission.safety.response_time_s
     return 0.0
-
-
-def vehicle_lag_s(mission: Mission) -> float:
-    """The velocity loop's lag (0 for model (3)), for the docs and ``swarm check``."""
-    loop = vehicle_loop(mission)
-    if loop is None:
-        return 0.0
-    try:
-        return _cached_lag_s(loop, mission.period_s)
-    except TypeError:  # per-vehicle parameters (arrays) do not hash
-        return loop_lag_s(loop, mission.period_s)
-
-
-@functools.lru_cache(maxsize=32)
-def _cached_lag_s(loop: dynamics.VelocityLoop, period_s: float) -> float:
-    return loop_lag_s(loop, period_s)
-
-
-def loop_lag_s(loop: dynamics.VelocityLoop, period_s: float, speed_m_s: float = 0.5) -> float:
-    """The lag of a velocity loop: the area between a small velocity step and the loop's response to it (for a
-    first-order lag, its time constant), from the loop's own pure function. A small step keeps the shaper's
-    acceleration limit out of it."""
-    dt = min(0.01, period_s / 10.0)
-    steps = round(20.0 / dt)
-    state = dynamics.state_of(np.zeros(1), np.zeros(1), np.zeros(1), alt_m=np.full(1, 10.0))
-    state = dynamics.State(
-        state.x_m,
-        state.y_m,
-        state.heading_rad,
-        state.speed_m_s,
-        state.alt_m,
-        state.climb_m_s,
-        dynamics.copter_of(state, loop),
-    )
-    limits = dynamics.Limits(0.0, 100.0, math.pi, period_s)
-    sp = dynamics.velocity_setpoint(np.array([speed_m_s]), np.zeros(1))
-    calm = np.zeros(1)
-    area = 0.0
-    for _ in range(steps):
-        state = dynamics.fly(state, sp, calm, calm, dt, limits, loop)
-        assert state.copter is not None
-        area += (speed_m_s - float(state.copter.vel_m_s[0, 0])) * dt
-    return max(0.0, area / speed_m_s)
 
 
 @dataclass(frozen=True)
@@ -147,6 +104,18 @@ def room(mission: Mission, narrowest_m: float | None) -> RoomCheck:
     return RoomCheck(
         narrowest_m >= need,
         f"narrowest passage {narrowest_m:.2f} m {verdict} 2 (R_p + margin) = {need:.3f} m; {terms}",
+    )
+
+
+def safety_params(mission: Mission) -> safety.SafetyParams:
+    """The filter's parameters for the mission, the same in the engine and in every controller."""
+    return safety.SafetyParams(
+        safety_radius_m=mission.safety_radius_m,
+        speed_max_m_s=mission.law.speed_max_m_s,
+        max_turn_rad=mission.law.max_turn_rad,
+        period_s=mission.period_s,
+        gain_per_s=mission.safety.gain(mission.period_s),
+        stopping=stopping_table(mission),
     )
 
 

@@ -338,17 +338,6 @@ def _fly(
     return vehicle.x_m, vehicle.y_m, Physics(vehicle, err, ph.gps_rngs, ph.wind_rngs, ex, ey, residual_m, est)
 
 
-def safety_params(mission: Mission) -> safety.SafetyParams:
-    return safety.SafetyParams(
-        safety_radius_m=mission.safety_radius_m,
-        speed_max_m_s=mission.law.speed_max_m_s,
-        max_turn_rad=mission.law.max_turn_rad,
-        period_s=mission.period_s,
-        gain_per_s=mission.safety.gain(mission.period_s),
-        stopping=margins.stopping_table(mission),
-    )
-
-
 def safe_command(
     state: SwarmState,
     command: Command,
@@ -377,7 +366,7 @@ def safe_command(
         nearest = nearest_each((valley.upper, valley.lower), x, y, r_s)
     j = neighbours.uav_j if neighbours.uav_j is not None else pairs_within(x, y, r_s).j
     vx, vy = state.speed_m_s * np.cos(state.heading_rad), state.speed_m_s * np.sin(state.heading_rad)
-    params = safety_params(mission)
+    params = margins.safety_params(mission)
     flown = _velocity(state)
     own_m = np.full(n, margins.declared(mission).own_m)
     if residual_m is not None:
