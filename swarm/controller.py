@@ -835,10 +835,12 @@ class Controller:
                 continue
             j = by_sysid.get(icao)
             st = None if j is None else fresh.get(j)
-            if st is not None:  # a peer: it says what it flies
+            if st is not None and not self.cfg.lockstep:  # a peer: it says what it flies
                 vx, vy = st.speed_m_s * math.cos(st.heading_rad), st.speed_m_s * math.sin(st.heading_rad)
                 speed = st.speed_m_s
-            else:  # only the sensor sees it: what the sensor says it flies
+            else:
+                # Only the sensor sees it, or lockstep: what the sensor says it flies, from this burst like its
+                # position (whether the peer's state of this very step is in yet is a race).
                 vx, vy, speed = traffic_velocity(site, tr)
             if lead != 0.0:
                 tx, ty = tx + vx * lead, ty + vy * lead
