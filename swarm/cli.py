@@ -138,6 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         figure=not args.no_figure,
         recording=not args.no_recording,
         timeout_s=args.timeout,
+        trace=args.trace,
         controller_args=(*_fault_argv(args), *_key_argv(args, m)),
         stub_args=tuple(_stub_argv(args)),
         kill=_kill(args.kill_controller),
@@ -347,6 +348,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
         peer_key=key,
         start_step=args.start_step,
         peer_max_age_s=args.peer_max_age,
+        trace=Path(args.trace) if args.trace else None,
     )
     stopping = {"now": False}
 
@@ -546,6 +548,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--live", action="store_true", help="also stream the recording to a Rerun viewer")
     r.add_argument("--min-coverage", type=float, default=0.999, help="exit 1 below this coverage (default 0.999)")
     r.add_argument("--timeout", type=float, help="give up after this many wall-clock seconds")
+    r.add_argument(
+        "--trace", action="store_true", help="controllers write controller-N.trace.jsonl (swarm controller --trace)"
+    )
     r.add_argument("--no-figure", action="store_true", help="skip figure.png")
     r.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
     _add_fault_flags(r)
@@ -591,6 +596,9 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--lockstep", action="store_true", help="the autopilot is a lockstepped simulator")
     k.add_argument("--speedup", type=float, default=1.0, help="the simulator's speed-up on the wall clock")
     k.add_argument("--tlog", help="write the MAVLink telemetry received to this .tlog")
+    k.add_argument(
+        "--trace", help="write a JSON line per flown step here: belief, margins, the law's and the filter's command"
+    )
     k.add_argument("--start-step", type=int, help="start the law at this step instead of agreeing on one")
     k.add_argument(
         "--peer-max-age", type=float, help="seconds after which a peer's state is stale (default max(2T, 1))"

@@ -119,6 +119,7 @@ class ControllerConfig:
     source_system: int = 255
     start_step: int | None = None  # start the law at this step instead of agreeing on one
     peer_max_age_s: float | None = None  # peer states older than this are stale (default max(3 T, 1 s))
+    trace: Path | None = None  # a JSON line per flown step: belief, margins, the law's and the filter's command
 
     @property
     def role(self) -> Role:
@@ -378,6 +379,8 @@ class Controller:
     sent: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=SENT_KEPT))
     timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
     timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
+    trace_out: TextIO | None = None  # cfg.trace, open
+    traced: dict[str, Any] = field(default_factory=dict)  # this step's trace line, filled as the step goes
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -393,6 +396,8 @@ class Controller:
             self.beacon = Beacon(self.cfg.uav, -1, self.planner.heading.agreed, self.planner.law_on)
         # The autopilot's clock runs at the simulator's speed-up against ours (1 in the field).
         self.tel.timesync = TimeSync(rate=self.cfg.speedup, window=TIMESYNC_WINDOW, resolution_s=TIMESYNC_RESOLUTION_S)
+        if self.cfg.trace is not None:
+            self.trace_out = self.cfg.trace.open("w", encoding="utf-8")
 
     # -- helpers --------------------------------------------------------------------------------
 
@@ -489,6 +494,8 @@ class Controller:
             self.wait(now)
             self.tick(self.clock())
         self.link.flush_log()
+        if self.trace_out is not None:
+            self.trace_out.close()
         return 0
 
     def wait(self, now_s: float) -> None:
@@ -1136,6 +1143,17 @@ class Controller:
         )
         speed = float(out.command.speed_m_s[0])
         corrected = bool(out.corrected[0])
+        if self.trace_out is not None:
+            self.traced.update(
+                own_margin_m=round(float(own), 4),
+                residual_m=round(self.residual_m, 4),
+                hold_periods=round(self.hold_periods, 3),
+                law=[round(float(self.command.heading_rad[0]), 4), round(float(self.command.speed_m_s[0]), 4)],
+                flown_vel=None if flown is None else [round(float(flown[0][0]), 3), round(float(flown[1][0]), 3)],
+                border_feet=[[round(f[0], 3), round(f[1], 3)] for f in feet],
+                near=[[round(u.x_m, 3), round(u.y_m, 3), round(u.age_s, 3), u.cooperating] for u in near],
+                infeasible=bool(out.infeasible[0]),
+            )
         self.tally = self.tally.add(
             corrected, float(out.correction_m_s[0]), bool(out.infeasible[0]), speed < m.law.speed_min_m_s
         )
@@ -1177,8 +1195,29 @@ class Controller:
             self.sent.append((acts_s, speed * math.cos(heading), speed * math.sin(heading)))
             self.expected = (v.x_m, v.y_m, speed * math.cos(heading), speed * math.sin(heading), acts_s)
             self.steps_flown += 1
+            if self.trace_out is not None:
+                mx, my = v.measured_m
+                self.trace_out.write(
+                    json.dumps(
+                        {
+                            "step": self.step_index(time_ms),
+                            "time_ms": time_ms,
+                            "x": round(v.x_m, 3),
+                            "y": round(v.y_m, 3),
+                            "measured": [round(mx, 3), round(my, 3)],
+                            "latency_s": round(self.timing.latency_s, 4),
+                            "telemetry_age_s": round(self.timing.telemetry_age_s, 4),
+                            "command": [round(heading, 4), round(speed, 4)],
+                            **self.traced,
+                        }
+                    )
+                    + "\n"
+                )
+                self.traced = {}
             if self.steps_flown % 20 == 0 or self.steps_flown == 1:
                 self.link.flush_log()  # a killed controller leaves a tlog up to the last 20 steps
+                if self.trace_out is not None:
+                    self.trace_out.flush()
                 x, y = v.measured_m
                 k = self.step_index(time_ms)
                 self.emit("progress", step=k, flown=self.steps_flown, x=round(x, 2), y=round(y, 2))

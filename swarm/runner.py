@@ -52,6 +52,7 @@ class RunOptions:
     figure: bool = True
     recording: bool = True
     timeout_s: float | None = None  # wall-clock limit for the whole flight
+    trace: bool = False  # every controller writes controller-N.trace.jsonl (its decisions, step by step)
     python: str = sys.executable
     controller_args: tuple[str, ...] = ()  # passed to every controller (fault injection flags)
     stub_args: tuple[str, ...] = ()  # passed to the autopilot stub (wind)
@@ -253,6 +254,8 @@ class Runner:
                 str(self.out / f"uav-{i}.tlog"),
                 *self.opt.controller_args,
             ]
+            if self.opt.trace:
+                argv += ["--trace", str(self.out / f"controller-{i}.trace.jsonl")]
             if self.m.vehicles:
                 pass  # real vehicles: the wall clock, at real time
             elif self.opt.lockstep:
