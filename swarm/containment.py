@@ -6,12 +6,20 @@ heading, so the law takes it for the other border and its collision factor pushe
 It never comes back (measured: wind gusts of 0.1 m/s put UAV 3 of the regular mission 4 m out for the
 rest of the flight).
 
-A controller knows no map, only what it senses, so it keeps the tangent line of each border it sensed at
-its last step inside (the foot of the normal, and the inward normal: from the border towards the UAV). A
-UAV is *outside* when it has crossed one of those lines and the border it sensed near that foot now lies
-on the valley's side of it: both, so that a bend of the border alone (the UAV past the tangent line of a
-pocket) is not taken for a crossing. While outside it flies along the inward normal of the crossed
-border (as turned by the turn limit) until that border is behind it again.
+A controller knows no map, only what it senses, so it keeps each border point it senses, matched from step
+to step (the same border's foot moves at most as far as the UAV did, plus the border's bend), with two things
+learnt where it first saw it, from the inside: which border it is (the upper one lies to the left of the
+valley's main heading, the lower one to its right, as the law takes them) and the inward normal there (from
+the border into the valley). A UAV sees the upper border to its right, or the lower one to its left, only from
+outside. Where a border bends across the valley (its point near the main heading, ahead or behind), the side
+says nothing and the remembered normal tells instead: on its inward side the UAV is inside. Only the range
+sensor's readings enter this (where the border is from the UAV), never the position's own noise, and a foot
+refined from a few beams may be off by tens of centimetres and still be on the right side. While outside it
+flies along the inward normal of the crossed border (as turned by the turn limit) until it sees that border
+from the inside again.
+
+The same normals orient the safety filter's border barriers (swarm/safety.py), so that a UAV just outside is
+pushed back in, not further out.
 
 Pure functions, frozen state, valley frame, metres.
 """
@@ -24,59 +32,140 @@ from dataclasses import dataclass
 
 Line = tuple[float, float, float, float]  # foot x, foot y, inward normal x, y (unit)
 
-SAME_BORDER_M = 2.0  # a foot sensed this near the remembered one is the same border's
-MIN_DISTANCE_M = 1e-6
+# A foot sensed this near the remembered one (beyond what the UAV moved since) is the same border's: the
+# valley's borders are never this close to each other where UAVs fly (2 R_p at the least, R_p >= 1 m).
+SAME_BORDER_M = 2.0
+# Nearer than this to its border the direction from the foot to the UAV is mostly the sensor's rounding and
+# the foot's refinement (centimetres): the remembered normal is kept.
+NORMAL_MIN_M = 0.1
+# A border point more than 17 degrees off the main heading, seen from the UAV, lies on one side of it: the
+# upper border's to the left, the lower border's to the right, from inside. Nearer the heading it is where a
+# border bends across the valley, and the remembered normal tells the side instead.
+SIDE_COS = 0.3
+FORGET_STEPS = 4  # blind this many steps in a row, the borders seen before are forgotten
+
+
+@dataclass(frozen=True)
+class Seen:
+    """A border point as last sensed: the line there, where the UAV was, how many steps ago."""
+
+    line: Line
+    x_m: float
+    y_m: float
+    steps_ago: int = 0
+    # The same border as sensed before (its own ``before`` dropped): how the UAV's clearance to it changed, which
+    # the range sensor measures free of the position's error.
+    before: Seen | None = None
+    label: int = 0  # which border: +1 the upper (left of the main heading), -1 the lower, 0 not told yet
 
 
 @dataclass(frozen=True)
 class Containment:
-    inside_lines: tuple[Line, ...] = ()  # the borders sensed at the last step inside
+    seen: tuple[Seen, ...] = ()  # this step's feet first, in their order, then the recently sensed ones
     crossed: Line | None = None  # while outside: the border crossed, its foot as last sensed
+    current: int = 0  # how many of ``seen`` were sensed this step
+    crossed_label: int = 0  # the crossed border's label (Seen.label)
 
     @property
     def outside(self) -> bool:
         return self.crossed is not None
 
+    @property
+    def current_seen(self) -> tuple[Seen, ...]:
+        return self.seen[: self.current]
 
-def _lines(x_m: float, y_m: float, feet: Sequence[tuple[float, float]]) -> tuple[Line, ...]:
-    out = []
-    for fx, fy in feet:
-        d = math.hypot(x_m - fx, y_m - fy)
-        if d > MIN_DISTANCE_M:
-            out.append((fx, fy, (x_m - fx) / d, (y_m - fy) / d))
-    return tuple(out)
+    @property
+    def barrier_lines(self) -> tuple[Line, ...]:
+        """What the safety filter keeps clear of: this step's lines, or blind this step the ones seen last
+        (a border does not move; for a few steps the position's drift is small against the margins)."""
+        return self.lines if self.current > 0 else tuple(s.line for s in self.seen)
+
+    @property
+    def lines(self) -> tuple[Line, ...]:
+        """This step's feet with their inward normals, in the order of the feet given to :func:`update`."""
+        return tuple(s.line for s in self.seen[: self.current])
 
 
-def _near(line: Line, feet: Sequence[tuple[float, float]]) -> tuple[float, float] | None:
-    fx, fy = line[0], line[1]
-    best = min(feet, key=lambda f: math.hypot(f[0] - fx, f[1] - fy), default=None)
-    if best is None or math.hypot(best[0] - fx, best[1] - fy) > SAME_BORDER_M:
-        return None
+def _match(seen: Sequence[Seen], foot: tuple[float, float], x_m: float, y_m: float) -> int | None:
+    """The remembered point nearest ``foot``, if it can be the same border's (every foot takes its own nearest:
+    a ring often shows one border's foot twice). What is remembered is one sensing's points (and the crossed
+    border's): the nearest of them is the same border's, even after a few blind steps."""
+    best, best_d = None, math.inf
+    for k, s in enumerate(seen):
+        d = math.hypot(foot[0] - s.line[0], foot[1] - s.line[1])
+        moved = math.hypot(x_m - s.x_m, y_m - s.y_m)
+        if d <= SAME_BORDER_M + moved and d < best_d:
+            best, best_d = k, d
     return best
 
 
-def update(state: Containment, x_m: float, y_m: float, feet: Sequence[tuple[float, float]]) -> Containment:
+def update(
+    state: Containment, x_m: float, y_m: float, feet: Sequence[tuple[float, float]], frame_rad: float = 0.0
+) -> Containment:
     """The state after this step's sensing: ``feet`` are the feet of the normals to the borders sensed
-    now (:func:`swarm.sensing.border_points`)."""
-    if state.crossed is not None:
-        line = state.crossed
-        foot = _near(line, feet)
-        if foot is None:
+    now (:func:`swarm.sensing.border_points`), from where the UAV was measured (``x_m``, ``y_m``); ``frame_rad``
+    the valley's main heading here (the upper border lies to its left, as the law takes it)."""
+    if not feet:
+        # Blind this step (the ring's readings lost or stale): keep what was seen, for a few steps, so that
+        # the border seen next is told by it, not taken for new and seen from the inside.
+        kept = tuple(
+            Seen(s.line, s.x_m, s.y_m, s.steps_ago + 1, label=s.label)
+            for s in state.seen
+            if s.steps_ago + 1 < FORGET_STEPS or s.line == state.crossed
+        )
+        return Containment(kept, state.crossed, 0, state.crossed_label)
+    remembered = list(state.seen)
+    if state.crossed is not None and not any(s.line == state.crossed for s in remembered):
+        remembered.append(Seen(state.crossed, x_m, y_m, label=state.crossed_label))
+    left_x, left_y = -math.sin(frame_rad), math.cos(frame_rad)
+    matched: set[int] = set()
+    now: list[Seen] = []
+    crossed: Seen | None = None
+    for fx, fy in feet:
+        rx, ry = x_m - fx, y_m - fy  # from the border to the UAV: the sensor's own reading
+        d = math.hypot(rx, ry)
+        k = _match(remembered, (fx, fy), x_m, y_m)
+        prev = None if k is None else remembered[k]
+        # Which side of the UAV the border lies on, across the main heading: +1 left, -1 right, 0 ahead or
+        # behind (there a border bends across the valley and its side says nothing).
+        across = -(rx * left_x + ry * left_y) / d if d > 0.0 else 0.0
+        side = 1 if across >= SIDE_COS else -1 if across <= -SIDE_COS else 0
+        label = 0 if prev is None else prev.label
+        if label != 0 and side != 0:
+            inside = side == label  # the upper border seen to the left, the lower one to the right
+        elif prev is not None and math.isfinite(prev.line[2]):
+            inside = rx * prev.line[2] + ry * prev.line[3] >= 0.0  # the side the remembered normal says
+        else:
+            inside = True  # first seen: from the inside (the UAVs start inside)
+        if label == 0 and side != 0:
+            label = side if inside else -side
+        if d > NORMAL_MIN_M:
+            nx, ny = (rx / d, ry / d) if inside else (-rx / d, -ry / d)
+        elif prev is not None:
+            nx, ny = prev.line[2], prev.line[3]
+        else:
+            nx, ny = math.nan, math.nan
+        before = None if prev is None else Seen(prev.line, prev.x_m, prev.y_m, prev.steps_ago, label=prev.label)
+        seen = Seen((fx, fy, nx, ny), x_m, y_m, before=before, label=label)
+        now.append(seen)
+        if k is not None:
+            matched.add(k)
+        if not inside and crossed is None:
+            crossed = seen
+    if crossed is None and state.crossed is not None:
+        k_crossed = next((k for k, s in enumerate(remembered) if s.line == state.crossed), None)
+        if k_crossed is not None and k_crossed not in matched:
             # The crossed border out of sight: keep flying back along the remembered normal.
-            return state
-        ahead = (foot[0] - x_m) * line[2] + (foot[1] - y_m) * line[3] > 0.0
-        if ahead:
-            return Containment((), (foot[0], foot[1], line[2], line[3]))
-        return Containment(_lines(x_m, y_m, feet), None)  # across it again: inside
-    for line in state.inside_lines:
-        fx, fy, nx, ny = line
-        beyond = (x_m - fx) * nx + (y_m - fy) * ny < 0.0
-        if not beyond:
-            continue
-        foot = _near(line, feet)
-        if foot is not None and (foot[0] - x_m) * nx + (foot[1] - y_m) * ny > 0.0:
-            return Containment((), (foot[0], foot[1], nx, ny))
-    return Containment(_lines(x_m, y_m, feet), None)
+            crossed = remembered[k_crossed]
+    older: list[Seen] = []
+    if crossed is not None and not any(s.line == crossed.line for s in now):
+        older.append(Seen(crossed.line, x_m, y_m, label=crossed.label))
+    return Containment(
+        tuple(now) + tuple(older),
+        None if crossed is None else crossed.line,
+        len(now),
+        0 if crossed is None else crossed.label,
+    )
 
 
 def way_back_rad(state: Containment) -> float | None:

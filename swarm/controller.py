@@ -220,10 +220,52 @@ def traffic_velocity(site: frames.Site, tr: Traffic) -> tuple[float, float, floa
     return float(vx), float(vy), tr.speed_m_s
 
 
-def beams_in_valley_frame(tel: Telemetry, heading_rad: float) -> list[Beam]:
-    """The ring in beam-id order, each beam's direction turned into the valley frame."""
-    # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
-    return [Beam(heading_rad - b.yaw_offset_rad, b.distance_m) for _, b in sorted(tel.beams.items())]
+def beams_in_valley_frame(
+    tel: Telemetry,
+    heading_rad: float,
+    within_ms: float | None = None,
+    site: frames.Site | None = None,
+    fixes: dict[int, tuple[float, float]] | None = None,
+    velocity: tuple[float, float] | None = None,
+) -> list[Beam]:
+    """The ring in beam-id order, each beam's direction turned into the valley frame.
+
+    With ``within_ms`` and the ``site``, each beam is placed by the yaw of its own time (the messages of a burst
+    come in any order, and a beam turned by another time's yaw shows a border below as one ahead); a beam
+    measured further than ``within_ms`` from the position reads as unknown, unless ``fixes`` (where the UAV was
+    at each position time, valley frame) has where it was taken from: its hit, a point of the border, is then
+    seen from where the UAV is now (the position's own time: ``fixes[tel.position_time_ms]``). Where that position
+    report was lost, the UAV was where its ``velocity`` (valley frame) brings it back to from here."""
+    t = tel.position_time_ms
+    here = None if fixes is None or t is None else fixes.get(t)
+    out = []
+    for _, b in sorted(tel.beams.items()):
+        # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
+        if within_ms is None or site is None or t is None:
+            out.append(Beam(heading_rad - b.yaw_offset_rad, b.distance_m))
+            continue
+        # The yaw may not have come yet (a burst read as it arrives): the last one, a period old, carried on at
+        # its yaw rate.
+        yaw = tel.yaw_at(b.time_boot_ms, 3.0 * within_ms)
+        if yaw is None:
+            out.append(Beam(heading_rad - b.yaw_offset_rad, None))
+            continue
+        direction = float(frames.yaw_to_heading(site, yaw)) - b.yaw_offset_rad
+        if b.time_boot_ms == t or (abs(b.time_boot_ms - t) <= within_ms and here is None):
+            out.append(Beam(direction, b.distance_m))
+            continue
+        then = None if fixes is None else fixes.get(b.time_boot_ms)
+        if then is None and here is not None and velocity is not None:
+            back_s = (t - b.time_boot_ms) / 1000.0
+            then = (here[0] - velocity[0] * back_s, here[1] - velocity[1] * back_s)
+        if here is None or then is None or abs(b.time_boot_ms - t) > 3.0 * within_ms or b.distance_m is None:
+            # Taken from somewhere else, unknown where: it would show a border where there is none.
+            out.append(Beam(direction, None))
+            continue
+        hx = then[0] + b.distance_m * math.cos(direction) - here[0]
+        hy = then[1] + b.distance_m * math.sin(direction) - here[1]
+        out.append(Beam(math.atan2(hy, hx), math.hypot(hx, hy)))
+    return out
 
 
 def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
@@ -380,6 +422,7 @@ class Controller:
     timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
     timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
     trace_out: TextIO | None = None  # cfg.trace, open
+    fixes: dict[int, tuple[float, float]] = field(default_factory=dict)  # own position at each position time
     traced: dict[str, Any] = field(default_factory=dict)  # this step's trace line, filled as the step goes
 
     def __post_init__(self) -> None:
@@ -805,7 +848,19 @@ class Controller:
             feet = [p for p in (borders.upper, borders.lower) if p is not None]
             feet.sort(key=lambda p: math.hypot(p[0] - mx, p[1] - my))
         else:
-            feet = border_points(mx, my, beams_in_valley_frame(self.tel, self.heading()), m.sensing_radius_m)
+            if self.tel.position_time_ms is not None:
+                self.fixes[self.tel.position_time_ms] = (mx, my)
+                for old in [k for k in self.fixes if k < self.tel.position_time_ms - 3000.0 * m.period_s]:
+                    del self.fixes[old]
+            ring = beams_in_valley_frame(
+                self.tel,
+                self.heading(),
+                within_ms=500.0 * m.period_s,
+                site=m.site,
+                fixes=self.fixes,
+                velocity=self.flown_velocity(),
+            )
+            feet = border_points(mx, my, ring, m.sensing_radius_m)
             # With a plan the borders are told apart by where they lie from the main heading (planned.py).
             borders = split(mx, my, feet)
         # The instant this step's setpoint will act, counted from when the position was measured, and how long
@@ -1039,11 +1094,11 @@ class Controller:
             self.table.counts["guarded"] += 1
         return command
 
-    def contain(self, v: View) -> None:
+    def contain(self, v: View, frame_rad: float) -> None:
         """Whether the UAV is outside the valley now, from where it was measured (swarm/containment.py)."""
         was = self.contained.outside
         x, y = v.measured_m
-        self.contained = containment.update(self.contained, x, y, v.border_feet)
+        self.contained = containment.update(self.contained, x, y, v.border_feet, frame_rad)
         if self.contained.outside != was:
             self.emit("outside" if self.contained.outside else "back_inside", x=round(x, 2), y=round(y, 2))
 
@@ -1063,7 +1118,7 @@ class Controller:
         """The law's command through the safety filter (swarm/safety.py), a batch of one: every vehicle within
         R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
         m = self.cfg.mission
-        params = margins.safety_params(m)
+        params = per_period = margins.safety_params(m)
         if self.hold_periods > 1.0:
             # A command may fly for hold_periods periods before the next one acts: the same share of the room
             # over that whole time.
@@ -1079,6 +1134,20 @@ class Controller:
             ex, ey, evx, evy, then_s = self.expected
             gone = acts_s - then_s
             off = math.hypot(v.x_m - ex - evx * gone, v.y_m - ey - evy * gone) - RESIDUAL_RESOLUTION_M
+            # Against a border sensed at both steps the same error is measured by range, free of the position's
+            # noise (which own_margin_m covers apart): the clearance the prediction expected against the one
+            # seen now. That is what the motion did that the prediction left out.
+            by_range = [
+                abs(
+                    (ex + evx * gone - b.line[0]) * b.line[2]
+                    + (ey + evy * gone - b.line[1]) * b.line[3]
+                    - ((v.x_m - s.line[0]) * s.line[2] + (v.y_m - s.line[1]) * s.line[3])
+                )
+                for s in self.contained.current_seen
+                if (b := s.before) is not None and b.steps_ago == 0 and math.isfinite(b.line[2] + s.line[2])
+            ]
+            if by_range:
+                off = max(by_range) - RESIDUAL_RESOLUTION_M
             self.residual_m = float(
                 safety.residual_bound_m(np.array([self.residual_m]), np.array([max(0.0, off)]), m.period_s)[0]
             )
@@ -1091,8 +1160,12 @@ class Controller:
             extra_m=declared.disturbance_m
             + declared.extra_m
             + TELEMETRY_RESOLUTION_M
-            + float(safety.residual_margin_m(np.array(self.residual_m), params)),
+            # The residual is measured over the time a command really flew (a lost step's two periods), over
+            # which the barrier gives back gamma T of the room: the per-period gain, not the held one.
+            + float(safety.residual_margin_m(np.array(self.residual_m), per_period)),
         )
+        # Borders are sensed by range from where the UAV is: none of its position's error is in where they are.
+        border_own = max(0.0, float(own) - declared.position_m)
         near = v.near
         peers = safety.Neighbours(
             np.zeros(len(near), dtype=np.intp),
@@ -1107,14 +1180,14 @@ class Controller:
             ),
             np.array([u.cooperating for u in near], dtype=bool),
         )
-        feet = list(v.border_feet)
-        normals = [(math.nan, math.nan)] * len(feet)  # inside: from the border towards the UAV
+        # Each border point with the inward normal that containment keeps for it (swarm/containment.py): seen
+        # from just outside, the direction from the border to the UAV would point further out.
+        lines = list(self.contained.barrier_lines)
         crossed = self.contained.crossed
-        if crossed is not None:
-            # Outside, the direction to the crossed border points further out: that border's inward normal.
-            keep = [i for i, f in enumerate(feet) if math.hypot(f[0] - crossed[0], f[1] - crossed[1]) > 1e-9]
-            feet = [feet[i] for i in keep] + [(crossed[0], crossed[1])]
-            normals = [normals[i] for i in keep] + [(crossed[2], crossed[3])]
+        if crossed is not None and crossed not in lines:
+            lines.append(crossed)  # out of sight: still the way back
+        feet = [(q[0], q[1]) for q in lines]
+        normals = [(q[2], q[3]) for q in lines]
         borders = safety.BorderPoints(
             np.zeros(len(feet), dtype=np.intp),
             np.array([f[0] for f in feet], dtype=float),
@@ -1140,17 +1213,20 @@ class Controller:
             params=params,
             vel_x_m_s=None if flown is None else flown[0],
             vel_y_m_s=None if flown is None else flown[1],
+            border_margin=np.array([border_own]),
         )
         speed = float(out.command.speed_m_s[0])
         corrected = bool(out.corrected[0])
         if self.trace_out is not None:
             self.traced.update(
                 own_margin_m=round(float(own), 4),
+                border_margin_m=round(border_own, 4),
                 residual_m=round(self.residual_m, 4),
                 hold_periods=round(self.hold_periods, 3),
                 law=[round(float(self.command.heading_rad[0]), 4), round(float(self.command.speed_m_s[0]), 4)],
                 flown_vel=None if flown is None else [round(float(flown[0][0]), 3), round(float(flown[1][0]), 3)],
-                border_feet=[[round(f[0], 3), round(f[1], 3)] for f in feet],
+                borders=[[round(q, 3) for q in line] for line in lines],
+                outside=self.contained.outside,
                 near=[[round(u.x_m, 3), round(u.y_m, 3), round(u.age_s, 3), u.cooperating] for u in near],
                 infeasible=bool(out.infeasible[0]),
             )
@@ -1167,8 +1243,8 @@ class Controller:
             self.telemetry_age = self.telemetry_age.add(self.timing.telemetry_age_s)
             self.latency = self.latency.add(self.timing.latency_s)
             v = self.steer(self.step_index(time_ms), now_s)
-            self.contain(v)
             frame = m.plan.heading.initial_rad if self.planner is None else self.planner.frame_rad
+            self.contain(v, frame)
             law_flies = m.baseline is None and (self.planner is None or self.planner.law_on)
             if m.safety.filter and law_flies:
                 self.command = self.safe(v, before, frame)

@@ -114,9 +114,26 @@ class Telemetry:
     home: tuple[float, float, float, float] | None = None  # lat_deg, lon_deg, local north_m, local east_m
     position_seq: int = 0  # GLOBAL_POSITION_INT reports so far: ages what came with each burst
     yaw_rad: float = math.nan
+    yaw_time_ms: int | None = None  # when yaw_rad was measured (ATTITUDE.time_boot_ms)
+    # The last few ATTITUDEs (time_boot_ms, yaw, yaw rate): a beam is turned by the yaw of its own time, and a
+    # burst's messages may come in any order.
+    yaws: deque[tuple[int, float, float]] = field(default_factory=lambda: deque(maxlen=8))
     beams: dict[int, BeamReading] = field(default_factory=dict)
     traffic: dict[int, Traffic] = field(default_factory=dict)
     acks: dict[int, int] = field(default_factory=dict)  # command id -> last MAV_RESULT
+
+    def yaw_at(self, time_ms: int, within_ms: float) -> float | None:
+        """The yaw at ``time_ms``: an ATTITUDE of that time, else the nearest one within ``within_ms`` carried
+        on at its yaw rate; None if none is that near."""
+        best: tuple[int, float, float] | None = None
+        for t, yaw, rate in self.yaws:
+            if abs(t - time_ms) <= within_ms and (best is None or abs(t - time_ms) < abs(best[0] - time_ms)):
+                best = (t, yaw, rate)
+        if best is None:
+            return None
+        t, yaw, rate = best
+        return yaw + rate * (time_ms - t) / 1000.0 if math.isfinite(rate) else yaw
+
     timesync: TimeSync = field(default_factory=TimeSync)  # the autopilot's boot clock on ours (TIMESYNC)
     gps_offset_us: int | None = None  # GPS time - time since boot (SYSTEM_TIME), None without GPS time
     timesync_asked: deque[int] = field(default_factory=lambda: deque(maxlen=8))  # our requests' ts1 (ns)
@@ -153,6 +170,8 @@ class Telemetry:
                 self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, float(msg.x), float(msg.y))
         elif kind == "ATTITUDE":
             self.yaw_rad = float(msg.yaw)
+            self.yaw_time_ms = int(msg.time_boot_ms)
+            self.yaws.append((int(msg.time_boot_ms), float(msg.yaw), float(msg.yawspeed)))
         elif kind == "SYS_STATUS":
             prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
             self.armable = bool(msg.onboard_control_sensors_health & prearm) or not (

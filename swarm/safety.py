@@ -210,6 +210,7 @@ def barrier_rows(
     own_margin: FloatArray,
     obstacles: Obstacles,
     params: SafetyParams,
+    border_margin: FloatArray | None = None,
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
     """Every barrier as a row (owner, a_x, a_y, b, give, wall): a_x u_x + a_y u_y >= b keeps it; ``give`` is how
     much lower b would be without the row's margins (only R_p, or 2 R_p, to keep); ``wall``: a border's."""
@@ -223,7 +224,10 @@ def barrier_rows(
         safe_d = np.where(d > 0.0, d, 1.0)
         nx = np.where(given, ob.normal_x, dx / safe_d)
         ny = np.where(given, ob.normal_y, dy / safe_d)
-        margin = own_margin[i] + ob.margin_m
+        mine = own_margin[i]
+        if border_margin is not None:
+            mine = np.where(ob.kind == BORDER, border_margin[i], mine)
+        margin = mine + ob.margin_m
         room = nx * dx + ny * dy - (ob.base_m + margin)
         v_other = nx * ob.vel_x_m_s + ny * ob.vel_y_m_s
         v_own = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
@@ -258,13 +262,16 @@ def filter_command(
     active: BoolArray | None = None,
     vel_x_m_s: FloatArray | None = None,
     vel_y_m_s: FloatArray | None = None,
+    border_margin: FloatArray | None = None,
 ) -> Filtered:
     """The command every UAV of the batch flies: the law's ``command`` where it keeps every barrier, else the
     smallest change that does. Positions are where each UAV will be when its command acts (predicted); the
     reference velocity of a UAV is the one it flew last (``heading_before_rad``, ``speed_before_m_s``), from
     which the turn limit counts too; ``vel_*`` the velocity it flies now, as measured (default: that reference),
     whose stopping point the barriers keep too when ``params.stopping`` says it cannot stop at once. The
-    barriers: ``obstacles``, or ``neighbours`` and ``borders``. UAVs not ``active`` are left alone."""
+    barriers: ``obstacles``, or ``neighbours`` and ``borders``. UAVs not ``active`` are left alone.
+    ``border_margin``: each UAV's own margin to the borders, where it differs from ``own_margin`` (borders
+    sensed from the UAV, by range, carry none of its position's error)."""
     n = x_m.size
     if obstacles is None:
         obstacles = Obstacles.of(
@@ -283,6 +290,7 @@ def filter_command(
         own_margin=own_margin,
         obstacles=obstacles,
         params=params,
+        border_margin=border_margin,
     )
     if params.stopping is not None:
         # A vehicle that cannot stop at once: every barrier kept at the point where it would stop if told to
@@ -321,6 +329,7 @@ def filter_command(
             own_margin=own_margin,
             obstacles=moved,
             params=params,
+            border_margin=border_margin,
         )
         owner, ax, ay, b, give, wall = (
             np.concatenate((a, c)) for a, c in zip((owner, ax, ay, b, give, wall), rows, strict=True)

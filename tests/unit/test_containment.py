@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from swarm import containment
@@ -16,7 +17,8 @@ def test_a_uav_inside_stays_inside() -> None:
     for x in range(10):
         c = containment.update(c, float(x), 2.0, [(float(x), 0.0), (float(x), 5.0)])
         assert not c.outside and containment.way_back_rad(c) is None
-    assert len(c.inside_lines) == 2
+    assert len(c.lines) == 2
+    assert c.lines[0][2:] == pytest.approx((0.0, 1.0)) and c.lines[1][2:] == pytest.approx((0.0, -1.0))
 
 
 def test_across_the_border_and_back() -> None:
@@ -44,3 +46,43 @@ def test_the_crossed_border_out_of_sight_keeps_the_way_back() -> None:
     assert c.outside
     c = containment.update(c, 0.0, -0.2, [])
     assert c.outside and containment.way_back_rad(c) == pytest.approx(math.pi / 2)
+
+
+def test_position_noise_neither_flips_a_uav_that_hugs_its_border_nor_hides_its_crossing() -> None:
+    # The border y = 0; the fix is off by up to 0.5 m each step, the range sensor's reading (where the
+    # border is from the UAV) is not. Flown along it 0.3 m inside, then across it and 2 m out, then back.
+    rng = np.random.default_rng(7)
+    c = Containment()
+    true_y = [0.3] * 60 + [0.2, 0.1, 0.05, 0.02, -0.02, -0.06, -0.3, -1.0, -2.0, -1.0, -0.3, 0.2, 0.5]
+    outside = []
+    for k, y in enumerate(true_y):
+        ex, ey = rng.uniform(-0.5, 0.5, size=2)
+        x_believed, y_believed = 0.5 * k + ex, y + ey
+        foot = (x_believed, y_believed - y)  # the border straight below (or above) the UAV, by the sensor
+        c = containment.update(c, x_believed, y_believed, [foot])
+        outside.append(c.outside)
+        if c.outside:
+            assert containment.way_back_rad(c) == pytest.approx(math.pi / 2)  # back in is +y
+    assert outside == [y < 0.0 for y in true_y]
+
+
+def test_the_normals_orient_the_barriers_of_a_uav_just_outside() -> None:
+    # Seen from 2 cm outside, the direction from the foot to the UAV points out of the valley: the line
+    # keeps the inward normal the border had.
+    c = containment.update(Containment(), 0.0, 1.0, [(0.0, 0.0)])
+    c = containment.update(c, 0.5, 0.02, [(0.5, 0.0)])
+    c = containment.update(c, 1.0, -0.02, [(1.0, 0.0)])
+    assert c.outside and c.lines[0][2:] == pytest.approx((0.0, 1.0))
+    c = containment.update(c, 1.5, -0.5, [(1.5, 0.0)])
+    assert c.outside and c.lines[0][2:] == pytest.approx((0.0, 1.0))
+
+
+def test_a_stray_reading_beside_the_border_is_not_a_crossing() -> None:
+    # UAV 6 of a field-day flight: a stale beam showed a "border" 3.8 m ahead; three steps on, the real border
+    # below was matched to it (its normal pointing back along x), and the UAV, 4 m inside, took itself for out.
+    c = containment.update(Containment(), 10.0, -2.0, [(10.0, -5.0), (13.8, -1.6)])
+    for k in range(1, 6):
+        x = 10.0 + 0.8 * k
+        c = containment.update(c, x, -2.0, [(x, -5.0), (x, -5.0)])  # the ring shows the foot twice
+        assert not c.outside
+    assert all(line[2:] == pytest.approx((0.0, 1.0)) for line in c.lines)
