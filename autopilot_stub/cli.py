@@ -17,8 +17,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from autopilot_stub import params as prm
+from autopilot_stub import rc
 from autopilot_stub.endpoints import EndpointConfig, PortError
 from autopilot_stub.stub import DEFAULT_LOCKSTEP_TIMEOUT_S, DEFAULT_WARMUP_SPEEDUP, Stub, StubConfig
+from autopilot_stub.vehicle import PERSONALITIES
 from swarm import keys
 from swarm import mission as mission_mod
 from swarm.wind import Wind
@@ -114,6 +116,14 @@ def _parser() -> argparse.ArgumentParser:
         "validly signed frames (default: the mission's secrets file's, if any)",
     )
     ap.add_argument(
+        "--rc-switch",
+        action="append",
+        default=[],
+        metavar="I@T:MODE",
+        help="a pilot's RC stand-in (repeatable): vehicle I to MODE (LOITER, POSHOLD, LAND, ...; PX4: AUTO.LOITER, "
+        "...) or DISARM, T simulated seconds after it began to fly on velocity setpoints",
+    )
+    ap.add_argument(
         "--wind-seed",
         type=int,
         default=None,
@@ -161,6 +171,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except keys.KeyFileError as exc:
         return fail(str(exc))
     try:
+        switches = tuple(rc.parse(text) for text in args.rc_switch)
+    except ValueError as exc:
+        return fail(f"--rc-switch: {exc}")
+    personality = PERSONALITIES[args.autopilot]
+    for r in switches:
+        if r.uav > n:
+            return fail(f"--rc-switch: vehicle {r.uav}: there are vehicles 1 to {n}")
+        if r.mode != rc.DISARM and personality.mode_named(r.mode) is None:
+            known = ", ".join(name for mode, name in personality.names.items() if mode in personality.wire)
+            return fail(f"--rc-switch: {r.mode}: not a mode of {args.autopilot} here (known: {known}, DISARM)")
+    try:
         values = dict(prm.parse_assignment(a) for a in args.param)
     except prm.ParamError as exc:
         return fail(f"--param: {exc}")
@@ -194,6 +215,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         wind=wind if wind.active else None,
         wind_seed=wind_seed,
         signing_key=signing_key,
+        rc_switches=switches,
     )
     try:
         stub = Stub(mission, config)

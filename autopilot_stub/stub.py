@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot_stub.endpoints import EndpointConfig, Endpoints, VehicleUrls
+from autopilot_stub.rc import RcSwitch
 from autopilot_stub.truth import TruthLog
 from autopilot_stub.world import Scheduler, World, WorldConfig
 from swarm.mission import Mission
@@ -44,6 +45,7 @@ class StubConfig:
     wind: Wind | None = None  # the world's wind (None: none)
     wind_seed: int = 0
     signing_key: bytes | None = None  # MAVLink 2 signing on every link
+    rc_switches: tuple[RcSwitch, ...] = ()  # the pilots' RC stand-in (autopilot_stub.rc)
 
     @property
     def pace(self) -> float:
@@ -77,6 +79,7 @@ class Stub:
                 "velocity_loop": None if mission.vehicle is None else vars(mission.vehicle.velocity_loop),
                 "gps": None if mission.gps is None else vars(mission.gps),
                 "signing": config.signing_key is not None,  # never the key itself
+                "rc_switches": [vars(r) for r in config.rc_switches],
             }
         )
         self.endpoints: Endpoints | None = None
@@ -91,6 +94,7 @@ class Stub:
                 wind=config.wind,
                 wind_seed=config.wind_seed,
                 signing_key=config.signing_key,
+                rc_switches=config.rc_switches,
             ),
             self._send,
             self.truth,

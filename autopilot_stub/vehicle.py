@@ -8,7 +8,7 @@ link, or for every link), ``requests`` (messages a link asked for that need the 
 Behaviour (ArduPilot Copter's, unless said otherwise):
 
 - HEARTBEAT: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, custom mode STABILIZE 0, GUIDED 4, LOITER 5,
-  RTL 6, LAND 9, BRAKE 17; base mode CUSTOM_MODE_ENABLED | STABILIZE_ENABLED | MANUAL_INPUT_ENABLED,
+  RTL 6, LAND 9, POSHOLD 16, BRAKE 17; base mode CUSTOM_MODE_ENABLED | STABILIZE_ENABLED | MANUAL_INPUT_ENABLED,
   | GUIDED_ENABLED in GUIDED/LOITER/RTL/BRAKE, | SAFETY_ARMED when armed. Boots in STABILIZE.
 - "Ready" (the EKF has converged) STUB_READY_S simulated seconds after boot: SYS_STATUS's prearm-check
   bit turns healthy; arming before that is refused (MAV_RESULT_FAILED and a "PreArm:" STATUSTEXT). Arming
@@ -24,10 +24,11 @@ Behaviour (ArduPilot Copter's, unless said otherwise):
   liftoff (altitude still 0, e.g. in the same tick as NAV_TAKEOFF) it stays on the ground, landed, and
   the takeoff is lost (``takeoffs_aborted``). A controller waits for EXTENDED_SYS_STATE landed_state
   IN_AIR. vz is a climb/descent rate. After GUID_TIMEOUT s without a setpoint: brake to a hover.
-- GUIDED/LOITER/BRAKE/STABILIZE in the air hold a hover (STABILIZE has no pilot here); LAND descends at
-  LAND_SPEED and disarms on touchdown; RTL flies back to the vehicle's own launch point (not to
+- GUIDED/LOITER/POSHOLD/BRAKE/STABILIZE in the air hold a hover (no pilot's sticks here: centred sticks hold);
+  LAND descends at LAND_SPEED and disarms on touchdown; RTL flies back to the vehicle's own launch point (not to
   HOME_POSITION, which is the site origin shared by the swarm: a swarm's RTL must not converge) at
   RTL_SPEED (or v_max), then lands.
+- The pilot's RC transmitter (``rc_switch``, autopilot_stub.rc): a mode switch or the motor kill, from no link.
 - COMMAND_LONG and COMMAND_INT: always a COMMAND_ACK. Supported: COMPONENT_ARM_DISARM, DO_SET_MODE,
   NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL,
   REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION; anything else MAV_RESULT_UNSUPPORTED.
@@ -91,10 +92,11 @@ class CopterMode(IntEnum):
     LOITER = 5
     RTL = 6
     LAND = 9
+    POSHOLD = 16
     BRAKE = 17
 
 
-ARMABLE = (CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER)
+ARMABLE = (CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.POSHOLD)
 GUIDED_LIKE = (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.BRAKE)
 
 # PX4's custom_mode: main mode in bits 16-23, sub mode (of AUTO) in bits 24-31.
@@ -142,6 +144,10 @@ class Personality:
             if wire == custom_mode:
                 return mode
         return None
+
+    def mode_named(self, name: str) -> CopterMode | None:
+        """The behaviour a ground station's mode name stands for (LOITER, AUTO.LAND, ...), or None."""
+        return next((mode for mode, n in self.names.items() if n == name and mode in self.wire), None)
 
     def custom_of(self, p: tuple[float, ...]) -> int:
         """DO_SET_MODE's custom mode from its parameters (param2 main mode, param3 sub mode for PX4;
@@ -396,6 +402,7 @@ class Vehicle:
         self.setpoint_stamp_ms: int | None = None  # time_boot_ms of the last accepted setpoint
         self.lockstepped = False
         self.armed_on_ground_us: int | None = None
+        self.first_setpoint_us: int | None = None  # the first velocity setpoint flown in the air (the RC stand-in)
 
         self.counters: Counter[str] = Counter()
         self.links: dict[int, Streams] = {}
@@ -678,6 +685,22 @@ class Vehicle:
             self._disarm(now_us, "landed")  # LAND or RTL on the ground: already landed
         return ACCEPTED
 
+    def rc_switch(self, name: str, now_us: int) -> int:
+        """The pilot's RC transmitter (autopilot_stub.rc): a mode switch, or the motor kill (DISARM), as the RC
+        receiver hands it to the autopilot: no link sees the command, only what the vehicle does next."""
+        self.counters["rc_switches"] += 1
+        self._event("rc_switch", mode=name)
+        if name == "DISARM":
+            if self.armed:
+                self._text(M.MAV_SEVERITY_CRITICAL, "RC: motor emergency stop")
+                self._disarm(now_us, "rc kill switch" + (" in the air" if self.airborne else ""))
+            return ACCEPTED
+        mode = self.personality.mode_named(name)
+        if mode is None:
+            self.counters["mode_refused"] += 1
+            return UNSUPPORTED
+        return self._set_mode(mode, now_us)
+
     def _cmd_do_set_mode(self, p: tuple[float, ...], link: int, now_us: int) -> int:
         base = _num(p[0])
         custom = self.personality.custom_of(p)
@@ -812,6 +835,8 @@ class Vehicle:
             self._text(M.MAV_SEVERITY_WARNING, "Takeoff aborted: velocity setpoint on the ground")
             return
         self.counters["setpoints"] += 1
+        if self.first_setpoint_us is None:
+            self.first_setpoint_us = now_us
         vx, vy = frames.ned_to_valley(self.site, vn, ve)  # a vector: the rotation alone
         self.vel_x_m_s, self.vel_y_m_s = float(vx), float(vy)
         self.climb_cmd_m_s = -vd

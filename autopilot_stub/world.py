@@ -45,6 +45,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_stub import dynamics, gps, sensors
 from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed, signing_rejected
+from autopilot_stub.rc import RcSwitch
 from autopilot_stub.truth import CollisionTracker, TruthLog
 from autopilot_stub.vehicle import HOME_AMSL_M, PERSONALITIES, PX4_STREAM_GAP_US, US, Physical, Pose, Vehicle
 from swarm import frames
@@ -93,6 +94,7 @@ class WorldConfig:
     wind: Wind | None = None  # None or inactive: no wind
     wind_seed: int = 0
     signing_key: bytes | None = None  # MAVLink 2 signing: sign everything sent, accept only signed frames
+    rc_switches: tuple[RcSwitch, ...] = ()  # the pilots' RC stand-in (autopilot_stub.rc), each done once
 
 
 class World:
@@ -168,6 +170,7 @@ class World:
         self._quaternions = [q for _, q in beams]
         self.collisions = CollisionTracker(mission.valley, mission.safety_radius_m)
         self._origin = (self.site.origin_lat_deg, self.site.origin_lon_deg)
+        self.rc_pending = [r for r in config.rc_switches if 1 <= r.uav <= n]
         self._record_step()
 
     # -- time ------------------------------------------------------------------------------------
@@ -307,6 +310,8 @@ class World:
         """Fly every vehicle for ``dt_us`` of simulated time, record a step boundary, send telemetry."""
         if any(v.params_changed for v in self.vehicles):
             self._limits = self._build_limits()
+        if self.rc_pending:
+            self._rc_switches()
         rows = [v.setpoint(self.now_us) for v in self.vehicles]
         cols = list(zip(*rows, strict=True))
         sp = dynamics.Setpoint(
@@ -355,6 +360,15 @@ class World:
             self._record_step()
         self.counters["ticks"] += 1
         self.telemetry()
+
+    def _rc_switches(self) -> None:
+        """Flip the RC switches that are due (at a step boundary in lockstep: the step's telemetry shows it)."""
+        for r in list(self.rc_pending):
+            v = self.vehicles[r.uav - 1]
+            since = v.first_setpoint_us
+            if since is not None and self.now_us >= since + round(r.at_s * US):
+                self.rc_pending.remove(r)
+                v.rc_switch(r.mode, self.now_us)
 
     def _blow(self, sp: dynamics.Setpoint, dt_s: float) -> None:
         """Model (3)'s wind over this advance: the gusts carry the vehicles flying a velocity."""

@@ -146,7 +146,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         mavlink_faults=mav_faults,
         mavlink_fault_uavs=mav_uavs,
         fault_seed=args.fault_seed if args.fault_seed is not None else m.fault_seed,
-        signing_key=keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file).signing_key,
+        signing_key=(given := keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file)).signing_key,
+        peer_key=given.peer_key,  # None: the run makes a fresh key of its own (nobody in by default)
     )
     try:
         _peer_faults(args, m.period_s)
@@ -260,6 +261,14 @@ def _stub_argv(args: argparse.Namespace) -> list[str]:
         out += ["--wind-seed", str(args.fault_seed)]
     if getattr(args, "signing_key_file", None):
         out += ["--signing-key-file", str(Path(args.signing_key_file).resolve())]
+    for text in getattr(args, "rc_switch", None) or []:
+        from autopilot_stub import rc
+
+        try:
+            rc.parse(text)
+        except ValueError as exc:
+            raise mission.MissionError(f"--rc-switch: {exc}") from None
+        out += ["--rc-switch", text]
     return out
 
 
@@ -336,6 +345,14 @@ def cmd_controller(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     key = secrets.peer_key
+    if key is None and not args.insecure:
+        # Nobody in by default: unkeyed peers take any datagram for a UAV's state.
+        print(
+            "error: no peer key (--peer-key-file, or peer_key_file in the mission's secrets); --insecure to fly "
+            "with unauthenticated peers",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
     cfg = controller.ControllerConfig(
         mission=m,
         uav=args.uav,
@@ -574,6 +591,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SIGMA",
         help="wind gusts in the stub: sigma m/s per axis and control period (overrides faults.wind.sigma_m_s)",
     )
+    r.add_argument(
+        "--rc-switch",
+        action="append",
+        metavar="I@T:MODE",
+        help="a pilot's RC stand-in in the stub (repeatable): UAV I to MODE (LOITER, POSHOLD, LAND, ...) or DISARM, "
+        "T simulated seconds after it began to fly on setpoints (autopilot-stub --rc-switch)",
+    )
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("view", help="open the Rerun viewer on a run directory (or a .rrd file)")
     v.add_argument("run", help="run directory (with flight.rrd) or .rrd file")
@@ -592,6 +616,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--signing-key-file",
         help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign every frame to the autopilot, accept only "
         "validly signed ones (default: the mission's secrets file's)",
+    )
+    k.add_argument(
+        "--insecure", action="store_true", help="fly without a peer key: any datagram on the peer port is believed"
     )
     k.add_argument("--lockstep", action="store_true", help="the autopilot is a lockstepped simulator")
     k.add_argument("--speedup", type=float, default=1.0, help="the simulator's speed-up on the wall clock")

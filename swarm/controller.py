@@ -46,7 +46,20 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from swarm import baseline, containment, estimate, frames, guard, law, margins, plan, planned, protocol, safety
+from swarm import (
+    baseline,
+    containment,
+    estimate,
+    frames,
+    guard,
+    law,
+    margins,
+    plan,
+    planned,
+    protocol,
+    safety,
+    takeover,
+)
 from swarm.faults import FaultyChannel, LinkFaults
 from swarm.heading import wrap_angle
 from swarm.law import Command, Role
@@ -61,7 +74,7 @@ from swarm.link import (
     mavlink,
 )
 from swarm.mission import BorderSource, Mission
-from swarm.peers import PeerTable
+from swarm.peers import PeerTable, stamp_verdict
 from swarm.plan import Beacon, PlannerState
 from swarm.protocol import PeerState, StateFlags
 from swarm.sensing import Beam, BorderPoints, border_points, split
@@ -101,6 +114,7 @@ class Phase(enum.StrEnum):
     CLIMBING = "climbing"
     HOVER = "hover"
     FLYING = "flying"
+    RELEASED = "released"  # someone else took the vehicle (swarm.takeover): watched and shared, never commanded
     DONE = "done"
 
 
@@ -269,6 +283,8 @@ class PeerSocket:
         self.seed, self.own = seed, own
         self.channels: dict[int, FaultyChannel] = {}
         self.arrived: dict[int, int] = {}
+        # Why a decoded state is refused before anything sees it (None: taken); the controller's stamp window.
+        self.screen: Callable[[PeerState], str | None] | None = None
 
     def send(self, state: PeerState) -> None:
         data = state.to_bytes(self.key)
@@ -295,6 +311,10 @@ class PeerSocket:
                 msg = protocol.decode(data, self.key)
             except protocol.DecodeError as exc:
                 self.bad[exc.reason] = self.bad.get(exc.reason, 0) + 1
+                continue
+            refused = None if self.screen is None else self.screen(msg)
+            if refused is not None:  # before ``arrived``: a stamp far ahead must not count as every step's state
+                self.bad[refused] = self.bad.get(refused, 0) + 1
                 continue
             self.arrived[msg.sender] = max(self.arrived.get(msg.sender, -1), msg.step)
             # Faults strike the flight: from the sender's first state flying the law. Its bring-up lasts as
@@ -379,6 +399,9 @@ class Controller:
     sent: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=SENT_KEPT))
     timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
     timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
+    custody: takeover.Custody = field(default_factory=takeover.Custody)  # the pilot always wins (swarm.takeover)
+    custody_heartbeat_s: float | None = None  # the heartbeat the custody was last judged on
+    released_at: dict[int, int] = field(default_factory=dict)  # peers whose controller let go: their first such step
     trace_out: TextIO | None = None  # cfg.trace, open
     traced: dict[str, Any] = field(default_factory=dict)  # this step's trace line, filled as the step goes
 
@@ -388,6 +411,7 @@ class Controller:
         # Silent this long, a peer has vanished (its neighbours re-link); shorter gaps are dead-reckoned.
         self.vanished_after_s = max(10 * m.period_s, 2.5 * age)
         self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=age)
+        self.peer_io.screen = self.screen_stamp
         start = m.uavs[self.cfg.uav - 1]
         self.command = Command(np.array([start.heading_rad]), np.array([start.speed_m_s]))
         self.start_step = self.cfg.start_step
@@ -508,7 +532,7 @@ class Controller:
         deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
         # The phases in which control() ticks: an ArduPilot controller does not tick while it arms or
         # climbs (its next tick would stay in the past and we would spin).
-        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.STREAMING) or (
+        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED, Phase.STREAMING) or (
             self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
         )
         if not self.cfg.lockstep and ticking:
@@ -516,7 +540,7 @@ class Controller:
         if self.pending_ms is not None:
             deadlines.append(self.pending_deadline_s)
         timeout = max(0.0, min(deadlines) - now_s)
-        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING):
+        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
             # On the wall clock a flying controller answers each position report as it comes; until shortly
             # before the next is due the socket buffers hold what arrives (waking for each of a burst's forty
             # datagrams would cost a hundred controllers more CPU than the law does), then it waits for it.
@@ -545,6 +569,8 @@ class Controller:
         for msg, received_s in self.peer_io.receive(clock):
             if self.table.ingest(msg, received_s).value != "accepted":
                 continue
+            if msg.flags & StateFlags.NOT_COOPERATING:
+                self.released_at.setdefault(msg.sender, msg.step)
             self.heard_steps.setdefault(msg.sender, deque(maxlen=4)).append(msg.step)
             if msg.flags & StateFlags.AIRBORNE:
                 self.airborne_since.setdefault(msg.sender, msg.step)
@@ -561,11 +587,12 @@ class Controller:
             self.timesync_due_s = None
             self.timesync_waiting_ns = self.link.timesync(now_s)
         self.watch_autopilot(now_s)
+        self.watch_custody(now_s)
         self.bring_up(now_s)
         # ArduPilot climbs on its own after NAV_TAKEOFF (a velocity setpoint would cut the takeoff short);
         # PX4 climbs on our setpoints, and needs them while it arms too (or OFFBOARD is lost).
         climbing_by_setpoints = self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
-        if self.phase in (Phase.STREAMING, Phase.HOVER, Phase.FLYING) or climbing_by_setpoints:
+        if self.phase in (Phase.STREAMING, Phase.HOVER, Phase.FLYING, Phase.RELEASED) or climbing_by_setpoints:
             self.control(now_s)
 
     def watch_autopilot(self, now_s: float) -> None:
@@ -574,6 +601,115 @@ class Controller:
         if lost != self.lost:
             self.lost = lost
             self.emit("autopilot_lost" if lost else "autopilot_back", after_s=round(now_s - (hb or now_s), 2))
+
+    def watch_custody(self, now_s: float) -> None:
+        """The pilot always wins (swarm.takeover): from the first heartbeat that shows the vehicle taken from
+        the controller (another mode, or disarmed, once the controller had it in GUIDED, armed, in the air), the
+        vehicle is watched and its state shared, and never commanded again."""
+        tel = self.tel
+        if tel.heartbeat_s is None or tel.heartbeat_s == self.custody_heartbeat_s:
+            return
+        self.custody_heartbeat_s = tel.heartbeat_s
+        if self.phase not in (Phase.CLIMBING, Phase.HOVER, Phase.FLYING):
+            return
+        was = self.custody
+        self.custody = takeover.watch(
+            was, custom_mode=tel.custom_mode, armed=tel.armed, airborne=self.airborne(), px4=tel.is_px4
+        )
+        lost = self.custody.lost
+        if lost is None or was.lost is not None:
+            return
+        m = self.cfg.mission
+        k = self.step_index(tel.position_time_ms or 0)
+        x, y = self.fix()
+        north, east = frames.geodetic_to_ned(m.site, tel.lat_deg, tel.lon_deg)
+        boot_s = (tel.position_time_ms or 0) / 1000.0
+        self.emit(
+            lost.value,
+            mode=self.custody.mode,
+            armed=tel.armed,
+            step=k,
+            time_s=None if self.law_step0 is None else round(boot_s - self.law_step0 * m.period_s, 3),
+            autopilot_time_s=round(boot_s, 3),
+            x=round(x, 2),
+            y=round(y, 2),
+            north=round(float(north), 2),
+            east=round(float(east), 2),
+            alt_m=round(tel.relative_alt_m, 2),
+            text=tel.statustext,
+            phase=self.phase.value,
+            wall_time=self.wall_clock(),
+        )
+        self.pending_ms = None  # a lockstep step waiting for the neighbours is not answered either
+        self.set_phase(Phase.RELEASED, now_s)
+        self.link.flush_log()
+
+    def watch_step(self, time_ms: int, now_s: float) -> None:
+        """A step of a released vehicle: nothing is sent to it (its state went to the peers already). Its flight
+        ends when the mission's does, so its figures still reach the runner."""
+        m = self.cfg.mission
+        if self.law_step0 is None:
+            return
+        self.steps_flown += 1
+        k = self.step_index(time_ms)
+        if self.steps_flown % 20 == 0:
+            self.link.flush_log()
+            x, y = self.fix()
+            self.emit("progress", step=k, flown=self.steps_flown, x=round(x, 2), y=round(y, 2))
+        if self.steps_flown >= m.steps or (self.cfg.lockstep and k - self.law_step0 + 1 >= m.steps):
+            self.link.flush_log()
+            self.emit(
+                "done",
+                flown=self.steps_flown,
+                released=None if self.custody.lost is None else self.custody.lost.value,
+                counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
+                link=dict(self.tel.counts),
+                timing=self.timing_figures(),
+                safety=self.tally.as_dict(),
+                rejected=self.rejected_counts(),
+            )
+            self.set_phase(Phase.DONE, now_s)
+
+    def released(self, j: int) -> bool:
+        """Has peer j's controller let go of its vehicle (its states say NOT_COOPERATING)? In lockstep from the
+        step after its first such state: whether that state of this very step is in yet is a race."""
+        first = self.released_at.get(j)
+        if first is None:
+            return False
+        return not self.cfg.lockstep or first < self.step_index(self.tel.position_time_ms or 0)
+
+    def out_of_swarm(self, j: int) -> bool:
+        """Not in the chain any more: its controller vanished, or let go of its vehicle (which the filter still
+        keeps clear of, as a vehicle that does not cooperate)."""
+        return self.vanished(j) or self.released(j)
+
+    def stamp_clock(self, st: PeerState) -> float | None:
+        """Now on the clock a peer's stamp is on (the protocol's time_s: simulated time in lockstep, GPS time,
+        the sender's wall clock); None while this controller cannot read that clock."""
+        tel = self.tel
+        if self.cfg.lockstep:
+            return None if tel.position_time_ms is None else tel.position_time_ms / 1000.0
+        if st.flags & StateFlags.GPS_TIME:
+            if tel.gps_offset_us is None or tel.position_time_ms is None or tel.position_received_s is None:
+                return None
+            since_s = (self.clock() - tel.position_received_s) * self.cfg.speedup
+            return (tel.position_time_ms * 1000 + tel.gps_offset_us) * 1e-6 + since_s
+        return self.wall_clock()
+
+    def screen_stamp(self, st: PeerState) -> str | None:
+        """The peer socket's screen: a stamp outside the window around our clock is refused (swarm.peers)."""
+        return stamp_verdict(st.time_s, self.stamp_clock(st))
+
+    def rejected_counts(self) -> dict[str, dict[str, int]]:
+        """The messages refused, by why (result.json's ``rejected``): peer datagrams that did not decode, were
+        not signed with the swarm's key, had a stamp outside the window, or were older than what was taken;
+        MAVLink frames that failed the signature check."""
+        peer = {k: v for k, v in self.peer_io.bad.items() if k not in ("send", "recv")}
+        for verdict in ("old", "unknown"):
+            if self.table.counts[verdict]:
+                peer[verdict] = self.table.counts[verdict]
+        mav = {k: v for k, v in self.tel.counts.items() if k.startswith("signing_") and k != "signing_rejected"}
+        return {"peer": dict(sorted(peer.items())), "mavlink": dict(sorted(mav.items()))}
 
     # -- bring-up -------------------------------------------------------------------------------
 
@@ -642,7 +778,7 @@ class Controller:
                 return None
             return t
         period = self.cfg.mission.period_s / self.cfg.speedup
-        if self.phase in (Phase.HOVER, Phase.FLYING):
+        if self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
             return self.report_due(t, now_s, period)
         if now_s < self.next_tick_s:
             return None
@@ -705,13 +841,16 @@ class Controller:
         self.timing = self.measure(now_s)
         self.update_estimate()
         self.broadcast(k, now_s)
-        if self.phase is Phase.HOVER and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
+        agreeing = self.phase in (Phase.HOVER, Phase.RELEASED)  # a released UAV still knows when the flight ends
+        if agreeing and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
             self.start_step = max(self.airborne_since.values()) + START_MARGIN_STEPS
             self.emit("law_start_agreed", step=self.start_step)
         if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step:
             self.set_phase(Phase.FLYING, now_s)
             self.law_step0 = k
             self.emit("law_start", step=k, time_ms=t, wall_time=self.wall_clock())
+        if self.phase is Phase.RELEASED and self.law_step0 is None and k >= (self.start_step or math.inf):
+            self.law_step0 = k  # released before the law started: its flight still ends with the others'
         if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
             self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
             return
@@ -727,7 +866,7 @@ class Controller:
     def waited_for(self) -> list[int]:
         if self.planner is None:
             return self.chain_neighbours()
-        return [j for j in range(1, self.cfg.mission.n + 1) if j != self.cfg.uav and not self.vanished(j)]
+        return [j for j in range(1, self.cfg.mission.n + 1) if j != self.cfg.uav and not self.out_of_swarm(j)]
 
     def vanished(self, j: int) -> bool:
         """Heard once, silent for ``vanished_after_s`` now. In lockstep counted in steps from its newest
@@ -757,19 +896,27 @@ class Controller:
         a fixed chain; a UAV whose controller died would otherwise leave its neighbours unlinked."""
         j = self.cfg.uav + direction
         while 1 <= j <= self.cfg.mission.n:
-            if not self.vanished(j):
+            if not self.out_of_swarm(j):
                 return j
             j += direction
         return None
 
     def broadcast(self, step: int, now_s: float) -> None:
-        x, y = self.position()
+        released = self.phase is Phase.RELEASED
+        # A released vehicle: where it is and what it flies as measured (no command of ours moves it).
+        x, y = self.fix() if released else self.position()
+        heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+        if released:
+            vel = self.flown_velocity() or (0.0, 0.0)
+            heading, speed = math.atan2(vel[1], vel[0]), math.hypot(vel[0], vel[1])
         flags = StateFlags.NONE
-        if self.airborne() and self.phase in (Phase.HOVER, Phase.FLYING):
+        if self.airborne() and self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
             flags |= StateFlags.AIRBORNE
             self.airborne_since.setdefault(self.cfg.uav, step)
         if self.phase is Phase.FLYING:
             flags |= StateFlags.FLYING_LAW
+        if released:
+            flags |= StateFlags.NOT_COOPERATING
         if self.lost:
             flags |= StateFlags.AUTOPILOT_LOST
         # When the position was measured, on the clock the swarm shares (the module's docstring).
@@ -788,8 +935,8 @@ class Controller:
                 stamp,
                 x,
                 y,
-                float(self.command.heading_rad[0]),
-                float(self.command.speed_m_s[0]),
+                heading,
+                speed,
                 flags,
                 self.tel.system_id or 0,
                 self.beacon,
@@ -877,7 +1024,8 @@ class Controller:
         partner = None
         if self.cfg.role is not Role.MIDDLE:
             other = m.n if self.cfg.uav == 1 else 1
-            if other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m:
+            close = other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m
+            if close and not self.released(other):
                 partner = heard[other]
         prev_j, next_j = (self.linked(-1), self.linked(+1)) if self.cfg.role is Role.MIDDLE else (None, None)
         if (prev_j, next_j) != self.links:
@@ -901,7 +1049,7 @@ class Controller:
     def cooperating(self, st: PeerState) -> bool:
         """A peer (its state fresh) that flies the law, and so runs the safety filter too. Its state of the
         agreed start step was sent just before it began to fly: it counts."""
-        if st.flags & StateFlags.AUTOPILOT_LOST:
+        if st.flags & (StateFlags.AUTOPILOT_LOST | StateFlags.NOT_COOPERATING):
             return False
         starting = self.start_step is not None and st.step >= self.start_step and st.flags & StateFlags.AIRBORNE
         return bool(st.flags & StateFlags.FLYING_LAW or starting)
@@ -1162,6 +1310,9 @@ class Controller:
 
     def act(self, time_ms: int, now_s: float) -> None:
         m = self.cfg.mission
+        if self.phase is Phase.RELEASED:
+            self.watch_step(time_ms, now_s)
+            return
         if self.phase is Phase.FLYING:
             before = self.command
             self.telemetry_age = self.telemetry_age.add(self.timing.telemetry_age_s)
@@ -1237,6 +1388,7 @@ class Controller:
                     link=dict(self.tel.counts),
                     timing=self.timing_figures(),
                     safety=self.tally.as_dict(),
+                    rejected=self.rejected_counts(),
                     **extra,
                 )
                 self.set_phase(Phase.DONE, now_s)

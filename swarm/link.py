@@ -42,6 +42,7 @@ PX4_MAIN_MODE_OFFBOARD = 6
 
 # What the controller asks its autopilot to stream (message id -> why); real autopilots stream little unasked.
 WANTED = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: "mode and armed state every step: a pilot's takeover is seen at once",
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "position in the shared (geodetic) frame",
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "position (float metres) and velocity",
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: "where the local frame sits on the Earth",
@@ -120,6 +121,7 @@ class Telemetry:
     timesync: TimeSync = field(default_factory=TimeSync)  # the autopilot's boot clock on ours (TIMESYNC)
     gps_offset_us: int | None = None  # GPS time - time since boot (SYSTEM_TIME), None without GPS time
     timesync_asked: deque[int] = field(default_factory=lambda: deque(maxlen=8))  # our requests' ts1 (ns)
+    statustext: str = ""  # the autopilot's last STATUSTEXT (why a mode changed, a failsafe, a refusal)
     counts: Counter[str] = field(default_factory=Counter)
 
     @property
@@ -199,6 +201,8 @@ class Telemetry:
                     self.counts["timesync_rejected"] += 1
         elif kind == "COMMAND_ACK":
             self.acks[int(msg.command)] = int(msg.result)
+        elif kind == "STATUSTEXT":
+            self.statustext = str(msg.text)[:50]
 
     def ring_complete(self, time_ms: int) -> bool:
         """Every beam seen so far has a reading of the same time as the position (lockstep)."""

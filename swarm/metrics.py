@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -482,8 +483,11 @@ def lemma5_fraction(traj: Trajectory, valley: Valley, coverage_radius_m: float) 
     return float(np.mean(chain & up & low))
 
 
-def final_x(traj: Trajectory) -> tuple[float, float]:
+def final_x(traj: Trajectory, uavs: Sequence[int] | None = None) -> tuple[float, float]:
+    """[min, max] of the final x of the UAVs (0-based ``uavs``; default, and when none is left, every one)."""
     last = traj.x_m[-1]
+    if uavs:
+        last = last[np.asarray(uavs, dtype=np.intp)]
     return float(np.min(last)), float(np.max(last))
 
 
@@ -538,16 +542,19 @@ def sweep_range(mission: Mission) -> Valley:
     return Valley(OffsetBorder(mission.valley.lower, mission.plan.virtual.offset_m), mission.valley.lower)
 
 
-def mission_coverage(traj: Trajectory, mission: Mission, x_from_m: float | None = None) -> MissionCoverage:
+def mission_coverage(
+    traj: Trajectory, mission: Mission, x_from_m: float | None = None, window_uavs: Sequence[int] | None = None
+) -> MissionCoverage:
     """Condition 3 as the mission asks for it: over [coverage_from_x, coverage_to_x or the smallest final
     x] of a valley that is a function of x (or of the sweep range), else over the valley's polygon with x
-    in [coverage_from_x, coverage_to_x or its end]."""
+    in [coverage_from_x, coverage_to_x or its end]. ``window_uavs`` (0-based): whose final x may end the
+    window (a vehicle a pilot took over stopped where the swarm had not finished: it must not shrink it)."""
     r = mission.coverage_radius_m
     lo = mission.coverage_from_x_m if x_from_m is None else x_from_m
     if mission.coverage_of is CoverageOf.SWEEP_RANGE or mission.valley.is_function_of_x:
         valley = sweep_range(mission) if mission.coverage_of is CoverageOf.SWEEP_RANGE else mission.valley
         kind = CoverageKind.SWEEP_RANGE if mission.coverage_of is CoverageOf.SWEEP_RANGE else CoverageKind.FUNCTION
-        hi = final_x(traj)[0] if mission.coverage_to_x_m is None else mission.coverage_to_x_m
+        hi = final_x(traj, window_uavs)[0] if mission.coverage_to_x_m is None else mission.coverage_to_x_m
         cov = coverage(traj, valley, r, lo, hi)
         ovl = overlap_ratio(traj, valley, r, lo, hi)
         return MissionCoverage(kind, cov.fraction, cov.x_from_m, cov.x_to_m, cov.uncovered_m, None, ovl, None, valley)
@@ -560,13 +567,15 @@ def mission_coverage(traj: Trajectory, mission: Mission, x_from_m: float | None 
     )
 
 
-def evaluate(traj: Trajectory, mission: Mission, law_start_step: int | None = None) -> dict[str, object]:
+def evaluate(
+    traj: Trajectory, mission: Mission, law_start_step: int | None = None, window_uavs: Sequence[int] | None = None
+) -> dict[str, object]:
     """Every figure of a flight, as the keys of ``result.json`` (without engine/timing keys).
     ``law_start_step``: the step from which the law flew (a plan's law start), for the collisions
-    after it and the deployment."""
+    after it and the deployment. ``window_uavs``: see :func:`mission_coverage`."""
     rep = safety(traj, mission.valley, mission.safety_radius_m, mission.sensing_radius_m)
     fx = final_x(traj)
-    cov = mission_coverage(traj, mission)
+    cov = mission_coverage(traj, mission, window_uavs=window_uavs)
     out: dict[str, object] = {
         "mission": mission.name,
         "uavs": traj.n,
@@ -597,7 +606,7 @@ def evaluate(traj: Trajectory, mission: Mission, law_start_step: int | None = No
         out["collisions_after_law_start"] = sum(1 for e in rep.episodes if e.last_step >= law_start_step)
     # Coverage after the final deployment: the line sweep's figure (a swarm that flies in from afar).
     if law_start_step is not None and dep is not None and cov.kind is not CoverageKind.POLYGON and cov.x_to_m > dep[0]:
-        after = mission_coverage(traj, mission, x_from_m=dep[0])
+        after = mission_coverage(traj, mission, x_from_m=dep[0], window_uavs=window_uavs)
         out["coverage_after_deployment"] = after.fraction
         out["coverage_after_deployment_x"] = [after.x_from_m, after.x_to_m]
         out["overlap_after_deployment"] = after.overlap

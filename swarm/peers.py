@@ -9,6 +9,11 @@ is later, or equal with a higher sequence number (a repeat within one step). The
 sequence number, orders messages because a sender that restarts begins its sequence again while its clock
 (simulated time, or a monotonic wall clock in the field) goes on. A replayed or reordered message has an
 old timestamp (under the MAC when the swarm is keyed) and is dropped. Sequence gaps count lost messages.
+
+Because the newest stamp wins, one stamp far in the future would make every genuine state of its sender
+look old for the rest of the flight. :func:`stamp_verdict` keeps stamps to a window around the receiver's
+own reading of the clock they are on (simulated time in lockstep, GPS time, the wall clock); the socket
+rejects and counts what falls outside it before anything else sees it.
 """
 
 from __future__ import annotations
@@ -19,6 +24,28 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from swarm.protocol import PeerState
+
+# How far a peer's stamp may be from the receiver's clock, in that clock's seconds. Wide enough for wall
+# clocks that NTP keeps within a second or two and for a state held back by a slow link; a state older than
+# this is useless to the law anyway (its peers are dead-reckoned for at most 5 s).
+STAMP_WINDOW_S = 10.0
+STAMP_FUTURE = "stamp_future"
+STAMP_PAST = "stamp_past"
+STAMP_UNJUDGED = "stamp_unjudged"
+
+
+def stamp_verdict(time_s: float, clock_s: float | None, window_s: float = STAMP_WINDOW_S) -> str | None:
+    """None if a peer's stamp ``time_s`` is within ``window_s`` of the receiver's ``clock_s``, else why not
+    (STAMP_FUTURE, STAMP_PAST; STAMP_UNJUDGED while the receiver cannot read that clock, ``clock_s`` None:
+    taken then, a forged stamp would still mute its sender, and a controller without its own telemetry yet
+    does nothing with its peers' states anyway)."""
+    if clock_s is None:
+        return STAMP_UNJUDGED
+    if time_s > clock_s + window_s:
+        return STAMP_FUTURE
+    if time_s < clock_s - window_s:
+        return STAMP_PAST
+    return None
 
 
 class Verdict(enum.StrEnum):

@@ -73,6 +73,9 @@ class StateFlags(enum.IntFlag):
     AUTOPILOT_LOST = 0x04  # its controller has lost its autopilot's heartbeat
     SENSES_OWN_BORDER = 0x08  # an extreme UAV that sees the border it follows
     GPS_TIME = 0x10  # time_s is the autopilot's GPS time (one clock for the swarm), not the sender's wall clock
+    # Its controller has let go of its vehicle for good (a pilot took it over, or it was disarmed: swarm.takeover):
+    # still where it says, but not flying the law nor the filter, and out of the chain.
+    NOT_COOPERATING = 0x20
 
 
 class DecodeError(ValueError):
@@ -202,4 +205,5 @@ _KNOWN_FLAGS = int(
     | StateFlags.AUTOPILOT_LOST
     | StateFlags.SENSES_OWN_BORDER
     | StateFlags.GPS_TIME
+    | StateFlags.NOT_COOPERATING
 )

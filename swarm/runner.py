@@ -40,6 +40,11 @@ from swarm.plan import LawStart
 from swarm.relay import Cut, FaultyLink, Relay
 
 STUB_START_TIMEOUT_S = 30.0
+# Nobody in by default: the keys a run makes for itself, and how to join it (a ground station, a test).
+PEER_KEY_NAME = "peer.key"
+SIGNING_KEY_NAME = "signing.key"
+JOIN_NAME = "join.json"
+LOST_EVENTS = ("pilot_takeover", "disarmed")  # swarm.takeover's reasons, as the controllers report them
 CONTROLLER_GRACE_S = 5.0
 
 
@@ -62,6 +67,8 @@ class RunOptions:
     mavlink_fault_uavs: tuple[int, ...] = ()  # whose links; empty: every UAV's
     fault_seed: int = 0
     signing_key: bytes | None = None  # a signed run: the MAVLink relays sign their own frames with it
+    # The swarm's peer key if one was given (a flag, the mission's secrets file); None: a fresh one for the run.
+    peer_key: bytes | None = None
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
@@ -160,6 +167,12 @@ class Runner:
         self.relays: dict[int, Relay] = {}  # UAV -> the relay on its MAVLink link (a cut, faults)
         self.events: list[dict[str, Any]] = []
         self.interrupted = False
+        self.lost: dict[int, dict[str, Any]] = {}  # UAV -> how its controller let go of it (swarm.takeover)
+        self.rejected: dict[int, dict[str, dict[str, int]]] = {}  # UAV -> its controller's refused messages
+        self.signing_key = options.signing_key  # given, or made for the run (make_keys)
+        self.key_files: dict[str, Path] = {}  # "peer", "signing": the keys made for this run
+        self.stub_urls: list[str] = []
+        self.peer_addrs: list[str] = []
         self._truth_pos = 0
         # step -> uav -> (t, uav, x, y, heading, speed), until every UAV of the step has arrived
         self._truth_rows: dict[int, dict[int, tuple[float, ...]]] = {}
@@ -199,6 +212,8 @@ class Runner:
             str(self.out / "stub-events.jsonl"),
             *self.opt.stub_args,
         ]
+        if "signing" in self.key_files:
+            argv += ["--signing-key-file", str(self.key_files["signing"])]
         # In lockstep the bring-up (EKF warm-up, arming, take-off) runs paced: 10x is fast, yet slow enough
         # that a vehicle armed on the ground does not auto-disarm before its take-off command.
         argv += ["--lockstep", "--speedup", "10"] if self.opt.lockstep else ["--speedup", f"{self.opt.speedup:g}"]
@@ -213,12 +228,14 @@ class Runner:
                 # "vehicle <i> sysid <s> url <URL>"
                 if len(parts) >= 6 and parts[0] == "vehicle" and parts[4] == "url":
                     urls[int(parts[1])] = parts[5]
-        return [urls[i] for i in range(1, n + 1)]
+        self.stub_urls = [urls[i] for i in range(1, n + 1)]
+        return self.stub_urls
 
     def start_controllers(self, urls: list[str]) -> None:
         n = self.m.n
         peer_ports = free_udp_ports(n)
         addrs = [f"127.0.0.1:{p}" for p in peer_ports]
+        self.peer_addrs = addrs
         for i in range(1, n + 1):
             url = urls[i - 1]
             faulted = self.opt.mavlink_faults is not None and i in (self.opt.mavlink_fault_uavs or (i,))
@@ -232,7 +249,7 @@ class Runner:
                     uav=i,
                     lockstep=self.opt.lockstep and not self.m.vehicles,
                     speedup=1.0 if self.m.vehicles else self.opt.speedup,
-                    signing_key=self.opt.signing_key,
+                    signing_key=self.signing_key,
                 )
                 self.relays[i] = Relay((host, int(port)), link=link, clock=self.clock)
                 url = self.relays[i].url
@@ -254,6 +271,9 @@ class Runner:
                 str(self.out / f"uav-{i}.tlog"),
                 *self.opt.controller_args,
             ]
+            for flag, name in (("--peer-key-file", "peer"), ("--signing-key-file", "signing")):
+                if name in self.key_files:
+                    argv += [flag, str(self.key_files[name])]
             if self.opt.trace:
                 argv += ["--trace", str(self.out / f"controller-{i}.trace.jsonl")]
             if self.m.vehicles:
@@ -331,6 +351,16 @@ class Runner:
             tally = ev.get("safety")
             if isinstance(tally, dict):
                 self.tallies[uav] = safety.Tally.from_dict(tally)
+            rejected = ev.get("rejected")
+            if isinstance(rejected, dict):
+                self.rejected[uav] = {
+                    str(k): {str(r): int(n) for r, n in v.items() if isinstance(n, int)}
+                    for k, v in rejected.items()
+                    if isinstance(v, dict)
+                }
+        elif kind in LOST_EVENTS and uav not in self.lost:
+            keep = ("mode", "armed", "step", "time_s", "x", "y", "north", "east", "alt_m", "text")
+            self.lost[uav] = {"uav": uav, "reason": kind, **{k: ev[k] for k in keep if k in ev}}
         elif kind == "main_heading":
             epoch, step, proposer = int(ev["epoch"]), int(ev["step"]), int(ev.get("proposer", 0))
             first, heading_rad, winner = self.epochs.get(epoch, (step, float(ev["heading_rad"]), proposer))
@@ -464,6 +494,39 @@ class Runner:
             if p.events is not None:
                 p.events.close()
 
+    # -- keys -----------------------------------------------------------------------------------
+
+    def make_keys(self) -> None:
+        """Nobody in by default: a fresh peer key for every run that was given none, and where the runner starts
+        the bundled stub a fresh MAVLink signing key too (a real autopilot keeps the key it stores: its key is
+        given, or it flies unsigned). Both in the run directory, mode 0600, for a ground station to join with."""
+        from swarm import keys
+
+        if self.opt.peer_key is None:
+            self.key_files["peer"] = self._new_key(PEER_KEY_NAME)
+        if self.signing_key is None and not self.m.vehicles:
+            self.key_files["signing"] = path = self._new_key(SIGNING_KEY_NAME)
+            self.signing_key = keys.read_signing_key(path)
+
+    def _new_key(self, name: str) -> Path:
+        from swarm import keys
+
+        path = self.out / name
+        path.unlink(missing_ok=True)  # an earlier run's key in this directory: nothing holds it but that run
+        return keys.write_new_key(path, os.urandom(32)).resolve()
+
+    def write_join(self) -> None:
+        """join.json: what a ground station (or a test) needs to join the run: each vehicle's MAVLink URL (the
+        stub's, not a relay's), each controller's peer address, and the run's key files (None: not made here)."""
+        info = {
+            "mavlink": {str(i): u for i, u in enumerate(self.stub_urls, 1)},
+            "peers": {str(i): a for i, a in enumerate(self.peer_addrs, 1)},
+            "peer_key_file": self.key_files["peer"].name if "peer" in self.key_files else None,
+            "signing_key_file": self.key_files["signing"].name if "signing" in self.key_files else None,
+            "signed": self.signing_key is not None,
+        }
+        results.write_json(self.out / JOIN_NAME, info)
+
     # -- judging --------------------------------------------------------------------------------
 
     def plan_info(self, traj: Trajectory, first_step: int) -> dict[str, Any]:
@@ -524,6 +587,22 @@ class Runner:
 
 
 TIMING_FIGURES = ("telemetry_age_s", "latency_s", "peer_age_s")
+
+
+def rejected_summary(per_uav: dict[int, dict[str, dict[str, int]]]) -> dict[str, Any]:
+    """result.json's ``rejected``: the messages the controllers refused, by kind (``peer``: datagrams that did
+    not decode, were not signed with the swarm's key, had a stamp outside the window, were old; ``mavlink``:
+    frames that failed the signature check) and reason, over the swarm and per UAV."""
+    out: dict[str, Any] = {}
+    for kind in ("peer", "mavlink"):
+        total: dict[str, int] = {}
+        for counts in per_uav.values():
+            for reason, n in counts.get(kind, {}).items():
+                total[reason] = total.get(reason, 0) + n
+        out[kind] = dict(sorted(total.items()))
+        out[f"{kind}_total"] = sum(total.values())
+    out["per_uav"] = {str(k): v for k, v in sorted(per_uav.items())}
+    return out
 
 
 def timing_summary(per_uav: dict[int, dict[str, Any]]) -> dict[str, Any]:
@@ -626,8 +705,10 @@ def run(
 
     previous = signal.signal(signal.SIGTERM, terminate)
     try:
+        runner.make_keys()
         urls = list(mission.vehicles) if mission.vehicles else runner.start_stub()
         runner.start_controllers(urls)
+        runner.write_join()
         runner.supervise()
     except KeyboardInterrupt:
         runner.interrupted = True
@@ -642,6 +723,8 @@ def run(
         ended = "interrupted"
     elif runner.failures:
         ended = "failed: " + "; ".join(runner.failures)
+    elif runner.lost:
+        ended = "vehicle_lost"  # the others flew on; the flight is not what was asked (exit 1)
     else:
         ended = "completed"
     res.update({"ended": ended, "wall_time_s": wall, "lockstep": options.lockstep and not mission.vehicles})
@@ -655,7 +738,9 @@ def run(
         traj, first_step = got
         plan_info = runner.plan_info(traj, first_step) if not mission.plan.plain else {}
         plan_start = plan_info.get("law_start_step") if mission.plan.law_start is not LawStart.AT_ONCE else None
-        res |= metrics.evaluate(traj, mission, law_start_step=plan_start)
+        # Coverage ends where the UAVs still under control got to, not where a lost one stopped.
+        controlled = [i - 1 for i in range(1, mission.n + 1) if i not in runner.lost]
+        res |= metrics.evaluate(traj, mission, law_start_step=plan_start, window_uavs=controlled)
         res["engine"] = "mavlink"
         # The autopilots' step (time_boot_ms / T) at which the controllers began to fly: the trajectory's
         # step 0. (``law_start_step``, as in swarm sim, is a late plan law start in trajectory steps.)
@@ -675,6 +760,8 @@ def run(
             from swarm import record
 
             record.record_trajectory(mission, traj, out / "flight.rrd", first_step=first_step, plan_info=plan_info)
+    res["lost_vehicles"] = [runner.lost[u] for u in sorted(runner.lost)]
+    res["rejected"] = rejected_summary(runner.rejected)
     res["timing"] = timing_summary(runner.timing)
     res["safety"] = safety.summary(runner.tallies, mission.safety.filter)
     results.write_json(out / "result.json", res)

@@ -65,7 +65,22 @@ def fly_one(path: Path, url: str, *timing: str) -> list[dict[str, Any]]:
     """Run UAV 1's controller from step 0 to the end; check it connected, started the law and flew every
     step; return its events."""
     ctl = subprocess.run(
-        [SWARM, "controller", str(path), "--uav", "1", "--mavlink", url, *timing, "--start-step", "0", "--peers", ""],
+        # --insecure: one UAV and no peers, nobody to authenticate.
+        [
+            SWARM,
+            "controller",
+            str(path),
+            "--uav",
+            "1",
+            "--mavlink",
+            url,
+            *timing,
+            "--start-step",
+            "0",
+            "--peers",
+            "",
+            "--insecure",
+        ],
         capture_output=True,
         text=True,
         timeout=120,

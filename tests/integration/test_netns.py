@@ -155,7 +155,7 @@ def test_controllers_in_their_own_namespaces_fly_the_law(lab: Lab, tmp_path: Pat
     controllers = []
     for i, ns in enumerate(lab.controllers, start=1):
         peers = ",".join(f"{controller_ip(j)}:{PEER_PORT}" for j in range(1, UAVS + 1) if j != i)
-        argv = [py, "-m", "swarm.cli", "controller", str(mission_path), "--uav", str(i), "--lockstep"]
+        argv = [py, "-m", "swarm.cli", "controller", str(mission_path), "--uav", str(i), "--lockstep", "--insecure"]
         argv += ["--mavlink", f"udpout:{STUB_IP}:{STUB_BASE_PORT + i - 1}", "--tlog", str(tmp_path / f"uav-{i}.tlog")]
         argv += ["--peer-bind", f"{controller_ip(i)}:{PEER_PORT}", "--peers", peers]
         controllers.append(lab.spawn(ns, argv, tmp_path / f"controller-{i}.jsonl", tmp_path / f"controller-{i}.log"))
