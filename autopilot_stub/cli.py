@@ -2,13 +2,17 @@
 
 Prints one line per vehicle, ``vehicle I sysid S url URL [out URL] [gcs URL]`` (URL is what a client
 passes to pymavlink's ``mavlink_connection``), then ``truth FILE`` / ``events FILE`` when recorded and
-``ready``, flushing stdout, so a runner can parse it. Stops cleanly on SIGINT/SIGTERM (exit 0).
-Exit codes: 0 stopped, 1 a port is taken or cannot be bound, 2 a bad mission file or command line.
+``ready``, flushing stdout, so a runner can parse it. Stops cleanly on SIGINT/SIGTERM (exit 0), and
+with ``--watchdog S`` (what `swarm run` passes) also when its parent dies or its stdin, the runner's
+heartbeat, reaches end of file or is silent for S seconds (swarm.lifecycle). Exit codes: 0 stopped,
+1 a port is taken or cannot be bound, 2 a bad mission file or command line, 4 the disk filled (or a
+write failed) under the ground truth: the files keep what was written.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import signal
 import sys
@@ -21,7 +25,7 @@ from autopilot_stub import rc
 from autopilot_stub.endpoints import EndpointConfig, PortError
 from autopilot_stub.stub import DEFAULT_LOCKSTEP_TIMEOUT_S, DEFAULT_WARMUP_SPEEDUP, Stub, StubConfig
 from autopilot_stub.vehicle import PERSONALITIES
-from swarm import keys
+from swarm import keys, lifecycle
 from swarm import mission as mission_mod
 from swarm.wind import Wind
 
@@ -130,6 +134,14 @@ def _parser() -> argparse.ArgumentParser:
         metavar="N",
         help="seed of the gusts (default: the mission's faults.seed)",
     )
+    ap.add_argument(
+        "--watchdog",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop (writing the files) when the parent dies or stdin is closed or silent for S seconds: how "
+        "swarm run keeps its stub from outliving it (default: off)",
+    )
     return ap
 
 
@@ -158,6 +170,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(f"--speedup: expected a number > 0, got {args.speedup:g}")
     if not args.lockstep_timeout > 0:
         return fail(f"--lockstep-timeout: expected a number > 0, got {args.lockstep_timeout:g}")
+    if args.watchdog is not None and not args.watchdog > 0:
+        return fail(f"--watchdog: expected a number > 0, got {args.watchdog:g}")
     wind = mission.wind or Wind()
     if args.wind_sigma is not None:
         wind = dataclasses.replace(wind, sigma_m_s=args.wind_sigma)
@@ -220,8 +234,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         stub = Stub(mission, config)
     except OSError as exc:
-        print(f"error: cannot write the ground truth: {exc}", file=sys.stderr)
-        return 1
+        with contextlib.suppress(OSError):
+            print(f"error: cannot write the ground truth: {exc}", file=sys.stderr)
+        return lifecycle.EXIT_DISK_FULL if lifecycle.is_disk_full(exc) else 1
     try:
         urls = stub.open()
     except PortError as exc:
@@ -229,6 +244,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stub.request_stop(signal.Signals(signum).name))
+    lifecycle.start_watchdog(args.watchdog, stub.request_stop)
     try:
         for u in urls:
             line = f"vehicle {u.sysid} sysid {u.sysid} url {u.url}"
@@ -256,5 +272,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         reason = stub.run()
     finally:
         stub.close()
-    print(f"stopped: {reason}", file=sys.stderr)
+    failed = stub.truth.failed
+    with contextlib.suppress(OSError):  # stderr is a file on that full disk, as likely as not
+        print(f"stopped: {reason}", file=sys.stderr)
+    if failed is not None:
+        return lifecycle.EXIT_DISK_FULL if lifecycle.is_disk_full(failed) else 1
     return 0

@@ -157,6 +157,10 @@ class Stub:
         while self._stop_reason is None:
             wait = self.scheduler.run_due(self.clock())
             ep.flush()
+            if self.truth.failed is not None:
+                # Flying on unrecorded would lose the flight's record: stop, keeping what was written.
+                self._stop_reason = f"the ground truth could not be written: {self.truth.failed}"
+                break
             if limit_us is not None and self.world.now_us >= limit_us:
                 self._stop_reason = f"max time {self.config.max_time_s:g} s"
                 break

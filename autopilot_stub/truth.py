@@ -128,13 +128,15 @@ def _plain(value: object) -> object:
 
 
 class TruthLog:
-    """The two ground-truth files (either may be None: not written)."""
+    """The two ground-truth files (either may be None: not written). A write that fails (a full disk)
+    stops all writing, keeps what was written and sets :attr:`failed`; the stub then stops."""
 
     def __init__(self, trajectory: Path | None, events: Path | None) -> None:
         self.trajectory_path = trajectory
         self.events_path = events
         self._csv: TextIO | None = None
         self._events: TextIO | None = None
+        self.failed: OSError | None = None
         for path in (trajectory, events):
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -150,19 +152,35 @@ class TruthLog:
             return
         head = f"{step},{t_s:.3f},"
         rows = zip(x.tolist(), y.tolist(), heading.tolist(), speed.tolist(), strict=True)
-        self._csv.write(
-            "".join(f"{head}{u},{a:.6f},{b:.6f},{c:.6f},{d:.6f}\n" for u, (a, b, c, d) in enumerate(rows, 1))
+        self._write(
+            self._csv,
+            "".join(f"{head}{u},{a:.6f},{b:.6f},{c:.6f},{d:.6f}\n" for u, (a, b, c, d) in enumerate(rows, 1)),
         )
-        self._csv.flush()
 
     def event(self, record: dict[str, Any]) -> None:
         if self._events is None:
             return
-        self._events.write(json.dumps(_plain(record), default=_json_default, allow_nan=False) + "\n")
-        self._events.flush()
+        self._write(self._events, json.dumps(_plain(record), default=_json_default, allow_nan=False) + "\n")
+
+    def _write(self, f: TextIO, text: str) -> None:
+        try:
+            f.write(text)
+            f.flush()
+        except OSError as exc:
+            # Most likely ENOSPC. A reader tolerates the half-written row this may leave at the end.
+            self.failed = exc
+            self._close(quiet=True)
+
+    def _close(self, quiet: bool) -> None:
+        files, self._csv, self._events = (self._csv, self._events), None, None
+        for f in files:
+            if f is None:
+                continue
+            try:
+                f.close()
+            except OSError:
+                if not quiet:
+                    raise
 
     def close(self) -> None:
-        for f in (self._csv, self._events):
-            if f is not None:
-                f.close()
-        self._csv = self._events = None
+        self._close(quiet=self.failed is not None)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import math
 import sys
@@ -10,7 +11,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from swarm import keys, metrics, mission, results, safety, signing, sim
+from swarm import keys, lifecycle, metrics, mission, results, safety, signing, sim
 from swarm.faults import LinkFaults
 from swarm.plan import LawStart
 
@@ -82,6 +83,12 @@ def _lemma5_line(res: Mapping[str, Any]) -> str:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    # SIGTERM stops the flight as Ctrl-C does: sim.run keeps what was flown, and it is written.
+    with lifecycle.sigterm_as_sigint():
+        return _sim(args)
+
+
+def _sim(args: argparse.Namespace) -> int:
     m = mission.load(args.mission)
     out = Path(args.out) if args.out else _default_out(m.name)
     out.mkdir(parents=True, exist_ok=True)
@@ -98,10 +105,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if plan_info:
         res["main_heading_changes"] = len(plan_info["main_heading_changes"])
         res["guard_corrections"] = plan_info["guard_corrections"]
-        results.write_json(out / "plan.json", plan_info)
-    results.write_atomic(out / "mission.yaml", Path(args.mission).read_text(encoding="utf-8"))
-    results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
-    results.write_json(out / "result.json", res)
+    with lifecycle.signals_held():  # a second Ctrl-C now would leave the run half written; it waits
+        if plan_info:
+            results.write_json(out / "plan.json", plan_info)
+        results.write_atomic(out / "mission.yaml", Path(args.mission).read_text(encoding="utf-8"))
+        results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
+        results.write_json(out / "result.json", res)
     if not args.no_recording:
         from swarm import record
 
@@ -167,6 +176,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     import subprocess
 
     path = Path(args.run)
+    if path.is_dir() and (said := lifecycle.reconcile(path)) is not None:
+        print(said, file=sys.stderr)  # a run whose runner was killed says so, and result.json now says "killed"
     rrd = path / "flight.rrd" if path.is_dir() else path
     if not rrd.is_file():
         print(f"error: {rrd}: no recording there", file=sys.stderr)
@@ -374,6 +385,9 @@ def cmd_controller(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    # swarm run's watchdog (swarm.lifecycle): without a word from the runner, stop commanding (the
+    # vehicle's GUIDED timeout brakes it) and exit. Off by default: a field controller never stops on its own.
+    watchdog = lifecycle.start_watchdog(args.watchdog, lambda reason: stopping.update(now=True))
     try:
         faults = _peer_faults(args, m.period_s)
     except ValueError as exc:
@@ -387,7 +401,10 @@ def cmd_controller(args: argparse.Namespace) -> int:
     try:
         ctl = controller.Controller(cfg, mav, peer_io)
         code = ctl.run(stop=lambda: stopping["now"])
-        if stopping["now"]:
+        if watchdog is not None and watchdog.tripped:
+            with contextlib.suppress(OSError):  # the runner, our stdout, is likely gone
+                ctl.emit("stopped", phase=ctl.phase.value, reason=watchdog.reason)
+        elif stopping["now"]:
             ctl.emit("stopped", phase=ctl.phase.value)
         return code
     finally:
@@ -435,6 +452,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from swarm import figure
 
     run_dir = Path(args.run)
+    if (said := lifecycle.reconcile(run_dir)) is not None:
+        print(said, file=sys.stderr)  # a run whose runner was killed says so, and result.json now says "killed"
     try:
         res = json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
@@ -444,6 +463,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not mission_file.is_file():
         mission_file = Path(str(res.get("mission_file", "")))
     m = mission.load(mission_file)
+    if not (run_dir / "trajectory.csv").is_file():
+        print(f"error: {run_dir}: no trajectory.csv (the run ended {res.get('ended')!r})", file=sys.stderr)
+        return EXIT_BAD_INPUT
     traj = results.read_trajectory_csv(run_dir / "trajectory.csv")
     plan_file = run_dir / "plan.json"
     plan_info = json.loads(plan_file.read_text(encoding="utf-8")) if plan_file.is_file() else None
@@ -627,6 +649,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--trace", help="write a JSON line per flown step here: belief, margins, the law's and the filter's command"
     )
     k.add_argument("--start-step", type=int, help="start the law at this step instead of agreeing on one")
+    k.add_argument(
+        "--watchdog",
+        type=float,
+        metavar="S",
+        help="stop when the parent dies or stdin is closed or silent for S seconds: how swarm run keeps its "
+        "controllers from outliving it (default: off)",
+    )
     k.add_argument(
         "--peer-max-age", type=float, help="seconds after which a peer's state is stale (default max(2T, 1))"
     )

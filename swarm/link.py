@@ -15,9 +15,11 @@ genuine one look replayed.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import struct
+import sys
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -234,6 +236,7 @@ class MavLink:
         )
         self.telemetry = Telemetry(system_id=target_system)
         self._tlog = open(tlog, "ab") if tlog else None  # noqa: SIM115  # closed in close()
+        self.tlog_error: str | None = None  # why the .tlog stopped being written, if it did
         self.verifier: Verifier | None = None
         if signing_key is not None:
             # pymavlink signs what we send; what arrives is checked by our verifier in poll(), so pymavlink
@@ -279,7 +282,7 @@ class MavLink:
                 t.counts["other_system"] += 1
                 continue
             if self._tlog is not None:
-                self._tlog.write(_tlog_record(msg))
+                self._log(_tlog_record(msg))
             try:
                 t.ingest(msg, now_s)
             except (ValueError, TypeError, AttributeError, IndexError, OverflowError):
@@ -355,14 +358,36 @@ class MavLink:
             0,
         )
 
+    def _log(self, record: bytes) -> None:
+        assert self._tlog is not None
+        try:
+            self._tlog.write(record)
+        except OSError as exc:
+            self._lose_log(exc)
+
+    def _lose_log(self, exc: OSError) -> None:
+        """The .tlog cannot be written (a full disk): it keeps what it has and we fly on without it: the
+        record is not worth the vehicle."""
+        self.tlog_error = f"{exc.strerror or exc}"
+        tlog, self._tlog = self._tlog, None
+        if tlog is not None:
+            with contextlib.suppress(OSError):
+                tlog.close()
+        with contextlib.suppress(OSError):
+            print(f"warning: the .tlog is no longer written: {self.tlog_error}", file=sys.stderr)
+
     def flush_log(self) -> None:
         if self._tlog is not None:
-            self._tlog.flush()
+            try:
+                self._tlog.flush()
+            except OSError as exc:
+                self._lose_log(exc)
 
     def close(self) -> None:
+        self.flush_log()
         if self._tlog is not None:
-            self._tlog.flush()
-            self._tlog.close()
+            with contextlib.suppress(OSError):
+                self._tlog.close()
             self._tlog = None
         self.conn.close()
 

@@ -61,8 +61,20 @@ def trajectory_csv(traj: Trajectory) -> str:
 
 
 def read_trajectory_csv(path: Path) -> Trajectory:
-    """The inverse of :func:`trajectory_csv` (for `swarm plot` and the tests)."""
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    """The inverse of :func:`trajectory_csv` (for `swarm plot`, the runner and the tests); also reads
+    the stub's truth.csv as it grows. A writer stopped mid-write (killed, a full disk) leaves a last row
+    without its newline, or a last step short of some UAVs: both are left out."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    rows = text.split("\n")[1:-1]  # after the header; the piece after the last newline is never whole
+    if not rows:
+        empty = np.zeros((0, 0))
+        return Trajectory(np.zeros(0), empty, empty, empty, empty)
+    data = np.loadtxt(rows, delimiter=",", ndmin=2)
+    if data.shape[1] != 7:
+        raise ValueError(f"{path}: expected the columns {TRAJECTORY_HEADER}, got {data.shape[1]} columns")
+    last = data[:, 0] == data[-1, 0]
+    if np.any(~last) and np.count_nonzero(last) < np.count_nonzero(data[:, 0] == data[0, 0]):
+        data = data[~last]  # the last step was being written when the writer stopped
     steps = data[:, 0].astype(int)
     uav = data[:, 2].astype(int)
     k, n = int(steps.max()) + 1, int(uav.max())

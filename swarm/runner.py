@@ -19,6 +19,7 @@ import json
 import math
 import os
 import selectors
+import shutil
 import signal
 import socket
 import subprocess
@@ -32,7 +33,7 @@ from typing import IO, Any, TextIO
 import numpy as np
 import numpy.typing as npt
 
-from swarm import metrics, results, safety, sim
+from swarm import lifecycle, metrics, results, safety, sim
 from swarm.faults import LinkFaults
 from swarm.metrics import Trajectory
 from swarm.mission import Mission
@@ -173,6 +174,11 @@ class Runner:
         self.key_files: dict[str, Path] = {}  # "peer", "signing": the keys made for this run
         self.stub_urls: list[str] = []
         self.peer_addrs: list[str] = []
+        # SIGINT / SIGTERM while the run lasts (swarm.lifecycle): the loops below look at it.
+        self.interrupts = lifecycle.Interrupts()
+        self.interrupts.kill = self.kill_all
+        self.heartbeat: lifecycle.Heartbeat | None = None  # started with the first child
+        self.disk_full: str | None = None  # why we think the disk is full, once we do
         self._truth_pos = 0
         # step -> uav -> (t, uav, x, y, heading, speed), until every UAV of the step has arrived
         self._truth_rows: dict[int, dict[int, tuple[float, ...]]] = {}
@@ -186,10 +192,17 @@ class Runner:
 
     def _spawn(self, name: str, argv: list[str], log: Path, events: Path | None) -> Proc:
         env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        # The child dies with us (swarm.lifecycle): the parent-death signal, checked against our pid, and
+        # its watchdog on the stdin pipe that our heartbeat thread writes to.
+        env[lifecycle.RUNNER_PID_ENV] = str(os.getpid())
+        argv = [*argv, "--watchdog", f"{lifecycle.WATCHDOG_S:g}"]
         with open(log, "ab") as err:
             popen = subprocess.Popen(
-                argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, env=env, start_new_session=True
+                argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.PIPE, env=env, start_new_session=True
             )
+        if self.heartbeat is None:
+            self.heartbeat = lifecycle.Heartbeat()
+        self.heartbeat.add(popen.stdin)  # type: ignore[arg-type]
         os.set_blocking(popen.stdout.fileno(), False)  # type: ignore[union-attr]
         proc = Proc(name, popen, open(events, "a", encoding="utf-8") if events else None)  # noqa: SIM115
         self.procs.append(proc)
@@ -221,6 +234,8 @@ class Runner:
         urls: dict[int, str] = {}
         deadline = self.clock() + STUB_START_TIMEOUT_S
         while len(urls) < n:
+            if self.interrupts.requested:
+                raise KeyboardInterrupt
             if self.clock() > deadline or self.stub.popen.poll() is not None:
                 raise RuntimeError(f"the autopilot stub did not start (see {self.out / 'stub.log'})")
             for line in self._lines(self.stub, timeout=0.1):
@@ -304,9 +319,14 @@ class Runner:
     # -- supervision ----------------------------------------------------------------------------
 
     def handle_event(self, proc: Proc, line: str) -> None:
-        if proc.events is not None:
-            proc.events.write(line + "\n")
-            proc.events.flush()
+        if proc.events is not None and self.disk_full is None:
+            try:
+                proc.events.write(line + "\n")
+                proc.events.flush()
+            except OSError as exc:
+                if not lifecycle.is_disk_full(exc):
+                    raise
+                self.disk_full = f"writing {proc.name}'s events: {exc.strerror}"
         try:
             ev = json.loads(line)
         except json.JSONDecodeError:
@@ -408,9 +428,15 @@ class Runner:
                         if p.popen.returncode != 0 and p.name not in self.killed:
                             self.failures.append(f"{p.name} exited with {p.popen.returncode}")
                 if self.stub is not None and self.stub.popen.poll() is not None:
-                    self.failures.append(f"the autopilot stub exited with {self.stub.popen.returncode}")
+                    if self.stub.popen.returncode == lifecycle.EXIT_DISK_FULL:
+                        self.disk_full = "the autopilot stub could not write its ground truth"
+                    else:
+                        self.failures.append(f"the autopilot stub exited with {self.stub.popen.returncode}")
                     break
-                if self.failures:
+                if self.failures or self.disk_full is not None:
+                    break
+                if self.interrupts.requested:
+                    self.interrupted = True
                     break
                 if self.opt.timeout_s is not None and self.clock() - started > self.opt.timeout_s:
                     self.failures.append(f"the flight took longer than {self.opt.timeout_s:g} s")
@@ -420,7 +446,7 @@ class Runner:
                     self._update_separation()
                     self.draw()
                     last_draw = now
-            if self.stub is not None and not self.opt.lockstep and not self.failures:
+            if self.stub is not None and not self.opt.lockstep and not (self.failures or self.interrupted):
                 # On the wall clock the stub records the last step's state a period after the controllers'
                 # last setpoint: let it, before it is stopped (else the flight ends a step short).
                 time.sleep(1.5 * self.m.period_s / self.opt.speedup)
@@ -474,6 +500,13 @@ class Runner:
             if self.live is not None:
                 self.live.log_step(step, float(cols[0, 0]), cols[:, 2], cols[:, 3], cols[:, 4], cols[:, 5])
 
+    def kill_all(self) -> None:
+        """SIGKILL every process of the run at once (a second interrupt; safe in a signal handler)."""
+        for p in self.procs:
+            if p.popen.returncode is None:
+                with contextlib.suppress(OSError):
+                    os.killpg(p.popen.pid, signal.SIGKILL)
+
     def stop_all(self) -> None:
         """SIGTERM every process still running, then SIGKILL what does not stop."""
         for p in reversed(self.procs):
@@ -492,7 +525,10 @@ class Runner:
             for line in self._lines(p):
                 self.handle_event(p, line)
             if p.events is not None:
-                p.events.close()
+                with contextlib.suppress(OSError):  # a full disk: what it could not take is lost already
+                    p.events.close()
+        if self.heartbeat is not None:
+            self.heartbeat.close()
 
     # -- keys -----------------------------------------------------------------------------------
 
@@ -573,9 +609,11 @@ class Runner:
             return None
         truth = results.read_trajectory_csv(path)
         start = min(self.law_start.values()) if self.law_start else None
-        if start is None:
+        if start is None or truth.steps == 0:
             return None
         first = int(np.searchsorted(np.round(truth.t_s / self.m.period_s).astype(int), start))
+        if first >= truth.steps:  # stopped (a full disk, an interrupt) before the law's first step was recorded
+            return None
         last = min(truth.steps, first + self.m.steps + 1)
         sl = slice(first, last)
         keep = np.all(np.isfinite(truth.x_m[sl]), axis=1)
@@ -687,7 +725,11 @@ def trajectory_from_tlogs(mission: Mission, tlogs: list[Path], t0_wall_s: float)
 def run(
     mission: Mission, mission_path: Path, out: Path, options: RunOptions, progress_out: TextIO = sys.stdout
 ) -> tuple[dict[str, Any], int]:
-    """Fly a mission end to end; return its result and the exit code (0 ok, 1 fell short or failed)."""
+    """Fly a mission end to end; return its result and the exit code (0 ok, 1 fell short or failed).
+
+    result.json says ``running`` (with who runs it: swarm.lifecycle.this_process) from the start and,
+    whichever way this returns or raises, something else at the end: ``interrupted`` (SIGINT, SIGTERM),
+    ``disk_full``, ``failed: ...``, ``completed``."""
     out.mkdir(parents=True, exist_ok=True)
     res: dict[str, Any] = {
         "engine": "mavlink",
@@ -695,31 +737,114 @@ def run(
         "mission_file": str(mission_path),
         "ended": "running",
         "uavs": mission.n,
+        "runner": lifecycle.this_process(),
     }
-    results.write_json(out / "result.json", res)
+    try:
+        results.write_json(out / "result.json", res)
+    except OSError as exc:
+        if not lifecycle.is_disk_full(exc):
+            raise
+        return res | {"ended": "disk_full", "disk_full": f"writing result.json: {exc.strerror}"}, 1
+    reserve = lifecycle.SpaceReserve(out / RESERVE_NAME)
     runner = Runner(mission, mission_path, out, options, progress_out)
+
+    def exit_now() -> None:  # a third interrupt: the children are killed; say so and go
+        reserve.release()
+        _write_result(out, res | {"ended": "interrupted"}, reserve)
+        os._exit(130)
+
+    runner.interrupts.exit = exit_now
+    try:
+        with runner.interrupts.installed():
+            return _fly(mission, out, options, runner, res, reserve)
+    except BaseException as exc:
+        runner.kill_all()
+        if lifecycle.is_disk_full(exc):
+            res.update({"ended": "disk_full", "disk_full": str(exc)})
+            _write_result(out, res, reserve)
+            return res, 1
+        res["ended"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed: {type(exc).__name__}: {exc}"
+        _write_result(out, res, reserve)
+        raise
+    finally:
+        reserve.release()
+
+
+RESERVE_NAME = ".space-reserve"  # swarm.lifecycle.SpaceReserve: room for the last result.json on a full disk
+NOT_WRITTEN_ON_A_FULL_DISK = ("trajectory.csv", "plan.json", "figure.png", "flight.rrd")
+
+
+def _write_result(out: Path, res: dict[str, Any], reserve: lifecycle.SpaceReserve) -> None:
+    """result.json, also on a full disk: into the reserve's room, else the few keys that say how the run
+    ended, else those over the old file in place (its blocks are ours already)."""
+    path = out / "result.json"
+    if res.get("ended") == "disk_full":
+        reserve.release()
+    try:
+        results.write_json(path, res)
+        return
+    except OSError as exc:
+        if not lifecycle.is_disk_full(exc):
+            raise
+    reserve.release()
+    keys = ("engine", "mission", "mission_file", "ended", "uavs", "runner", "disk_full", "wall_time_s")
+    small = {k: res[k] for k in keys if k in res}
+    if small.get("ended") not in ("interrupted",):
+        small["ended"] = "disk_full"
+    try:
+        results.write_json(path, small)
+    except OSError as exc:
+        if not lifecycle.is_disk_full(exc):
+            raise
+        text = json.dumps(small, indent=None) + "\n"
+        with open(path, "r+", encoding="utf-8") as f:
+            f.write(text)
+            f.truncate()
+
+
+def _disk_nearly_full(out: Path) -> bool:
+    try:
+        return shutil.disk_usage(out).free < 16 * 1024
+    except OSError:
+        return False
+
+
+def _fly(
+    mission: Mission,
+    out: Path,
+    options: RunOptions,
+    runner: Runner,
+    res: dict[str, Any],
+    reserve: lifecycle.SpaceReserve,
+) -> tuple[dict[str, Any], int]:
     start = time.perf_counter()
-
-    def terminate(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt  # SIGTERM ends the run as Ctrl-C does: processes stopped, results written
-
-    previous = signal.signal(signal.SIGTERM, terminate)
     try:
         runner.make_keys()
         urls = list(mission.vehicles) if mission.vehicles else runner.start_stub()
         runner.start_controllers(urls)
         runner.write_join()
+        # Who the run's processes are, while it runs (for whoever must find them after a crash of ours).
+        res["processes"] = {p.name: p.popen.pid for p in runner.procs}
+        results.write_json(out / "result.json", res)
         runner.supervise()
     except KeyboardInterrupt:
         runner.interrupted = True
     except RuntimeError as exc:
         runner.failures.append(str(exc))
+    except OSError as exc:
+        if not lifecycle.is_disk_full(exc):
+            raise
+        runner.disk_full = str(exc)
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # no second interruption while we clean up
         runner.stop_all()
-        signal.signal(signal.SIGTERM, previous)
     wall = time.perf_counter() - start
-    if runner.interrupted:
+    if runner.failures and runner.disk_full is None and _disk_nearly_full(out):
+        # A process that died on a full disk died of it (a write to its log, its tlog).
+        runner.disk_full = "the disk is full; " + "; ".join(runner.failures)
+    if runner.disk_full is not None:
+        ended = "disk_full"
+        res["disk_full"] = runner.disk_full
+    elif runner.interrupted or runner.interrupts.requested:
         ended = "interrupted"
     elif runner.failures:
         ended = "failed: " + "; ".join(runner.failures)
@@ -748,22 +873,28 @@ def run(
         if plan_info:
             res["main_heading_changes"] = len(plan_info["main_heading_changes"])
             res["guard_corrections"] = plan_info["guard_corrections"]
-            results.write_json(out / "plan.json", plan_info)
         if traj.steps - 1 < mission.steps and ended == "completed":
             ended = res["ended"] = f"short: {traj.steps - 1} of {mission.steps} steps in the ground truth"
-        results.write_atomic(out / "trajectory.csv", results.trajectory_csv(traj))
-        if options.figure:
-            from swarm import figure
+        if ended == "disk_full":
+            # The disk has no room: result.json (into the reserve's) and the stub's truth.csv, which
+            # holds the whole flight, are what is kept.
+            res["not_written"] = list(NOT_WRITTEN_ON_A_FULL_DISK)
+        else:
+            if plan_info:
+                results.write_json(out / "plan.json", plan_info)
+            results.write_atomic(out / "trajectory.csv", results.trajectory_csv(traj))
+            if options.figure:
+                from swarm import figure
 
-            figure.draw_run(traj, mission, res, plan_info, out / "figure.png")
-        if options.recording:
-            from swarm import record
+                figure.draw_run(traj, mission, res, plan_info, out / "figure.png")
+            if options.recording:
+                from swarm import record
 
-            record.record_trajectory(mission, traj, out / "flight.rrd", first_step=first_step, plan_info=plan_info)
+                record.record_trajectory(mission, traj, out / "flight.rrd", first_step=first_step, plan_info=plan_info)
     res["lost_vehicles"] = [runner.lost[u] for u in sorted(runner.lost)]
     res["rejected"] = rejected_summary(runner.rejected)
     res["timing"] = timing_summary(runner.timing)
     res["safety"] = safety.summary(runner.tallies, mission.safety.filter)
-    results.write_json(out / "result.json", res)
+    _write_result(out, res, reserve)
     ok = ended == "completed" and res.get("collisions", 1) == 0 and res.get("coverage", 0.0) >= options.min_coverage
     return res, 0 if ok else 1
