@@ -145,6 +145,20 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _new_directory(base: Path) -> Path:
+    """``base``, or ``base-2``, ``base-3``, ...: the first that did not exist, made here, so that two stubs
+    started in the same second never write into one directory."""
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 10_000):
+        path = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(f"{base}: 10,000 stubs of this name in one second")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
@@ -202,8 +216,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     truth = events = None
     if not args.no_truth:
         if args.truth is None:
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            args.truth = Path("runs") / f"stub-{mission.name}-{stamp}" / "truth.csv"
+            try:
+                args.truth = _new_directory(Path("runs") / f"stub-{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+            except OSError as exc:
+                return fail(f"runs/: cannot make the stub's directory: {exc.strerror or exc}")
+            args.truth /= "truth.csv"
         truth = args.truth
         events = args.events or truth.with_name("events.jsonl")
 

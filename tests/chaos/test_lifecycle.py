@@ -279,3 +279,15 @@ def test_swarm_sim_writes_its_results_on_sigterm(tmp_path: Path) -> None:
     res = result(out)
     assert str(res["ended"]).startswith("interrupted"), res["ended"]
     assert 0 < results.read_trajectory_csv(out / "trajectory.csv").steps < 6000
+
+
+def test_two_stubs_started_at_once_write_to_two_directories(tmp_path: Path) -> None:
+    mission = two_uavs(tmp_path, duration_s=10.0)
+    stub = str(Path(sys.executable).with_name("autopilot-stub"))
+    argv = [stub, str(mission), "--base-port", "0", "--lockstep", "--speedup", "50", "--max-time", "0.5"]
+    procs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for _ in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 0, err
+    made = sorted((tmp_path / "runs").iterdir())
+    assert len(made) == 2 and all(results.read_trajectory_csv(d / "truth.csv").steps > 0 for d in made)
