@@ -4,25 +4,63 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import datetime as dt
 import math
+import os
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-from swarm import keys, lifecycle, metrics, mission, results, safety, signing, sim
+from swarm import keys, lifecycle, metrics, mission, readfile, results, rundir, safety, signing, sim
 from swarm.faults import LinkFaults
 from swarm.plan import LawStart
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the mission flew but fell short (collision, coverage)
 EXIT_BAD_INPUT = 2
+RUN_FILE_BYTES = 256 * 1024 * 1024  # a run directory's result.json and plan.json, read by swarm plot
 
 
-def _default_out(name: str) -> Path:
-    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{name}-{stamp}"
+def _out_dir(args: argparse.Namespace, m: mission.Mission) -> Path:
+    """The run's directory, made ready for it (swarm.rundir), for swarm sim and swarm run alike: ``--out``
+    new or empty, or a run directory replaced with ``--force``; by default a new ``runs/<mission>-<time>``."""
+    if args.out:
+        return rundir.prepare(Path(args.out), args.force, keep=(Path(args.mission),))
+    return rundir.create_default(m.name)
+
+
+def _number(kind: type[float] | type[int], expected: str, ok: Callable[[float], bool]) -> Callable[[str], Any]:
+    """An argparse type: a finite number of ``kind`` for which ``ok`` holds, else a one-line usage error."""
+
+    def parse(text: str) -> float | int:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if not (math.isfinite(value) and ok(value)):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return value
+
+    return parse
+
+
+POSITIVE_S = _number(float, "seconds > 0", lambda v: v > 0)
+SECONDS = _number(float, "seconds >= 0", lambda v: v >= 0)
+PROBABILITY = _number(float, "a probability in [0, 1]", lambda v: 0 <= v <= 1)
+FRACTION = _number(float, "a fraction in [0, 1]", lambda v: 0 <= v <= 1)
+SPEEDUP = _number(float, "a speed-up > 0 (times real time)", lambda v: v > 0)
+GUST = _number(float, "a gust sigma >= 0 (m/s)", lambda v: v >= 0)
+SEED = _number(int, "a whole number >= 0", lambda v: v >= 0)
+STEP = _number(int, "a step number >= 0", lambda v: v >= 0)
+BAUD = _number(int, "a baud rate > 0", lambda v: v > 0)
+UAV = _number(int, "a UAV number >= 1", lambda v: v >= 1)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors on one line, naming the flag, exit 2 (as every input error of swarm)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def _summary(res: Mapping[str, Any]) -> str:
@@ -89,9 +127,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    m = mission.load(args.mission)
-    out = Path(args.out) if args.out else _default_out(m.name)
-    out.mkdir(parents=True, exist_ok=True)
+    text = mission.read(args.mission)  # read once: the copy in the run directory is what was flown
+    m = mission.loads(text, str(args.mission))
+    out = _out_dir(args, m)
     flight = sim.run(m)
     res: dict[str, Any] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
     start = flight.plan_log.law_start_step if flight.plan_log is not None else None
@@ -108,7 +146,7 @@ def _sim(args: argparse.Namespace) -> int:
     with lifecycle.signals_held():  # a second Ctrl-C now would leave the run half written; it waits
         if plan_info:
             results.write_json(out / "plan.json", plan_info)
-        results.write_atomic(out / "mission.yaml", Path(args.mission).read_text(encoding="utf-8"))
+        results.write_atomic(out / "mission.yaml", text)
         results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
         results.write_json(out / "result.json", res)
     if not args.no_recording:
@@ -133,7 +171,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     from swarm import runner
 
     m = mission.load(args.mission)
-    out = Path(args.out) if args.out else _default_out(m.name)
     try:
         mav_faults, mav_uavs = mavlink_faults(args, m)
     except ValueError as exc:
@@ -163,6 +200,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    out = _out_dir(args, m)  # last: a run refused for its flags leaves the directory as it was
     res, code = runner.run(m, Path(args.mission), out, options)
     if "min_separation" in res:
         print(_summary(res))
@@ -196,12 +234,17 @@ FAULT_FLAGS = {
 }
 
 
+def _fault_type(field: str) -> Callable[[str], Any]:
+    """A fault flag's values: the probabilities in [0, 1], the times (``*_s``) seconds >= 0."""
+    return SECONDS if field.endswith("_s") else PROBABILITY
+
+
 def _add_fault_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("fault injection on the peer links (seeded, on the receiving side)")
-    for flag, (_, help_text) in FAULT_FLAGS.items():
-        g.add_argument(flag, type=float, default=0.0, help=help_text)
+    for flag, (field, help_text) in FAULT_FLAGS.items():
+        g.add_argument(flag, type=_fault_type(field), default=0.0, help=help_text)
     g.add_argument(
-        "--fault-seed", type=int, default=None, help="seed of the fault generators (default 0, or the mission's)"
+        "--fault-seed", type=SEED, default=None, help="seed of the fault generators (default 0, or the mission's)"
     )
 
 
@@ -219,8 +262,8 @@ def _add_mavlink_fault_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group(
         "fault injection on the MAVLink links (a seeded relay per UAV, from the law's start; overrides faults.mavlink)"
     )
-    for flag, (_, help_text) in MAVLINK_FAULT_FLAGS.items():
-        g.add_argument(flag, type=float, default=0.0, help=help_text)
+    for flag, (field, help_text) in MAVLINK_FAULT_FLAGS.items():
+        g.add_argument(flag, type=_fault_type(field), default=0.0, help=help_text)
     g.add_argument("--mavlink-uavs", metavar="I,J,...", help="only these UAVs' links (default: every UAV's)")
 
 
@@ -396,8 +439,21 @@ def cmd_controller(args: argparse.Namespace) -> int:
     seed = args.fault_seed or 0
     if faults is None:  # the command line overrides the mission's faults section
         faults, seed = m.peer_faults, m.fault_seed
-    peer_io = controller.PeerSocket(bind, peers, key, faults=faults, seed=seed, own=args.uav, lockstep=args.lockstep)
-    mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud, signing_key=secrets.signing_key)
+    try:
+        peer_io = controller.PeerSocket(
+            bind, peers, key, faults=faults, seed=seed, own=args.uav, lockstep=args.lockstep
+        )
+    except OSError as exc:
+        where = "--peer-bind" if args.peer_bind else f"{args.mission}: network.peers[{args.uav - 1}]"
+        print(f"error: {where}: cannot bind {bind[0]}:{bind[1]}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud, signing_key=secrets.signing_key)
+    except OSError as exc:
+        peer_io.close()
+        where = "--mavlink" if args.mavlink else f"{args.mission}: vehicles[{args.uav - 1}]"
+        print(f"error: {where}: cannot open {url}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         ctl = controller.Controller(cfg, mav, peer_io)
         code = ctl.run(stop=lambda: stopping["now"])
@@ -455,7 +511,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if (said := lifecycle.reconcile(run_dir)) is not None:
         print(said, file=sys.stderr)  # a run whose runner was killed says so, and result.json now says "killed"
     try:
-        res = json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
+        res = json.loads(readfile.read_text(run_dir / "result.json", RUN_FILE_BYTES))
     except (OSError, ValueError) as exc:
         print(f"error: {run_dir}: no readable result.json ({exc})", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -468,7 +524,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     traj = results.read_trajectory_csv(run_dir / "trajectory.csv")
     plan_file = run_dir / "plan.json"
-    plan_info = json.loads(plan_file.read_text(encoding="utf-8")) if plan_file.is_file() else None
+    plan_info = json.loads(readfile.read_text(plan_file, RUN_FILE_BYTES)) if plan_file.is_file() else None
     out = Path(args.out) if args.out else run_dir / "figure.png"
     figure.draw_run(traj, m, res, plan_info, out)
     print(f"figure in       {out}")
@@ -540,6 +596,11 @@ def cmd_keys_set(args: argparse.Namespace) -> int:
     return EXIT_OK if done == len(urls) else EXIT_FAILED
 
 
+def _name_choices(sub: Any) -> None:
+    """A missing subcommand is reported by the subcommands' names ({sim,run,...}), not by the attribute."""
+    sub.metavar = "{" + ",".join(sub.choices) + "}"
+
+
 def _add_keys_parser(sub: Any) -> None:
     ky = sub.add_parser("keys", help="MAVLink 2 signing keys: make a key file, set it on the vehicles, take it off")
     ksub = ky.add_subparsers(dest="keys_command", required=True)
@@ -563,30 +624,33 @@ def _add_keys_parser(sub: Any) -> None:
             kp.add_argument(
                 "--current-key-file", help="the key the vehicles hold now, if another (to sign SETUP_SIGNING with)"
             )
-        kp.add_argument("--timeout", type=float, default=5.0, help="seconds per vehicle (default 5)")
-        kp.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+        kp.add_argument("--timeout", type=POSITIVE_S, default=5.0, help="seconds per vehicle (default 5)")
+        kp.add_argument("--baud", type=BAUD, default=57600, help="serial baud rate")
         kp.set_defaults(func=cmd_keys_set)
+    _name_choices(ksub)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarm", description="Sweep-cover an unknown valley with a UAV swarm.")
+    p = _Parser(prog="swarm", description="Sweep-cover an unknown valley with a UAV swarm.")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("sim", help="fly a mission in the in-process engine (ideal sensors, no processes)")
     s.add_argument("mission", help="mission YAML file")
-    s.add_argument("--out", help="output directory (default: runs/<mission>-<time>/)")
+    s.add_argument("--out", help="output directory, new or empty (default: a new runs/<mission>-<time>/)")
+    s.add_argument("--force", action="store_true", help="--out may be a run directory: empty it and run there")
     s.add_argument("--no-figure", action="store_true", help="skip figure.png")
     s.add_argument("--no-recording", action="store_true", help="skip flight.rrd")
     s.add_argument("--live", action="store_true", help="also stream the recording to a Rerun viewer")
     s.set_defaults(func=cmd_sim)
     r = sub.add_parser("run", help="fly a mission as a distributed system: autopilot stub + one controller per UAV")
     r.add_argument("mission", help="mission YAML file")
-    r.add_argument("--out", help="output directory (default: runs/<mission>-<time>/)")
+    r.add_argument("--out", help="output directory, new or empty (default: a new runs/<mission>-<time>/)")
+    r.add_argument("--force", action="store_true", help="--out may be a run directory: empty it and run there")
     clock = r.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="the stub waits for every controller (default)")
-    clock.add_argument("--speedup", type=float, help="run the stub on the wall clock, this many times real time")
+    clock.add_argument("--speedup", type=SPEEDUP, help="run the stub on the wall clock, this many times real time")
     r.add_argument("--live", action="store_true", help="also stream the recording to a Rerun viewer")
-    r.add_argument("--min-coverage", type=float, default=0.999, help="exit 1 below this coverage (default 0.999)")
-    r.add_argument("--timeout", type=float, help="give up after this many wall-clock seconds")
+    r.add_argument("--min-coverage", type=FRACTION, default=0.999, help="exit 1 below this coverage (default 0.999)")
+    r.add_argument("--timeout", type=POSITIVE_S, help="give up after this many wall-clock seconds")
     r.add_argument(
         "--trace", action="store_true", help="controllers write controller-N.trace.jsonl (swarm controller --trace)"
     )
@@ -609,7 +673,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--wind",
-        type=float,
+        type=GUST,
         metavar="SIGMA",
         help="wind gusts in the stub: sigma m/s per axis and control period (overrides faults.wind.sigma_m_s)",
     )
@@ -626,9 +690,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_view)
     k = sub.add_parser("controller", help="one UAV's controller: fly the law over MAVLink, share state over UDP")
     k.add_argument("mission", help="mission YAML file")
-    k.add_argument("--uav", type=int, required=True, help="which UAV (1 follows the upper border, n the lower)")
+    k.add_argument("--uav", type=UAV, required=True, help="which UAV (1 follows the upper border, n the lower)")
     k.add_argument("--mavlink", help="autopilot URL for pymavlink: udpin:H:P, udpout:H:P, tcp:H:P or a serial device")
-    k.add_argument("--baud", type=int, default=57600, help="serial baud rate")
+    k.add_argument("--baud", type=BAUD, default=57600, help="serial baud rate")
     k.add_argument("--peer-bind", help="HOST:PORT of this UAV's peer socket (default: the mission's, or any)")
     k.add_argument("--peers", help="comma-separated HOST:PORT of the other UAVs (default: the mission's)")
     k.add_argument(
@@ -643,21 +707,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--insecure", action="store_true", help="fly without a peer key: any datagram on the peer port is believed"
     )
     k.add_argument("--lockstep", action="store_true", help="the autopilot is a lockstepped simulator")
-    k.add_argument("--speedup", type=float, default=1.0, help="the simulator's speed-up on the wall clock")
+    k.add_argument("--speedup", type=SPEEDUP, default=1.0, help="the simulator's speed-up on the wall clock")
     k.add_argument("--tlog", help="write the MAVLink telemetry received to this .tlog")
     k.add_argument(
         "--trace", help="write a JSON line per flown step here: belief, margins, the law's and the filter's command"
     )
-    k.add_argument("--start-step", type=int, help="start the law at this step instead of agreeing on one")
+    k.add_argument("--start-step", type=STEP, help="start the law at this step instead of agreeing on one")
     k.add_argument(
         "--watchdog",
-        type=float,
+        type=POSITIVE_S,
         metavar="S",
         help="stop when the parent dies or stdin is closed or silent for S seconds: how swarm run keeps its "
         "controllers from outliving it (default: off)",
     )
     k.add_argument(
-        "--peer-max-age", type=float, help="seconds after which a peer's state is stale (default max(2T, 1))"
+        "--peer-max-age", type=POSITIVE_S, help="seconds after which a peer's state is stale (default max(2T, 1))"
     )
     _add_fault_flags(k)
     k.set_defaults(func=cmd_controller)
@@ -669,6 +733,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("mission", help="mission YAML file")
     c.set_defaults(func=cmd_check)
     _add_keys_parser(sub)
+    _name_choices(sub)
     return p
 
 
@@ -676,9 +741,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
-    except (mission.MissionError, keys.KeyFileError) as exc:
+    except (mission.MissionError, keys.KeyFileError, rundir.RunDirError, readfile.ReadError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # `swarm check ... | head`: the reader has gone, nothing to say to it
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115  # no flush error at exit
+        return 128 + 13  # as a shell reports a process ended by SIGPIPE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

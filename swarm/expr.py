@@ -287,7 +287,10 @@ def _build(node: ast.AST, depth: int) -> _Node:
     if isinstance(node, ast.Constant):
         if isinstance(node.value, bool) or not isinstance(node.value, int | float):
             raise ExpressionError(f"{node.value!r} is not a number")
-        value = float(node.value)
+        try:
+            value = float(node.value)
+        except OverflowError:  # an integer of hundreds of digits
+            raise ExpressionError(f"a number of {len(str(node.value))} digits is too large") from None
         if not math.isfinite(value):
             raise ExpressionError(f"{node.value!r} is not a finite number")
         return _Const(value)

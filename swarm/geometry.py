@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from swarm import sampling
 from swarm.expr import Expression, Jet, JetFn, Num, constant
 
 FloatArray = npt.NDArray[np.float64]
@@ -84,8 +85,11 @@ class FunctionBorder:
         return f"y = {self.expression.text}"
 
     def slope_bound(self, x_lo_m: float, x_hi_m: float) -> float:
-        xs = np.linspace(x_lo_m, x_hi_m, max(2, int((x_hi_m - x_lo_m) / 0.05) + 1))
-        return float(np.nanmax(np.abs(self.expression.jet(xs)[1])))
+        def slope(xs: FloatArray) -> tuple[FloatArray, FloatArray]:
+            return xs, np.abs(self.expression.jet(xs)[1])
+
+        found = sampling.extremes(slope, x_lo_m, x_hi_m, 0.05)
+        return math.nan if found is None else found.max_value
 
     def nearest(self, x_m: FloatArray, y_m: FloatArray, max_range_m: float) -> Nearest:
         return _function_nearest(

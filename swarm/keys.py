@@ -27,6 +27,7 @@ from pathlib import Path
 
 import yaml
 
+from swarm import readfile
 from swarm.signing import KEY_LEN
 
 MAX_KEY_FILE_BYTES = 4096
@@ -48,21 +49,20 @@ def too_open(mode: int) -> bool:
 
 
 def _read(path: Path, limit: int, what: str) -> bytes:
+    def check(mode: int) -> None:
+        # The mode of the file actually opened (fstat), not of whatever the path names a moment later.
+        if os.name == "posix" and stat.S_ISREG(mode) and too_open(mode):
+            raise KeyFileError(
+                f"{path}: permissions {stat.S_IMODE(mode):04o} are too open: a {what} must be readable by its "
+                f"owner only (as ssh requires of private keys); fix it with: chmod 600 {shlex.quote(str(path))}"
+            )
+
     try:
-        with open(path, "rb") as f:
-            # The mode of the file actually opened (fstat), not of whatever the path names a moment later.
-            mode = os.fstat(f.fileno()).st_mode
-            if os.name == "posix" and stat.S_ISREG(mode) and too_open(mode):
-                raise KeyFileError(
-                    f"{path}: permissions {stat.S_IMODE(mode):04o} are too open: a {what} must be readable by its "
-                    f"owner only (as ssh requires of private keys); fix it with: chmod 600 {shlex.quote(str(path))}"
-                )
-            data = f.read(limit + 1)
-    except OSError as exc:
-        raise KeyFileError(f"{path}: cannot read the {what}: {exc.strerror or exc}") from None
-    if len(data) > limit:
-        raise KeyFileError(f"{path}: larger than {limit} bytes: not a {what}")
-    return data
+        return readfile.read_bytes(path, limit, check_mode=check)
+    except readfile.ReadError as exc:
+        if exc.os_error is not None:
+            raise KeyFileError(f"{path}: cannot read the {what}: {exc.os_error}") from None
+        raise KeyFileError(f"{exc}: not a {what}") from None
 
 
 def _is_hex(text: bytes | str) -> bool:

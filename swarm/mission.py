@@ -19,7 +19,7 @@ import yaml
 
 from autopilot_stub.dynamics import LOOP_KEYS, PRESETS, VelocityLoop
 from autopilot_stub.gps import GpsNoise
-from swarm import expr
+from swarm import expr, readfile, sampling
 from swarm.faults import LinkFaults
 from swarm.frames import Site
 from swarm.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder, Valley, cross_sections, polyline_from
@@ -34,6 +34,11 @@ MISSION_TYPE = "valley-sweep-mission"
 SUPPORTED_VERSIONS = (1,)
 MAX_FILE_BYTES = 8 * 1024 * 1024
 MAX_UAVS = 5000
+WIDTH_STEP_M = 0.01  # `swarm check` samples the valley's width this finely
+# Every load looks for the x where an expression border is not finite: every 0.5 m, at most 20,000 samples
+# (coarser on flights beyond 10 km), so that a load costs well under a millisecond more.
+FINITE_STEP_M = 0.5
+FINITE_MAX_SAMPLES = 20_000
 
 
 class MissionError(ValueError):
@@ -620,19 +625,18 @@ def host_port(text: str) -> tuple[str, int]:
     return addr
 
 
+def read(path: str | Path) -> str:
+    """A mission file's text, read with a byte and a time limit (swarm.readfile: a device or a FIFO that
+    never ends is refused, not read into memory)."""
+    try:
+        return readfile.read_text(path, MAX_FILE_BYTES)
+    except readfile.ReadError as exc:
+        raise MissionError(str(exc)) from None
+
+
 def load(path: str | Path) -> Mission:
     """Read and validate a mission file."""
-    file = str(path)
-    try:
-        p = Path(path)
-        if p.stat().st_size > MAX_FILE_BYTES:
-            raise MissionError(f"{file}: larger than {MAX_FILE_BYTES} bytes")
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MissionError(f"{file}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise MissionError(f"{file}: not UTF-8 text") from None
-    return loads(text, file)
+    return loads(read(path), str(path))
 
 
 def loads(text: str, file: str = "<mission>") -> Mission:
@@ -812,8 +816,12 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
     vehicle = _vehicle(top)
     safety_config = _safety(top, period)
     top.done()
+    flown = (min(cov_from, min(u.x_m for u in uavs)), start_x + v0x * duration)
+    if not math.isfinite(flown[1]):
+        raise top.error("duration_s", "a flight whose x range (x + cruise_speed_x * duration_s) is finite", duration)
     if x_range is None:
-        x_range = (min(cov_from, min(u.x_m for u in uavs)), start_x + v0x * duration)
+        x_range = flown
+    _check_finite(file, valley, min(flown[0], x_range[0]) - sensing, max(flown[1], x_range[1]) + sensing)
     return Mission(
         path=file,
         name=name,
@@ -851,6 +859,26 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
     )
 
 
+def _check_finite(file: str, valley: Valley, lo_m: float, hi_m: float) -> None:
+    """Borders given as expressions must be finite wherever the swarm flies or senses them: the x range of
+    the flight widened by R_s. (A border that is inf or NaN there flies into a "coverage nan %".)"""
+    for key, border in (("upper", valley.upper), ("lower", valley.lower)):
+        root: Border = border
+        while isinstance(root, OffsetBorder):
+            root = root.base
+        if not isinstance(root, FunctionBorder):
+            continue
+        found = sampling.extremes(sampling.of(border.y_at), lo_m, hi_m, FINITE_STEP_M, FINITE_MAX_SAMPLES)
+        bad = None if found is None else found.bad_x_m
+        if found is None or bad is not None:
+            at = lo_m if bad is None else bad
+            value = float(border.y_at(np.array([at]))[0])
+            raise MissionError(
+                f"{file}: valley.{key}: expected a border finite where the swarm flies (x in [{lo_m:g}, {hi_m:g}],"
+                f" R_s included), got y = {value:g} at x = {at:g}"
+            )
+
+
 @dataclass(frozen=True)
 class AssumptionCheck:
     name: str
@@ -860,27 +888,40 @@ class AssumptionCheck:
 
 def valley_widths(mission: Mission) -> tuple[float, float, float, float] | None:
     """(W_1, x of W_1, W_n, x of W_n) over the mission's x range, or None if the valley is not a
-    function of x there."""
+    function of x there. Sampled every 1 cm in bounded memory and time (swarm.sampling)."""
     lo, hi = mission.x_range_m
-    xs = np.linspace(lo, hi, max(2, int((hi - lo) / 0.01) + 1))
-    if mission.valley.is_function_of_x:
-        w = mission.valley.width_at(xs)
+    valley = mission.valley
+    if valley.is_function_of_x:
+        found = sampling.extremes(sampling.of(valley.width_at), lo, hi, WIDTH_STEP_M)
     else:
         # Sampled borders that close the valley (an end wall): the width of the one cross-section at
         # each x, if there is exactly one everywhere in the range (not so where a valley turns back).
+        outline = valley.outline()
+        lo, hi = max(lo, float(outline[:, 0].min())), min(hi, float(outline[:, 0].max()))
+        if not lo < hi:
+            return None
+
+        def single(xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            col, a, b = cross_sections(outline, xs)
+            per = np.bincount(col, minlength=xs.size)
+            if per.max(initial=0) > 1:
+                raise _NoSingleSectionError
+            w = np.full(xs.size, np.nan)
+            w[col] = b - a
+            keep = per == 1  # where there is valley at all (not beyond its end walls)
+            return xs[keep], w[keep]
+
         try:
-            col, a, b = cross_sections(mission.valley.outline(), xs)
-        except ValueError:
+            found = sampling.extremes(single, lo, hi, WIDTH_STEP_M)
+        except (_NoSingleSectionError, ValueError):
             return None
-        per = np.bincount(col, minlength=xs.size)
-        if per.max(initial=0) != 1:
-            return None
-        xs = xs[per == 1]  # where there is valley at all (not beyond its end walls)
-        w = b - a
-    if not np.all(np.isfinite(w)):
+    if found is None or found.bad_x_m is not None:
         return None
-    i_max, i_min = int(np.argmax(w)), int(np.argmin(w))
-    return float(w[i_max]), float(xs[i_max]), float(w[i_min]), float(xs[i_min])
+    return found.max_value, found.x_of_max_m, found.min_value, found.x_of_min_m
+
+
+class _NoSingleSectionError(Exception):
+    """Some x of the range cuts the valley more than once."""
 
 
 def check_assumptions(mission: Mission) -> list[AssumptionCheck]:

@@ -38,7 +38,9 @@ def main() -> None:
     docs.mkdir(parents=True, exist_ok=True)
     for name in SCENARIOS:
         run_dir = Path(args.out) / name
-        code = cli.main(["sim", str(ROOT / "missions" / f"{name}.yaml"), "--out", str(run_dir), "--no-recording"])
+        code = cli.main(
+            ["sim", str(ROOT / "missions" / f"{name}.yaml"), "--out", str(run_dir), "--no-recording", "--force"]
+        )
         if code != cli.EXIT_OK:
             raise SystemExit(f"{name}: swarm sim exited {code}")
         shutil.copyfile(run_dir / "figure.png", docs / f"{name}.png")
