@@ -2,13 +2,17 @@
 
 Prints one line per vehicle, ``vehicle I sysid S url URL [out URL] [gcs URL]`` (URL is what a client
 passes to pymavlink's ``mavlink_connection``), then ``truth FILE`` / ``events FILE`` when recorded and
-``ready``, flushing stdout, so a runner can parse it. Stops cleanly on SIGINT/SIGTERM (exit 0).
-Exit codes: 0 stopped, 1 a port is taken or cannot be bound, 2 a bad mission file or command line.
+``ready``, flushing stdout, so a runner can parse it. Stops cleanly on SIGINT/SIGTERM (exit 0), and
+with ``--watchdog S`` (what `swarm run` passes) also when its parent dies or its stdin, the runner's
+heartbeat, reaches end of file or is silent for S seconds (swarm.lifecycle). Exit codes: 0 stopped,
+1 a port is taken or cannot be bound, 2 a bad mission file or command line, 4 the disk filled (or a
+write failed) under the ground truth: the files keep what was written.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import signal
 import sys
@@ -17,9 +21,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from autopilot_stub import params as prm
+from autopilot_stub import rc
 from autopilot_stub.endpoints import EndpointConfig, PortError
 from autopilot_stub.stub import DEFAULT_LOCKSTEP_TIMEOUT_S, DEFAULT_WARMUP_SPEEDUP, Stub, StubConfig
-from swarm import keys
+from autopilot_stub.vehicle import PERSONALITIES
+from swarm import keys, lifecycle
 from swarm import mission as mission_mod
 from swarm.wind import Wind
 
@@ -114,13 +120,43 @@ def _parser() -> argparse.ArgumentParser:
         "validly signed frames (default: the mission's secrets file's, if any)",
     )
     ap.add_argument(
+        "--rc-switch",
+        action="append",
+        default=[],
+        metavar="I@T:MODE",
+        help="a pilot's RC stand-in (repeatable): vehicle I to MODE (LOITER, POSHOLD, LAND, ...; PX4: AUTO.LOITER, "
+        "...) or DISARM, T simulated seconds after it began to fly on velocity setpoints",
+    )
+    ap.add_argument(
         "--wind-seed",
         type=int,
         default=None,
         metavar="N",
         help="seed of the gusts (default: the mission's faults.seed)",
     )
+    ap.add_argument(
+        "--watchdog",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop (writing the files) when the parent dies or stdin is closed or silent for S seconds: how "
+        "swarm run keeps its stub from outliving it (default: off)",
+    )
     return ap
+
+
+def _new_directory(base: Path) -> Path:
+    """``base``, or ``base-2``, ``base-3``, ...: the first that did not exist, made here, so that two stubs
+    started in the same second never write into one directory."""
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 10_000):
+        path = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(f"{base}: 10,000 stubs of this name in one second")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -148,6 +184,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(f"--speedup: expected a number > 0, got {args.speedup:g}")
     if not args.lockstep_timeout > 0:
         return fail(f"--lockstep-timeout: expected a number > 0, got {args.lockstep_timeout:g}")
+    if args.watchdog is not None and not args.watchdog > 0:
+        return fail(f"--watchdog: expected a number > 0, got {args.watchdog:g}")
     wind = mission.wind or Wind()
     if args.wind_sigma is not None:
         wind = dataclasses.replace(wind, sigma_m_s=args.wind_sigma)
@@ -161,14 +199,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     except keys.KeyFileError as exc:
         return fail(str(exc))
     try:
+        switches = tuple(rc.parse(text) for text in args.rc_switch)
+    except ValueError as exc:
+        return fail(f"--rc-switch: {exc}")
+    personality = PERSONALITIES[args.autopilot]
+    for r in switches:
+        if r.uav > n:
+            return fail(f"--rc-switch: vehicle {r.uav}: there are vehicles 1 to {n}")
+        if r.mode != rc.DISARM and personality.mode_named(r.mode) is None:
+            known = ", ".join(name for mode, name in personality.names.items() if mode in personality.wire)
+            return fail(f"--rc-switch: {r.mode}: not a mode of {args.autopilot} here (known: {known}, DISARM)")
+    try:
         values = dict(prm.parse_assignment(a) for a in args.param)
     except prm.ParamError as exc:
         return fail(f"--param: {exc}")
     truth = events = None
     if not args.no_truth:
         if args.truth is None:
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            args.truth = Path("runs") / f"stub-{mission.name}-{stamp}" / "truth.csv"
+            try:
+                args.truth = _new_directory(Path("runs") / f"stub-{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+            except OSError as exc:
+                return fail(f"runs/: cannot make the stub's directory: {exc.strerror or exc}")
+            args.truth /= "truth.csv"
         truth = args.truth
         events = args.events or truth.with_name("events.jsonl")
 
@@ -194,12 +246,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         wind=wind if wind.active else None,
         wind_seed=wind_seed,
         signing_key=signing_key,
+        rc_switches=switches,
     )
     try:
         stub = Stub(mission, config)
     except OSError as exc:
-        print(f"error: cannot write the ground truth: {exc}", file=sys.stderr)
-        return 1
+        with contextlib.suppress(OSError):
+            print(f"error: cannot write the ground truth: {exc}", file=sys.stderr)
+        return lifecycle.EXIT_DISK_FULL if lifecycle.is_disk_full(exc) else 1
     try:
         urls = stub.open()
     except PortError as exc:
@@ -207,6 +261,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stub.request_stop(signal.Signals(signum).name))
+    lifecycle.start_watchdog(args.watchdog, stub.request_stop)
     try:
         for u in urls:
             line = f"vehicle {u.sysid} sysid {u.sysid} url {u.url}"
@@ -234,5 +289,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         reason = stub.run()
     finally:
         stub.close()
-    print(f"stopped: {reason}", file=sys.stderr)
+    failed = stub.truth.failed
+    with contextlib.suppress(OSError):  # stderr is a file on that full disk, as likely as not
+        print(f"stopped: {reason}", file=sys.stderr)
+    if failed is not None:
+        return lifecycle.EXIT_DISK_FULL if lifecycle.is_disk_full(failed) else 1
     return 0

@@ -15,9 +15,11 @@ genuine one look replayed.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import struct
+import sys
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -42,6 +44,7 @@ PX4_MAIN_MODE_OFFBOARD = 6
 
 # What the controller asks its autopilot to stream (message id -> why); real autopilots stream little unasked.
 WANTED = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: "mode and armed state every step: a pilot's takeover is seen at once",
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "position in the shared (geodetic) frame",
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "position (float metres) and velocity",
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: "where the local frame sits on the Earth",
@@ -137,6 +140,7 @@ class Telemetry:
     timesync: TimeSync = field(default_factory=TimeSync)  # the autopilot's boot clock on ours (TIMESYNC)
     gps_offset_us: int | None = None  # GPS time - time since boot (SYSTEM_TIME), None without GPS time
     timesync_asked: deque[int] = field(default_factory=lambda: deque(maxlen=8))  # our requests' ts1 (ns)
+    statustext: str = ""  # the autopilot's last STATUSTEXT (why a mode changed, a failsafe, a refusal)
     counts: Counter[str] = field(default_factory=Counter)
 
     @property
@@ -218,6 +222,8 @@ class Telemetry:
                     self.counts["timesync_rejected"] += 1
         elif kind == "COMMAND_ACK":
             self.acks[int(msg.command)] = int(msg.result)
+        elif kind == "STATUSTEXT":
+            self.statustext = str(msg.text)[:50]
 
     def ring_complete(self, time_ms: int) -> bool:
         """Every beam seen so far has a reading of the same time as the position (lockstep)."""
@@ -249,6 +255,7 @@ class MavLink:
         )
         self.telemetry = Telemetry(system_id=target_system)
         self._tlog = open(tlog, "ab") if tlog else None  # noqa: SIM115  # closed in close()
+        self.tlog_error: str | None = None  # why the .tlog stopped being written, if it did
         self.verifier: Verifier | None = None
         if signing_key is not None:
             # pymavlink signs what we send; what arrives is checked by our verifier in poll(), so pymavlink
@@ -294,7 +301,7 @@ class MavLink:
                 t.counts["other_system"] += 1
                 continue
             if self._tlog is not None:
-                self._tlog.write(_tlog_record(msg))
+                self._log(_tlog_record(msg))
             try:
                 t.ingest(msg, now_s)
             except (ValueError, TypeError, AttributeError, IndexError, OverflowError):
@@ -370,14 +377,36 @@ class MavLink:
             0,
         )
 
+    def _log(self, record: bytes) -> None:
+        assert self._tlog is not None
+        try:
+            self._tlog.write(record)
+        except OSError as exc:
+            self._lose_log(exc)
+
+    def _lose_log(self, exc: OSError) -> None:
+        """The .tlog cannot be written (a full disk): it keeps what it has and we fly on without it: the
+        record is not worth the vehicle."""
+        self.tlog_error = f"{exc.strerror or exc}"
+        tlog, self._tlog = self._tlog, None
+        if tlog is not None:
+            with contextlib.suppress(OSError):
+                tlog.close()
+        with contextlib.suppress(OSError):
+            print(f"warning: the .tlog is no longer written: {self.tlog_error}", file=sys.stderr)
+
     def flush_log(self) -> None:
         if self._tlog is not None:
-            self._tlog.flush()
+            try:
+                self._tlog.flush()
+            except OSError as exc:
+                self._lose_log(exc)
 
     def close(self) -> None:
+        self.flush_log()
         if self._tlog is not None:
-            self._tlog.flush()
-            self._tlog.close()
+            with contextlib.suppress(OSError):
+                self._tlog.close()
             self._tlog = None
         self.conn.close()
 
