@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -37,17 +38,37 @@ class Probe:
     max_rss_mb: float
 
 
+# Linux counts the memory of the image a process was forked from (pytest's, hundreds of MB once the suite has
+# imported numpy, Rerun and the engine) in its peak: the measured process is started by a small launcher, and
+# the launcher reports its peak (wait4) in a file.
+LAUNCHER = """
+import os, subprocess, sys
+proc = subprocess.Popen(sys.argv[2:])
+_, status, usage = os.wait4(proc.pid, 0)
+with open(sys.argv[1], "w") as f:
+    f.write(str(usage.ru_maxrss))
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
 def measure(argv: list[str], cwd: Path | None = None, timeout_s: float = 30.0) -> Probe:
     """Run ``argv`` and measure it: wall time, and the peak memory of that one process (wait4)."""
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+    with (
+        tempfile.TemporaryFile("w+") as out,
+        tempfile.TemporaryFile("w+") as err,
+        tempfile.NamedTemporaryFile("r") as peak,
+    ):
         start = time.monotonic()
-        proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd)
+        launch = [sys.executable, "-S", "-c", LAUNCHER, peak.name, *argv]
+        proc = subprocess.Popen(
+            launch, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd, start_new_session=True
+        )
         while True:
             pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
             if pid:
                 break
             if time.monotonic() - start > timeout_s:
-                proc.kill()
+                os.killpg(proc.pid, signal.SIGKILL)  # the launcher and what it started
                 pid, status, usage = os.wait4(proc.pid, 0)
                 break
             time.sleep(0.01)
@@ -56,7 +77,9 @@ def measure(argv: list[str], cwd: Path | None = None, timeout_s: float = 30.0) -
         out.seek(0)
         err.seek(0)
         # ru_maxrss is in kB on Linux
-        return Probe(proc.returncode, out.read(), err.read(), elapsed, usage.ru_maxrss / 1024)
+        text = Path(peak.name).read_text().strip()
+        peak_kb = float(text) if text else float(usage.ru_maxrss)  # a launcher killed at the timeout: its own
+        return Probe(proc.returncode, out.read(), err.read(), elapsed, peak_kb / 1024)
 
 
 def probe(*args: str, cwd: Path | None = None, timeout_s: float = 30.0) -> Probe:
