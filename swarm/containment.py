@@ -100,26 +100,34 @@ def _match(seen: Sequence[Seen], foot: tuple[float, float], x_m: float, y_m: flo
 
 
 def update(
-    state: Containment, x_m: float, y_m: float, feet: Sequence[tuple[float, float]], frame_rad: float = 0.0
+    state: Containment,
+    x_m: float,
+    y_m: float,
+    feet: Sequence[tuple[float, float]],
+    frame_rad: float = 0.0,
+    crossed_memory_steps: int = 20,
 ) -> Containment:
     """The state after this step's sensing: ``feet`` are the feet of the normals to the borders sensed
     now (:func:`swarm.sensing.border_points`), from where the UAV was measured (``x_m``, ``y_m``); ``frame_rad``
-    the valley's main heading here (the upper border lies to its left, as the law takes it)."""
+    the valley's main heading here (the upper border lies to its left, as the law takes it);
+    ``crossed_memory_steps`` how long a crossed border out of sight is flown back to."""
     if not feet:
         # Blind this step (the ring's readings lost or stale): keep what was seen, for a few steps, so that
         # the border seen next is told by it, not taken for new and seen from the inside.
         kept = tuple(
             Seen(s.line, s.x_m, s.y_m, s.steps_ago + 1, label=s.label)
             for s in state.seen
-            if s.steps_ago + 1 < FORGET_STEPS or s.line == state.crossed
+            if s.steps_ago + 1 < (crossed_memory_steps if s.line == state.crossed else FORGET_STEPS)
         )
-        return Containment(kept, state.crossed, 0, state.crossed_label)
+        still = state.crossed if any(s.line == state.crossed for s in kept) else None
+        return Containment(kept, still, 0, state.crossed_label if still is not None else 0)
     remembered = list(state.seen)
     if state.crossed is not None and not any(s.line == state.crossed for s in remembered):
         remembered.append(Seen(state.crossed, x_m, y_m, label=state.crossed_label))
     left_x, left_y = -math.sin(frame_rad), math.cos(frame_rad)
     matched: set[int] = set()
     now: list[Seen] = []
+    inside_now: list[bool] = []
     crossed: Seen | None = None
     for fx, fy in feet:
         rx, ry = x_m - fx, y_m - fy  # from the border to the UAV: the sensor's own reading
@@ -131,12 +139,21 @@ def update(
         across = -(rx * left_x + ry * left_y) / d if d > 0.0 else 0.0
         side = 1 if across >= SIDE_COS else -1 if across <= -SIDE_COS else 0
         label = 0 if prev is None else prev.label
-        if label != 0 and side != 0:
-            inside = side == label  # the upper border seen to the left, the lower one to the right
-        elif prev is not None and math.isfinite(prev.line[2]):
-            inside = rx * prev.line[2] + ry * prev.line[3] >= 0.0  # the side the remembered normal says
-        else:
-            inside = True  # first seen: from the inside (the UAVs start inside)
+        # Two witnesses: the side of the main heading the border lies on (the upper border to the left, the
+        # lower one to the right, seen from inside; wrong where the main heading turns before the border
+        # does), and the remembered normal (wrong where the last foot was refined poorly). Where they
+        # disagree, or neither can tell, the UAV stays on the side of that border it was on.
+        by_side = 0 if label == 0 or side == 0 else (1 if side == label else -1)
+        by_normal = 0
+        if prev is not None and math.isfinite(prev.line[2]):
+            along = rx * prev.line[2] + ry * prev.line[3]
+            if d <= NORMAL_MIN_M:
+                by_normal = 1 if along >= 0.0 else -1
+            else:
+                by_normal = 1 if along >= SIDE_COS * d else -1 if along <= -SIDE_COS * d else 0
+        vote = by_side + by_normal
+        stays = prev is None or state.crossed is None or prev.line != state.crossed
+        inside = vote > 0 if vote != 0 else stays
         if label == 0 and side != 0:
             label = side if inside else -side
         if d > NORMAL_MIN_M:
@@ -148,18 +165,26 @@ def update(
         before = None if prev is None else Seen(prev.line, prev.x_m, prev.y_m, prev.steps_ago, label=prev.label)
         seen = Seen((fx, fy, nx, ny), x_m, y_m, before=before, label=label)
         now.append(seen)
+        inside_now.append(inside)
         if k is not None:
             matched.add(k)
         if not inside and crossed is None:
             crossed = seen
     if crossed is None and state.crossed is not None:
-        k_crossed = next((k for k, s in enumerate(remembered) if s.line == state.crossed), None)
-        if k_crossed is not None and k_crossed not in matched:
-            # The crossed border out of sight: keep flying back along the remembered normal.
-            crossed = remembered[k_crossed]
+        was = next((s for s in remembered if s.line == state.crossed), None)
+        if was is not None:
+            # Seen from the inside again near where it was crossed: back in. Out of sight: keep flying back
+            # along the remembered normal, for as long as flying back across the sensor's range takes.
+            moved = math.hypot(x_m - was.x_m, y_m - was.y_m)
+            back_in = any(
+                ok and math.hypot(s.line[0] - was.line[0], s.line[1] - was.line[1]) <= SAME_BORDER_M + moved
+                for s, ok in zip(now, inside_now, strict=True)
+            )
+            if not back_in and was.steps_ago + 1 < crossed_memory_steps:
+                crossed = Seen(was.line, was.x_m, was.y_m, was.steps_ago + 1, label=was.label)
     older: list[Seen] = []
     if crossed is not None and not any(s.line == crossed.line for s in now):
-        older.append(Seen(crossed.line, x_m, y_m, label=crossed.label))
+        older.append(crossed)
     return Containment(
         tuple(now) + tuple(older),
         None if crossed is None else crossed.line,

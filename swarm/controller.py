@@ -430,6 +430,7 @@ class Controller:
     peer_age: Stat = field(default_factory=Stat)
     tally: safety.Tally = field(default_factory=safety.Tally)
     estimate: estimate.Estimate | None = None  # own position, with GPS noise declared (swarm.estimate)
+    estimate_time_ms: int | None = None  # the position time of the fix it took in last
     last_velocity: tuple[float, float] | None = None  # the flown velocity at the last step (valley frame)
     answered_step: int | None = None  # the step last answered
     hold_periods: float = 1.0  # how many periods a command has lately had to fly before the next acted (decaying)
@@ -501,14 +502,25 @@ class Controller:
         if m.gps is None:
             return
         fx, fy = self.fix()
+        now_ms = self.tel.position_time_ms
+        # The motion since the fix last taken in, over the time between the two: a step whose report was lost
+        # is two periods of motion, and a report answered again (its successor late) is none. Counted a period
+        # each, a 10 % lossy link left the estimate metres behind.
+        if now_ms is not None and self.estimate_time_ms is not None:
+            dt_s = (now_ms - self.estimate_time_ms) / 1000.0
+            if dt_s <= 0.0:
+                return
+        else:
+            dt_s = m.period_s
         vel = self.flown_velocity()
         if margins.vehicle_loop(m) is not None and vel is not None:
             last = self.last_velocity if self.last_velocity is not None else vel
-            mx, my = 0.5 * m.period_s * (last[0] + vel[0]), 0.5 * m.period_s * (last[1] + vel[1])
+            mx, my = 0.5 * dt_s * (last[0] + vel[0]), 0.5 * dt_s * (last[1] + vel[1])
         else:
             h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
-            mx, my = m.period_s * v * math.cos(h), m.period_s * v * math.sin(h)
+            mx, my = dt_s * v * math.cos(h), dt_s * v * math.sin(h)
         self.last_velocity = vel
+        self.estimate_time_ms = now_ms
         self.estimate = estimate.update(
             self.estimate, np.array([fx]), np.array([fy]), np.array([mx]), np.array([my]), estimate.gain(m.gps.sigma_m)
         )
@@ -1244,9 +1256,13 @@ class Controller:
 
     def contain(self, v: View, frame_rad: float) -> None:
         """Whether the UAV is outside the valley now, from where it was measured (swarm/containment.py)."""
+        m = self.cfg.mission
         was = self.contained.outside
         x, y = v.measured_m
-        self.contained = containment.update(self.contained, x, y, v.border_feet, frame_rad)
+        # A crossed border out of sight is flown back to for as long as crossing the sensor's range at the
+        # way-back speed takes.
+        memory = math.ceil(m.sensing_radius_m / (m.law.cruise_speed_x_m_s * m.period_s))
+        self.contained = containment.update(self.contained, x, y, v.border_feet, frame_rad, memory)
         if self.contained.outside != was:
             self.emit("outside" if self.contained.outside else "back_inside", x=round(x, 2), y=round(y, 2))
 

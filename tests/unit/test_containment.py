@@ -86,3 +86,26 @@ def test_a_stray_reading_beside_the_border_is_not_a_crossing() -> None:
         c = containment.update(c, x, -2.0, [(x, -5.0), (x, -5.0)])  # the ring shows the foot twice
         assert not c.outside
     assert all(line[2:] == pytest.approx((0.0, 1.0)) for line in c.lines)
+
+
+def test_back_inside_once_the_crossed_border_is_seen_from_the_inside_anywhere_near() -> None:
+    # UAV 5 of a field-day flight came back in within three steps, but the foot it saw then was matched to
+    # the last step's point of that border, not to the one where it crossed: it stayed "outside" for good and
+    # flew its way back, out through the other border.
+    c = containment.update(Containment(), 0.0, 0.5, [(0.0, 0.0)])
+    c = containment.update(c, 0.5, -0.3, [(0.5, 0.0)])
+    assert c.outside
+    c = containment.update(c, 1.0, -0.1, [(1.0, 0.0), (1.1, 0.0)])
+    assert c.outside
+    c = containment.update(c, 1.5, 0.3, [(1.5, 0.0), (1.6, 0.0)])
+    assert not c.outside and containment.way_back_rad(c) is None
+
+
+def test_a_crossed_border_out_of_sight_is_flown_back_to_for_a_while_only() -> None:
+    c = containment.update(Containment(), 0.0, 0.5, [(0.0, 0.0)])
+    c = containment.update(c, 0.0, -0.3, [(0.0, 0.0)], crossed_memory_steps=3)
+    flags = []
+    for _ in range(4):
+        c = containment.update(c, 0.0, -0.2, [], crossed_memory_steps=3)
+        flags.append(c.outside)
+    assert flags == [True, True, False, False]
