@@ -186,6 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(f"--lockstep-timeout: expected a number > 0, got {args.lockstep_timeout:g}")
     if args.watchdog is not None and not args.watchdog > 0:
         return fail(f"--watchdog: expected a number > 0, got {args.watchdog:g}")
+    if args.max_time is not None and not args.max_time > 0:
+        return fail(f"--max-time: expected a number of seconds > 0, got {args.max_time:g}")
     wind = mission.wind or Wind()
     if args.wind_sigma is not None:
         wind = dataclasses.replace(wind, sigma_m_s=args.wind_sigma)

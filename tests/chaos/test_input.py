@@ -296,3 +296,9 @@ def test_the_memory_figure_is_that_of_the_one_process() -> None:
     """The bounds above mean something: a process that touches 200 MB is measured at 200 MB."""
     touch = "b = bytearray(200 * 2**20)\nb[::4096] = b'x' * len(b[::4096])"
     assert measure([sys.executable, "-c", touch]).max_rss_mb > 190
+
+
+@pytest.mark.parametrize("flag", ["--max-time", "--watchdog"])
+def test_the_stub_refuses_a_time_that_is_not_positive(flag: str) -> None:
+    p = measure([sys.executable, "-m", "autopilot_stub", str(REGULAR), flag, "-1", "--no-truth"], timeout_s=20)
+    assert_input_error(p, flag)

@@ -257,12 +257,15 @@ def test_a_cut_autopilot_link_is_noticed_and_recovered(tmp_path: Path) -> None:
     ("name", "extra", "why"),
     [
         ("extreme.yaml", [], "collisions"),  # it starts outside the valley: collisions from the first step
-        ("regular.yaml", ["--min-coverage", "1.01"], "coverage"),
+        # Coverage counted from 30 m before the start: the first 18 m of it nobody sweeps.
+        ("regular.yaml", ["--min-coverage", "0.999"], "coverage"),
     ],
 )
 def test_run_exits_1_when_the_flight_falls_short(tmp_path: Path, name: str, extra: list[str], why: str) -> None:
     d = yaml.safe_load((MISSIONS / name).read_text())
     d["duration_s"] = 5
+    if why == "coverage":
+        d["coverage_from_x"] = -30
     path = tmp_path / name
     path.write_text(yaml.safe_dump(d))
     proc = subprocess.run(
@@ -286,7 +289,7 @@ def test_run_exits_1_when_the_flight_falls_short(tmp_path: Path, name: str, extr
     assert proc.returncode == 1, proc.stdout[-1500:]
     res = json.loads((tmp_path / "run" / "result.json").read_text())
     assert res["ended"] == "completed"
-    assert res["collisions"] > 0 if why == "collisions" else res["coverage"] < 1.01
+    assert res["collisions"] > 0 if why == "collisions" else res["coverage"] < 0.999
 
 
 def test_a_controller_killed_with_sigkill_loses_nothing_and_its_vehicle_is_avoided(tmp_path: Path) -> None:
