@@ -522,7 +522,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not (run_dir / "trajectory.csv").is_file():
         print(f"error: {run_dir}: no trajectory.csv (the run ended {res.get('ended')!r})", file=sys.stderr)
         return EXIT_BAD_INPUT
-    traj = results.read_trajectory_csv(run_dir / "trajectory.csv")
+    traj = results.read_trajectory_csv(readfile.require_regular(run_dir / "trajectory.csv"))
     plan_file = run_dir / "plan.json"
     plan_info = json.loads(readfile.read_text(plan_file, RUN_FILE_BYTES)) if plan_file.is_file() else None
     out = Path(args.out) if args.out else run_dir / "figure.png"

@@ -33,6 +33,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from swarm import readfile
+
 HEARTBEAT_S = 1.0  # how often the runner writes to each child's stdin
 WATCHDOG_S = 5.0  # the silence after which a child of the runner stops
 RUNNER_PID_ENV = "SWARM_RUNNER_PID"  # the runner's pid, so a child can tell it died before prctl
@@ -332,7 +334,8 @@ def reconcile(run_dir: Path) -> str | None:
     its runner is gone, result.json now says ``killed``. None when the run ended by itself."""
     path = run_dir / "result.json"
     try:
-        res = json.loads(path.read_text(encoding="utf-8"))
+        # Bounded (swarm.readfile): a result.json that is a device or a FIFO must not be read without end.
+        res = json.loads(readfile.read_text(path, 256 * 1024 * 1024))
     except (OSError, ValueError):
         return None
     if not isinstance(res, dict) or res.get("ended") != "running":

@@ -43,6 +43,7 @@ def _kind(mode: int) -> str:
         (stat.S_ISCHR, "a character device"),
         (stat.S_ISBLK, "a block device"),
         (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISFIFO, "a FIFO"),
     ):
         if test(mode):
             return name
@@ -130,6 +131,19 @@ def read_bytes(
     if len(data) > limit_bytes:
         raise ReadError(p, f"larger than {limit_bytes} bytes")
     return data
+
+
+def require_regular(path: str | Path) -> Path:
+    """``path`` if it names a regular file now, else a :class:`ReadError`: for a reader that cannot take
+    bytes (numpy's on a run's CSV) to be kept off devices and FIFOs."""
+    p = Path(path)
+    try:
+        mode = os.stat(p).st_mode
+    except OSError as exc:
+        raise _os_error(p, exc) from None
+    if not stat.S_ISREG(mode):
+        raise ReadError(p, f"{_kind(mode)}, not a file")
+    return p
 
 
 def read_text(path: str | Path, limit_bytes: int, timeout_s: float = DEFAULT_TIMEOUT_S) -> str:

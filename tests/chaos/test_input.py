@@ -99,6 +99,19 @@ def test_a_device_and_a_fifo_are_refused_within_2_s_and_100_mb(command: str, tmp
     assert not (tmp_path / "out").exists()
 
 
+def test_plot_of_a_run_whose_result_is_a_device_or_a_fifo_is_refused(tmp_path: Path) -> None:
+    """`swarm plot` and `swarm view` read the result.json of a run directory someone hands them."""
+    dev, fifo = tmp_path / "dev", tmp_path / "fifo"
+    dev.mkdir()
+    (dev / "result.json").symlink_to("/dev/zero")
+    fifo.mkdir()
+    os.mkfifo(fifo / "result.json")
+    for run_dir, why in ((dev, "a character device"), (fifo, "a FIFO or pipe nobody writes to")):
+        p = probe("plot", str(run_dir), timeout_s=10)
+        assert_input_error(p, str(run_dir), "result.json", why)
+        assert p.elapsed_s < 2.0 and p.max_rss_mb < MAX_MB, (p.elapsed_s, p.max_rss_mb)
+
+
 def test_a_key_file_that_is_a_device_is_refused(tmp_path: Path) -> None:
     p = probe("keys", "setup", "--vehicle", "udpout:127.0.0.1:9", "--key-file", "/dev/zero", "--timeout", "1")
     assert_input_error(p, "/dev/zero", "a character device", "signing key file")
