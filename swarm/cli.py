@@ -393,6 +393,12 @@ def cmd_controller(args: argparse.Namespace) -> int:
     if not url:
         print("error: --mavlink URL is required (or a vehicles: list in the mission)", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from swarm import provision
+
+    url_flag = "--mavlink" if args.mavlink else f"{args.mission}: vehicles[{args.uav - 1}]"
+    if (problem := provision.url_problem(url)) is not None:
+        print(f"error: {url_flag}: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         secrets = keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file)
     except keys.KeyFileError as exc:
@@ -451,11 +457,19 @@ def cmd_controller(args: argparse.Namespace) -> int:
         mav = link.MavLink(url, tlog=cfg.tlog, baud=args.baud, signing_key=secrets.signing_key)
     except OSError as exc:
         peer_io.close()
-        where = "--mavlink" if args.mavlink else f"{args.mission}: vehicles[{args.uav - 1}]"
-        print(f"error: {where}: cannot open {url}: {exc.strerror or exc}", file=sys.stderr)
+        if cfg.tlog is not None and str(exc.filename) == str(cfg.tlog):
+            print(f"error: --tlog {cfg.tlog}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+        else:
+            print(f"error: {url_flag}: cannot open {url}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        ctl = controller.Controller(cfg, mav, peer_io)
+        try:
+            ctl = controller.Controller(cfg, mav, peer_io)
+        except OSError as exc:
+            if cfg.trace is None or str(exc.filename) != str(cfg.trace):
+                raise
+            print(f"error: --trace {cfg.trace}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         code = ctl.run(stop=lambda: stopping["now"])
         if watchdog is not None and watchdog.tripped:
             with contextlib.suppress(OSError):  # the runner, our stdout, is likely gone

@@ -229,6 +229,22 @@ def test_a_taken_peer_port_is_an_input_error(tmp_path: Path) -> None:
     assert_input_error(p, str(path), "network.peers[2]", f"127.0.0.1:{port}")
 
 
+@pytest.mark.parametrize(
+    ("args", "names"),
+    [
+        (("--mavlink", "udpin:127.0.0.1:xx"), ("--mavlink", "udpin:HOST:PORT")),
+        (("--mavlink", "udpout:127.0.0.1:9", "--tlog", "/nonexistent/u.tlog"), ("--tlog", "/nonexistent/u.tlog")),
+        (("--mavlink", "udpout:127.0.0.1:9", "--trace", "/nonexistent/t.jsonl"), ("--trace", "/nonexistent/t.jsonl")),
+    ],
+)
+def test_a_controller_with_a_bad_url_or_output_file_says_which(
+    tmp_path: Path, args: tuple[str, ...], names: tuple[str, ...]
+) -> None:
+    key = keys.write_new_key(tmp_path / "peer.key", os.urandom(32))
+    p = probe("controller", str(REGULAR), "--uav", "1", "--peer-key-file", str(key), *args)
+    assert_input_error(p, *names)
+
+
 def _sim(tmp_path: Path, *args: str) -> Probe:
     return probe("sim", str(REGULAR), "--no-figure", "--no-recording", *args, cwd=tmp_path)
 
