@@ -245,8 +245,13 @@ def test_a_controller_with_a_bad_url_or_output_file_says_which(
     assert_input_error(p, *names)
 
 
+def _short(tmp_path: Path) -> Path:
+    """The regular mission cut to 20 s: these tests are about directories, not the flight."""
+    return mission_with(tmp_path, "regular", duration_s=20)
+
+
 def _sim(tmp_path: Path, *args: str) -> Probe:
-    return probe("sim", str(REGULAR), "--no-figure", "--no-recording", *args, cwd=tmp_path)
+    return probe("sim", str(_short(tmp_path)), "--no-figure", "--no-recording", *args, cwd=tmp_path)
 
 
 def test_out_an_existing_run_directory_refuses_unless_force(tmp_path: Path) -> None:
@@ -287,7 +292,7 @@ def test_force_refuses_a_run_directory_holding_the_mission_it_flies(tmp_path: Pa
 
 
 def test_two_runs_started_together_get_two_directories(tmp_path: Path) -> None:
-    argv = [SWARM, "sim", str(REGULAR), "--no-figure", "--no-recording"]
+    argv = [SWARM, "sim", str(_short(tmp_path)), "--no-figure", "--no-recording"]
     procs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for _ in "ab"]
     for proc in procs:
         _, err = proc.communicate(timeout=60)
