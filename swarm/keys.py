@@ -119,7 +119,7 @@ def load_secrets(path: str | Path) -> Secrets:
     raw = _read(p, MAX_SECRETS_BYTES, "secrets file")
     try:
         data = yaml.safe_load(raw.decode("utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError):
+    except (ValueError, yaml.YAMLError, RecursionError):  # ValueError: undecodable, or a constructor's
         raise KeyFileError(f"{p}: not a YAML secrets file") from None
     if not isinstance(data, dict):
         raise KeyFileError(f"{p}: expected a mapping with some of {', '.join(SECRETS_KEYS)}")

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import yaml
@@ -148,11 +148,23 @@ class Mission:
 _MISSING = object()
 
 
+def _finite_number(value: object) -> TypeGuard[int | float]:
+    """A YAML number that is a finite float (an integer of 400 digits is not: float() overflows)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 def _kind(value: object) -> str:
     if value is None:
         return "nothing (null)"
     if isinstance(value, bool):
         return f"a boolean ({value})"
+    if isinstance(value, int) and value.bit_length() > 100:  # str() of a huge int is slow, then refused
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
     if isinstance(value, int | float):
         return f"the number {value}"
     if isinstance(value, str):
@@ -201,7 +213,7 @@ class _Reader:
         expected: str = "a number",
     ) -> float:
         value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if not _finite_number(value):
             raise self.error(self.sub(key), f"{expected}", value)
         if check is not None and not check(float(value)):
             raise self.error(self.sub(key), expected, value)
@@ -300,13 +312,10 @@ def _valley(reader: _Reader) -> tuple[Valley, tuple[float, float] | None]:
     x_range: tuple[float, float] | None = None
     raw_range = v.raw("x_range", None)
     if raw_range is not None:
-        numbers = (
-            [float(c) for c in raw_range if isinstance(c, int | float) and not isinstance(c, bool)]
-            if isinstance(raw_range, list)
-            else []
-        )
-        if not (isinstance(raw_range, list) and len(raw_range) == 2 and len(numbers) == 2 and numbers[0] < numbers[1]):
-            raise v.error(v.sub("x_range"), "[x_from, x_to] with x_from < x_to", raw_range)
+        numbers = [float(c) for c in raw_range if _finite_number(c)] if isinstance(raw_range, list) else []
+        ok = isinstance(raw_range, list) and len(raw_range) == 2 and len(numbers) == 2 and numbers[0] < numbers[1]
+        if not ok or not math.isfinite(numbers[1] - numbers[0]):
+            raise v.error(v.sub("x_range"), "[x_from, x_to] with x_from < x_to, finite numbers", raw_range)
         x_range = (numbers[0], numbers[1])
     v.done()
     if all(isinstance(s, _OffsetSpec) for s in specs.values()):
@@ -649,6 +658,8 @@ def loads(text: str, file: str = "<mission>") -> Mission:
         raise MissionError(f"{file}: not valid YAML{where}: {exc.problem}") from None
     except (yaml.YAMLError, RecursionError) as exc:
         raise MissionError(f"{file}: not valid YAML: {exc}") from None
+    except ValueError as exc:  # a constructor's: an integer of over 4300 digits, a date like 2026-13-45
+        raise MissionError(f"{file}: not valid YAML: {str(exc).split(';')[0]}") from None
     return from_dict(data, file)
 
 

@@ -81,7 +81,7 @@ class _Tally:
 def extremes(fn: Sampled, lo_m: float, hi_m: float, step_m: float, max_samples: int = MAX_SAMPLES) -> Extremes | None:
     """The extremes of ``fn`` over [lo, hi] sampled every ``step_m`` (coarser, then refined, beyond
     ``max_samples``); None if no sample has a value."""
-    if not (math.isfinite(lo_m) and math.isfinite(hi_m)):
+    if not (math.isfinite(lo_m) and math.isfinite(hi_m) and math.isfinite(hi_m - lo_m)):
         raise ValueError(f"the range [{lo_m}, {hi_m}] is not finite")
     wanted = int(min((hi_m - lo_m) / step_m, float(max_samples))) + 1
     count = max(2, min(wanted, max_samples))

@@ -156,6 +156,26 @@ def test_a_constant_of_1991_digits_is_an_input_error(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
+    ("old", "new", "names"),
+    [
+        ("duration_s: 250", "duration_s: 1" + "0" * 400, ("duration_s", "about 401 digits")),
+        ("duration_s: 250", "duration_s: 1" + "0" * 5000, ("not valid YAML", "5001 digits")),
+        ("coverage_from_x: 0", "coverage_from_x: 0\nwhen: 2026-13-45", ("not valid YAML", "month")),
+        ('  lower: "12.5', '  x_range: [-1.0e+308, 1.0e+308]\n  lower: "12.5', ("valley.x_range", "finite")),
+    ],
+)
+def test_numbers_too_large_for_a_float_are_input_errors(
+    tmp_path: Path, old: str, new: str, names: tuple[str, ...]
+) -> None:
+    path = tmp_path / "big.yaml"
+    text = REGULAR.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    p = probe("check", str(path))
+    assert_input_error(p, str(path), *names)
+
+
+@pytest.mark.parametrize(
     ("args", "flag"),
     [(("--timeout", "-1"), "--timeout"), (("--speedup", "-3"), "--speedup")],
 )
