@@ -122,6 +122,19 @@ def test_a_device_and_a_fifo_are_refused_within_2_s_and_100_mb(command: str, tmp
     assert not (tmp_path / "out").exists()
 
 
+def test_plot_of_a_run_whose_result_is_a_device_or_a_fifo_is_refused(tmp_path: Path) -> None:
+    """`swarm plot` and `swarm view` read the result.json of a run directory someone hands them."""
+    dev, fifo = tmp_path / "dev", tmp_path / "fifo"
+    dev.mkdir()
+    (dev / "result.json").symlink_to("/dev/zero")
+    fifo.mkdir()
+    os.mkfifo(fifo / "result.json")
+    for run_dir, why in ((dev, "a character device"), (fifo, "a FIFO or pipe nobody writes to")):
+        p = probe("plot", str(run_dir), timeout_s=10)
+        assert_input_error(p, str(run_dir), "result.json", why)
+        assert p.elapsed_s < 2.0 and p.max_rss_mb < MAX_MB, (p.elapsed_s, p.max_rss_mb)
+
+
 def test_a_key_file_that_is_a_device_is_refused(tmp_path: Path) -> None:
     p = probe("keys", "setup", "--vehicle", "udpout:127.0.0.1:9", "--key-file", "/dev/zero", "--timeout", "1")
     assert_input_error(p, "/dev/zero", "a character device", "signing key file")
@@ -163,6 +176,26 @@ def test_a_constant_of_1991_digits_is_an_input_error(tmp_path: Path) -> None:
     path = mission_with(tmp_path, "digits", valley__upper="1" * 1991)
     p = probe("check", str(path))
     assert_input_error(p, str(path), "valley.upper", "1991 digits")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "names"),
+    [
+        ("duration_s: 250", "duration_s: 1" + "0" * 400, ("duration_s", "about 401 digits")),
+        ("duration_s: 250", "duration_s: 1" + "0" * 5000, ("not valid YAML", "5001 digits")),
+        ("coverage_from_x: 0", "coverage_from_x: 0\nwhen: 2026-13-45", ("not valid YAML", "month")),
+        ('  lower: "12.5', '  x_range: [-1.0e+308, 1.0e+308]\n  lower: "12.5', ("valley.x_range", "finite")),
+    ],
+)
+def test_numbers_too_large_for_a_float_are_input_errors(
+    tmp_path: Path, old: str, new: str, names: tuple[str, ...]
+) -> None:
+    path = tmp_path / "big.yaml"
+    text = REGULAR.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    p = probe("check", str(path))
+    assert_input_error(p, str(path), *names)
 
 
 @pytest.mark.parametrize(
@@ -239,8 +272,29 @@ def test_a_taken_peer_port_is_an_input_error(tmp_path: Path) -> None:
     assert_input_error(p, str(path), "network.peers[2]", f"127.0.0.1:{port}")
 
 
+@pytest.mark.parametrize(
+    ("args", "names"),
+    [
+        (("--mavlink", "udpin:127.0.0.1:xx"), ("--mavlink", "udpin:HOST:PORT")),
+        (("--mavlink", "udpout:127.0.0.1:9", "--tlog", "/nonexistent/u.tlog"), ("--tlog", "/nonexistent/u.tlog")),
+        (("--mavlink", "udpout:127.0.0.1:9", "--trace", "/nonexistent/t.jsonl"), ("--trace", "/nonexistent/t.jsonl")),
+    ],
+)
+def test_a_controller_with_a_bad_url_or_output_file_says_which(
+    tmp_path: Path, args: tuple[str, ...], names: tuple[str, ...]
+) -> None:
+    key = keys.write_new_key(tmp_path / "peer.key", os.urandom(32))
+    p = probe("controller", str(REGULAR), "--uav", "1", "--peer-key-file", str(key), *args)
+    assert_input_error(p, *names)
+
+
+def _short(tmp_path: Path) -> Path:
+    """The regular mission cut to 20 s: these tests are about directories, not the flight."""
+    return mission_with(tmp_path, "regular", duration_s=20)
+
+
 def _sim(tmp_path: Path, *args: str) -> Probe:
-    return probe("sim", str(REGULAR), "--no-figure", "--no-recording", *args, cwd=tmp_path)
+    return probe("sim", str(_short(tmp_path)), "--no-figure", "--no-recording", *args, cwd=tmp_path)
 
 
 def test_out_an_existing_run_directory_refuses_unless_force(tmp_path: Path) -> None:
@@ -281,7 +335,7 @@ def test_force_refuses_a_run_directory_holding_the_mission_it_flies(tmp_path: Pa
 
 
 def test_two_runs_started_together_get_two_directories(tmp_path: Path) -> None:
-    argv = [SWARM, "sim", str(REGULAR), "--no-figure", "--no-recording"]
+    argv = [SWARM, "sim", str(_short(tmp_path)), "--no-figure", "--no-recording"]
     procs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for _ in "ab"]
     for proc in procs:
         _, err = proc.communicate(timeout=60)
