@@ -165,6 +165,10 @@ class Telemetry:
             self.timesync = self.timesync.seen(msg.time_boot_ms / 1000.0, now_s)
             self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
             self.relative_alt_m = msg.relative_alt * 1e-3
+            if int(msg.hdg) != 65535:
+                # The heading that came with the position (ArduPilot and PX4 put the yaw there, in cdeg): the
+                # ring can be placed when the burst's ATTITUDE is lost.
+                self.yaws.append((int(msg.time_boot_ms), math.radians(int(msg.hdg) / 100.0), math.nan))
         elif kind == "LOCAL_POSITION_NED":
             self.vel_ned_m_s = (float(msg.vx), float(msg.vy), float(msg.vz))
             self.local_ned_m = (float(msg.x), float(msg.y))

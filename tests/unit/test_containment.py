@@ -109,3 +109,15 @@ def test_a_crossed_border_out_of_sight_is_flown_back_to_for_a_while_only() -> No
         c = containment.update(c, 0.0, -0.2, [], crossed_memory_steps=3)
         flags.append(c.outside)
     assert flags == [True, True, False, False]
+
+
+def test_a_border_crossed_while_the_ring_was_blind_is_still_told_apart() -> None:
+    # The upper border y = 0 to the left of the main heading (+x), the UAV 0.6 m below it; two steps
+    # without a ring (its messages lost), in which the wind carries it 0.5 m across; then the border is seen
+    # below it: the upper border, seen from outside.
+    c = containment.update(Containment(), 0.0, -0.6, [(0.0, 0.0)])
+    c = containment.update(c, 1.0, -0.3, [])
+    c = containment.update(c, 2.0, 0.0, [])
+    assert not c.outside and c.barrier_lines == ((0.0, 0.0, 0.0, -1.0),)  # the filter keeps the last seen
+    c = containment.update(c, 3.0, 0.5, [(3.0, 0.0)])
+    assert c.outside and containment.way_back_rad(c) == pytest.approx(-math.pi / 2)

@@ -173,3 +173,47 @@ def test_adsb_traffic_carries_its_course_when_valid() -> None:
     msg = mavlink.MAVLink_adsb_vehicle_message(6, 1, 2, 0, 0, 9000, 150, 0, b"UAV6", 0, 0, no_course, 0)
     t.ingest(packed(msg), 1.0)
     assert math.isnan(t.traffic[6].yaw_rad)
+
+
+def _position(t: Telemetry, time_ms: int, hdg_cdeg: int) -> None:
+    msg = mavlink.MAVLink_global_position_int_message(time_ms, -353632610, 1491652300, 10000, 10000, 0, 0, 0, hdg_cdeg)
+    t.ingest(packed(msg), time_ms / 1000.0)
+
+
+def _beam(t: Telemetry, time_ms: int, beam: int, cm: int) -> None:
+    # An 8-beam ring: orientation j is j * 45 degrees clockwise from the nose.
+    t.ingest(packed(mavlink.MAVLink_distance_sensor_message(time_ms, 10, 700, cm, 0, beam, beam, 255)), 0.0)
+
+
+def test_each_beam_is_placed_by_its_own_time() -> None:
+    """A burst read as it arrives: this step's position (heading north, the valley's +x, from its hdg: the
+    ATTITUDE was lost) and the beams 0-3 of this burst, the beams 4-7 of the last one, taken 1 m further back
+    along x and before the vehicle turned. Each beam's hit is where the border really is, seen from here."""
+    site = frames.Site()
+    t = Telemetry(system_id=3)
+    _position(t, 1000, 9000)  # the last burst: heading east (valley -y), the UAV at x = -1
+    for beam in range(8):
+        _beam(t, 1000, beam, 200)
+    _position(t, 1500, 0)  # this one: heading north, at x = 0
+    for beam in range(4):
+        _beam(t, 1500, beam, 300)
+    fixes = {1000: (-1.0, 0.0), 1500: (0.0, 0.0)}
+    ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=fixes)
+    assert [b.distance_m for b in ring[:4]] == pytest.approx([3.0] * 4)
+    assert [b.direction_rad for b in ring[:4]] == pytest.approx([0.0, -math.pi / 4, -math.pi / 2, -3 * math.pi / 4])
+    # Beam 4 of the last burst pointed backwards from a nose east: west, valley +y, 2 m from (-1, 0).
+    b4 = ring[4]
+    assert b4.distance_m is not None
+    hit = (b4.distance_m * math.cos(b4.direction_rad), b4.distance_m * math.sin(b4.direction_rad))
+    assert hit == pytest.approx((-1.0, 2.0))
+    # Its position report lost, where it was taken from is dead-reckoned back along the velocity (2 m/s
+    # along x for 0.5 s); without a velocity either, an old beam reads as unknown, not as a border where
+    # there is none.
+    here = {1500: (0.0, 0.0)}
+    ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here, velocity=(2.0, 0.0))
+    b4 = ring[4]
+    assert b4.distance_m is not None
+    hit = (b4.distance_m * math.cos(b4.direction_rad), b4.distance_m * math.sin(b4.direction_rad))
+    assert hit == pytest.approx((-1.0, 2.0))
+    ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here)
+    assert [b.distance_m for b in ring[4:]] == [None] * 4
