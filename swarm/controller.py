@@ -234,6 +234,11 @@ def traffic_velocity(site: frames.Site, tr: Traffic) -> tuple[float, float, floa
     return float(vx), float(vy), tr.speed_m_s
 
 
+# A beam lost since (its datagram lost, a burst or two in a row) is still seen for this long from where it was
+# taken: the border it hit has not moved, and the UAV's estimate of its own motion over it is good to decimetres.
+RING_MEMORY_S = 2.0
+
+
 def beams_in_valley_frame(
     tel: Telemetry,
     heading_rad: float,
@@ -247,12 +252,14 @@ def beams_in_valley_frame(
     With ``within_ms`` and the ``site``, each beam is placed by the yaw of its own time (the messages of a burst
     come in any order, and a beam turned by another time's yaw shows a border below as one ahead); a beam
     measured further than ``within_ms`` from the position reads as unknown, unless ``fixes`` (where the UAV was
-    at each position time, valley frame) has where it was taken from: its hit, a point of the border, is then
-    seen from where the UAV is now (the position's own time: ``fixes[tel.position_time_ms]``). Where that position
+    at each position time, valley frame) has where it was taken from, up to RING_MEMORY_S back: its hit, a point
+    of the border, is then seen from where the UAV is now (the position's own time:
+    ``fixes[tel.position_time_ms]``), and the ring is put in the order of the bearings. Where that position
     report was lost, the UAV was where its ``velocity`` (valley frame) brings it back to from here."""
     t = tel.position_time_ms
     here = None if fixes is None or t is None else fixes.get(t)
     out = []
+    moved = False
     for _, b in sorted(tel.beams.items()):
         # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
         if within_ms is None or site is None or t is None:
@@ -268,17 +275,22 @@ def beams_in_valley_frame(
         if b.time_boot_ms == t or (abs(b.time_boot_ms - t) <= within_ms and here is None):
             out.append(Beam(direction, b.distance_m))
             continue
-        then = None if fixes is None else fixes.get(b.time_boot_ms)
-        if then is None and here is not None and velocity is not None:
-            back_s = (t - b.time_boot_ms) / 1000.0
+        age_ms = t - b.time_boot_ms
+        then = None if fixes is None or age_ms > RING_MEMORY_S * 1000.0 else fixes.get(b.time_boot_ms)
+        if then is None and here is not None and velocity is not None and abs(age_ms) <= 3.0 * within_ms:
+            back_s = age_ms / 1000.0
             then = (here[0] - velocity[0] * back_s, here[1] - velocity[1] * back_s)
-        if here is None or then is None or abs(b.time_boot_ms - t) > 3.0 * within_ms or b.distance_m is None:
+        if here is None or then is None or b.distance_m is None:
             # Taken from somewhere else, unknown where: it would show a border where there is none.
             out.append(Beam(direction, None))
             continue
         hx = then[0] + b.distance_m * math.cos(direction) - here[0]
         hy = then[1] + b.distance_m * math.sin(direction) - here[1]
         out.append(Beam(math.atan2(hy, hx), math.hypot(hx, hy)))
+        moved = True
+    if moved:
+        # Hits seen from elsewhere are in another order around the UAV: the ring in the order of their bearings.
+        out.sort(key=lambda b: b.direction_rad % (2.0 * math.pi))
     return out
 
 
@@ -1009,7 +1021,7 @@ class Controller:
         else:
             if self.tel.position_time_ms is not None:
                 self.fixes[self.tel.position_time_ms] = (mx, my)
-                for old in [k for k in self.fixes if k < self.tel.position_time_ms - 3000.0 * m.period_s]:
+                for old in [k for k in self.fixes if k < self.tel.position_time_ms - 1000.0 * RING_MEMORY_S]:
                     del self.fixes[old]
             ring = beams_in_valley_frame(
                 self.tel,

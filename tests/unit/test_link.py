@@ -10,7 +10,7 @@ import pytest
 from swarm import controller, frames, law
 from swarm.law import Command, Role
 from swarm.link import Telemetry, beam_yaw_offset, mavlink
-from swarm.sensing import BorderPoints
+from swarm.sensing import Beam, BorderPoints
 from tests.conftest import MISSIONS
 
 MAV = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
@@ -198,22 +198,33 @@ def test_each_beam_is_placed_by_its_own_time() -> None:
     for beam in range(4):
         _beam(t, 1500, beam, 300)
     fixes = {1000: (-1.0, 0.0), 1500: (0.0, 0.0)}
+
+    def hits(ring: list[Beam]) -> list[float]:
+        """The hits as seen from here, sorted, flattened (x, y, x, y, ...)."""
+        pts = sorted(
+            (round(b.distance_m * math.cos(b.direction_rad), 6), round(b.distance_m * math.sin(b.direction_rad), 6))
+            for b in ring
+            if b.distance_m is not None
+        )
+        return [c for p in pts for c in p]
+
+    def flat(points: list[tuple[float, float]]) -> list[float]:
+        return [round(c, 6) for p in sorted((round(x, 6), round(y, 6)) for x, y in points) for c in p]
+
     ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=fixes)
-    assert [b.distance_m for b in ring[:4]] == pytest.approx([3.0] * 4)
-    assert [b.direction_rad for b in ring[:4]] == pytest.approx([0.0, -math.pi / 4, -math.pi / 2, -3 * math.pi / 4])
-    # Beam 4 of the last burst pointed backwards from a nose east: west, valley +y, 2 m from (-1, 0).
-    b4 = ring[4]
-    assert b4.distance_m is not None
-    hit = (b4.distance_m * math.cos(b4.direction_rad), b4.distance_m * math.sin(b4.direction_rad))
-    assert hit == pytest.approx((-1.0, 2.0))
+    # This burst's beams 0-3, 3 m from here at 0, -45, -90, -135 degrees; the last one's beams 4-7, clockwise
+    # from a nose east (valley -y): west (+y), north-west, north (+x), north-east, 2 m from (-1, 0).
+    d = 3.0 / math.sqrt(2.0)
+    s2 = 2.0 / math.sqrt(2.0)
+    want = [(3.0, 0.0), (d, -d), (0.0, -3.0), (-d, -d), (-1.0, 2.0), (-1.0 + s2, s2), (1.0, 0.0), (-1.0 + s2, -s2)]
+    assert hits(ring) == pytest.approx(flat(want), abs=1e-5)
+    bearings = [b.direction_rad % (2 * math.pi) for b in ring]
+    assert bearings == sorted(bearings)  # seen from elsewhere: the ring in the order of the bearings
     # Its position report lost, where it was taken from is dead-reckoned back along the velocity (2 m/s
     # along x for 0.5 s); without a velocity either, an old beam reads as unknown, not as a border where
     # there is none.
     here = {1500: (0.0, 0.0)}
     ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here, velocity=(2.0, 0.0))
-    b4 = ring[4]
-    assert b4.distance_m is not None
-    hit = (b4.distance_m * math.cos(b4.direction_rad), b4.distance_m * math.sin(b4.direction_rad))
-    assert hit == pytest.approx((-1.0, 2.0))
+    assert hits(ring) == pytest.approx(flat(want), abs=1e-5)
     ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here)
-    assert [b.distance_m for b in ring[4:]] == [None] * 4
+    assert hits(ring) == pytest.approx(flat(want[:4]), abs=1e-5)
