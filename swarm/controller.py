@@ -234,6 +234,20 @@ def traffic_velocity(site: frames.Site, tr: Traffic) -> tuple[float, float, floa
     return float(vx), float(vy), tr.speed_m_s
 
 
+def _fix_at(fixes: dict[int, tuple[float, float]], time_ms: int) -> tuple[float, float] | None:
+    """Where the UAV was at ``time_ms``: its fix then, or between the fixes before and after (a position report
+    that came but was not answered, a newer one already in)."""
+    if time_ms in fixes:
+        return fixes[time_ms]
+    before = max((k for k in fixes if k < time_ms), default=None)
+    after = min((k for k in fixes if k > time_ms), default=None)
+    if before is None or after is None:
+        return None
+    w = (time_ms - before) / (after - before)
+    (x0, y0), (x1, y1) = fixes[before], fixes[after]
+    return x0 + w * (x1 - x0), y0 + w * (y1 - y0)
+
+
 # A beam lost since (its datagram lost, a burst or two in a row) is still seen for this long from where it was
 # taken: the border it hit has not moved, and the UAV's estimate of its own motion over it is good to decimetres.
 RING_MEMORY_S = 2.0
@@ -276,7 +290,7 @@ def beams_in_valley_frame(
             out.append(Beam(direction, b.distance_m))
             continue
         age_ms = t - b.time_boot_ms
-        then = None if fixes is None or age_ms > RING_MEMORY_S * 1000.0 else fixes.get(b.time_boot_ms)
+        then = None if fixes is None or age_ms > RING_MEMORY_S * 1000.0 else _fix_at(fixes, b.time_boot_ms)
         if then is None and here is not None and velocity is not None and abs(age_ms) <= 3.0 * within_ms:
             back_s = age_ms / 1000.0
             then = (here[0] - velocity[0] * back_s, here[1] - velocity[1] * back_s)
@@ -534,12 +548,27 @@ class Controller:
         self.last_velocity = vel
         self.estimate_time_ms = now_ms
         self.estimate = estimate.update(
-            self.estimate, np.array([fx]), np.array([fy]), np.array([mx]), np.array([my]), estimate.gain(m.gps.sigma_m)
+            self.estimate,
+            np.array([fx]),
+            np.array([fy]),
+            np.array([mx]),
+            np.array([my]),
+            # The motion's error grows with the time it is carried over (a lost report: two periods of it).
+            estimate.gain(m.gps.sigma_m, estimate.MOTION_ERROR_M * max(1.0, dt_s / m.period_s)),
         )
 
     def flown_velocity(self) -> tuple[float, float] | None:
-        """The velocity the vehicle flies now, as its telemetry says, in the valley frame."""
-        vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
+        """The velocity the vehicle flies now, as its telemetry says, in the valley frame: LOCAL_POSITION_NED's
+        (float m/s) when it is of the position's time, else the one that came with the position
+        (GLOBAL_POSITION_INT's, in cm/s): a lost LOCAL_POSITION_NED left a period-old velocity, which the estimate
+        carried for seconds."""
+        tel = self.tel
+        fresh = tel.local_time_ms is not None and tel.local_time_ms == tel.position_time_ms
+        vn, ve = (
+            tel.vel_ned_m_s[:2]
+            if fresh or not math.isfinite(tel.position_vel_ned_m_s[0])
+            else tel.position_vel_ned_m_s[:2]
+        )
         if not (math.isfinite(vn) and math.isfinite(ve)):
             return None
         vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)

@@ -112,6 +112,8 @@ class Telemetry:
     lon_deg: float = math.nan
     relative_alt_m: float = math.nan
     vel_ned_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    # GLOBAL_POSITION_INT's velocity (cm/s): it comes with the position, when LOCAL_POSITION_NED's is lost
+    position_vel_ned_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     local_ned_m: tuple[float, float] = (math.nan, math.nan)  # LOCAL_POSITION_NED x (north), y (east)
     local_time_ms: int | None = None
     home: tuple[float, float, float, float] | None = None  # lat_deg, lon_deg, local north_m, local east_m
@@ -165,6 +167,7 @@ class Telemetry:
             self.timesync = self.timesync.seen(msg.time_boot_ms / 1000.0, now_s)
             self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
             self.relative_alt_m = msg.relative_alt * 1e-3
+            self.position_vel_ned_m_s = (msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
             if int(msg.hdg) != 65535:
                 # The heading that came with the position (ArduPilot and PX4 put the yaw there, in cdeg): the
                 # ring can be placed when the burst's ATTITUDE is lost.
