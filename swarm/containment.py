@@ -76,9 +76,10 @@ class Containment:
 
     @property
     def barrier_lines(self) -> tuple[Line, ...]:
-        """What the safety filter keeps clear of: this step's lines, or blind this step the ones seen last
-        (a border does not move; for a few steps the position's drift is small against the margins)."""
-        return self.lines if self.current > 0 else tuple(s.line for s in self.seen)
+        """What the safety filter keeps clear of: this step's lines and those of the borders seen in the last
+        few steps but not in this one (a border does not move; for a few steps the position's drift is small
+        against the margins)."""
+        return tuple(s.line for s in self.seen)
 
     @property
     def lines(self) -> tuple[Line, ...]:
@@ -182,7 +183,19 @@ def update(
             )
             if not back_in and was.steps_ago + 1 < crossed_memory_steps:
                 crossed = Seen(was.line, was.x_m, was.y_m, was.steps_ago + 1, label=was.label)
-    older: list[Seen] = []
+    # A border seen last step but not now (its beams lost while the other border's came) is kept for a few
+    # steps, where no foot of this step is near it: seen again, it is told by what was learnt of it, and the
+    # filter keeps clear of it meanwhile (traced: the lower border 1.4 m below a UAV missing for three steps
+    # while the law drove it there, then, seen from outside, taken for a new border seen from inside).
+    older = [
+        Seen(s.line, s.x_m, s.y_m, s.steps_ago + 1, label=s.label)
+        for k, s in enumerate(remembered)
+        if k not in matched
+        and s.steps_ago + 1 < FORGET_STEPS
+        and (crossed is None or s.line != crossed.line)
+        and s.line != state.crossed
+        and all(math.hypot(s.line[0] - q.line[0], s.line[1] - q.line[1]) > SAME_BORDER_M for q in now)
+    ]
     if crossed is not None and not any(s.line == crossed.line for s in now):
         older.append(crossed)
     return Containment(

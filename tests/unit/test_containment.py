@@ -121,3 +121,14 @@ def test_a_border_crossed_while_the_ring_was_blind_is_still_told_apart() -> None
     assert not c.outside and c.barrier_lines == ((0.0, 0.0, 0.0, -1.0),)  # the filter keeps the last seen
     c = containment.update(c, 3.0, 0.5, [(3.0, 0.0)])
     assert c.outside and containment.way_back_rad(c) == pytest.approx(-math.pi / 2)
+
+
+def test_a_border_missing_while_the_other_is_seen_is_kept_and_told_apart() -> None:
+    # Between y = 2 (upper) and y = -2 (lower); the lower border's beams lost for a step while the upper
+    # one's came, the UAV carried 0.3 m across it meanwhile.
+    c = containment.update(Containment(), 0.0, -1.0, [(0.0, -2.0), (0.0, 2.0)])
+    c = containment.update(c, 0.8, -1.6, [(0.8, 2.0)])
+    assert not c.outside
+    assert (0.0, -2.0, 0.0, 1.0) in c.barrier_lines  # the filter still keeps clear of it
+    c = containment.update(c, 1.6, -2.3, [(1.6, -2.0), (1.6, 2.0)])
+    assert c.outside and containment.way_back_rad(c) == pytest.approx(math.pi / 2)
