@@ -754,16 +754,7 @@ class Controller:
             self.emit("progress", step=k, flown=self.steps_flown, x=round(x, 2), y=round(y, 2))
         if self.steps_flown >= m.steps or (self.cfg.lockstep and k - self.law_step0 + 1 >= m.steps):
             self.link.flush_log()
-            self.emit(
-                "done",
-                flown=self.steps_flown,
-                released=None if self.custody.lost is None else self.custody.lost.value,
-                counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
-                link=dict(self.tel.counts),
-                timing=self.timing_figures(),
-                safety=self.tally.as_dict(),
-                rejected=self.rejected_counts(),
-            )
+            self.emit_done(released=None if self.custody.lost is None else self.custody.lost.value)
             self.set_phase(Phase.DONE, now_s)
 
     def released(self, j: int) -> bool:
@@ -1514,22 +1505,26 @@ class Controller:
                 if self.planner is not None:
                     walls = plan.virtual_walls(self.planner, m.plan)
                     extra["virtual_borders"] = [[list(p) for p in getattr(w, "points", ())] for w in walls]
-                self.emit(
-                    "done",
-                    flown=self.steps_flown,
-                    counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
-                    link=dict(self.tel.counts),
-                    timing=self.timing_figures(),
-                    safety=self.tally.as_dict(),
-                    rejected=self.rejected_counts(),
-                    **extra,
-                )
+                self.emit_done(**extra)
                 self.set_phase(Phase.DONE, now_s)
             return
         # Hold: zero horizontal velocity, the current yaw; PX4 climbs to the mission altitude this way.
         yaw = self.tel.yaw_rad if math.isfinite(self.tel.yaw_rad) else 0.0
         vd = self.climb_rate() if self.phase not in (Phase.STREAMING, Phase.ARMING) else 0.0
         self.link.velocity((0.0, 0.0, vd), yaw, time_ms)
+
+    def emit_done(self, **extra: Any) -> None:
+        """The "done" event: steps flown, counters, timing, the filter's tally, what was rejected."""
+        self.emit(
+            "done",
+            flown=self.steps_flown,
+            counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
+            link=dict(self.tel.counts),
+            timing=self.timing_figures(),
+            safety=self.tally.as_dict(),
+            rejected=self.rejected_counts(),
+            **extra,
+        )
 
     def timing_figures(self) -> dict[str, Any]:
         """The "done" event's ``timing`` (result.json's ``timing.per_uav``), in the autopilot's seconds."""

@@ -119,7 +119,6 @@ class Telemetry:
     home: tuple[float, float, float, float] | None = None  # lat_deg, lon_deg, local north_m, local east_m
     position_seq: int = 0  # GLOBAL_POSITION_INT reports so far: ages what came with each burst
     yaw_rad: float = math.nan
-    yaw_time_ms: int | None = None  # when yaw_rad was measured (ATTITUDE.time_boot_ms)
     # The last few ATTITUDEs (time_boot_ms, yaw, yaw rate): a beam is turned by the yaw of its own time, and a
     # burst's messages may come in any order.
     yaws: deque[tuple[int, float, float]] = field(default_factory=lambda: deque(maxlen=8))
@@ -181,7 +180,6 @@ class Telemetry:
                 self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, float(msg.x), float(msg.y))
         elif kind == "ATTITUDE":
             self.yaw_rad = float(msg.yaw)
-            self.yaw_time_ms = int(msg.time_boot_ms)
             self.yaws.append((int(msg.time_boot_ms), float(msg.yaw), float(msg.yawspeed)))
         elif kind == "SYS_STATUS":
             prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK

@@ -66,6 +66,14 @@ def wait_for_children(proc: subprocess.Popen[bytes], out: Path, timeout_s: float
     raise AssertionError("the run's processes did not come up")
 
 
+def started(tmp_path: Path, out: Path, cleanup: Any) -> tuple[subprocess.Popen[bytes], list[int]]:
+    """A two-UAV run into ``out``, handed to the cleanup, once its children are up: the runner and their pids."""
+    proc = start_run(two_uavs(tmp_path), out)
+    cleanup[0].append(proc)
+    cleanup[1].append(out)
+    return proc, wait_for_children(proc, out)
+
+
 def wait_for_flight(proc: subprocess.Popen[bytes], out: Path, timeout_s: float = 60.0) -> None:
     deadline = time.monotonic() + timeout_s
     log = out / "controller-1.jsonl"
@@ -124,10 +132,7 @@ def cleanup() -> Any:
 
 def test_sigkill_of_the_runner_leaves_no_process_and_the_next_plot_says_killed(tmp_path: Path, cleanup: Any) -> None:
     out = tmp_path / "run"
-    proc = start_run(two_uavs(tmp_path), out)
-    cleanup[0].append(proc)
-    cleanup[1].append(out)
-    pids = wait_for_children(proc, out)
+    proc, pids = started(tmp_path, out, cleanup)
     assert result(out)["ended"] == "running" and result(out)["runner"]["pid"] == proc.pid
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
@@ -189,10 +194,7 @@ def test_interrupts_count_up_to_kill_and_exit() -> None:
 
 def test_a_stalled_runner_is_left_by_its_children_after_the_watchdog(tmp_path: Path, cleanup: Any) -> None:
     out = tmp_path / "run"
-    proc = start_run(two_uavs(tmp_path), out)
-    cleanup[0].append(proc)
-    cleanup[1].append(out)
-    pids = wait_for_children(proc, out)
+    proc, pids = started(tmp_path, out, cleanup)
     proc.send_signal(signal.SIGSTOP)  # alive, its pipes open, but silent
     try:
         stopped = time.monotonic()
