@@ -274,6 +274,7 @@ def beams_in_valley_frame(
     here = None if fixes is None or t is None else fixes.get(t)
     out = []
     moved = False
+    placed: dict[int, tuple[float, float] | None] = {}
     for _, b in sorted(tel.beams.items()):
         # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
         if within_ms is None or site is None or t is None:
@@ -290,7 +291,12 @@ def beams_in_valley_frame(
             out.append(Beam(direction, b.distance_m))
             continue
         age_ms = t - b.time_boot_ms
-        then = None if fixes is None or age_ms > RING_MEMORY_S * 1000.0 else _fix_at(fixes, b.time_boot_ms)
+        if fixes is None or age_ms > RING_MEMORY_S * 1000.0:
+            then = None
+        else:
+            if b.time_boot_ms not in placed:  # a burst's beams share their time: one look-up each
+                placed[b.time_boot_ms] = _fix_at(fixes, b.time_boot_ms)
+            then = placed[b.time_boot_ms]
         if then is None and here is not None and velocity is not None and abs(age_ms) <= 3.0 * within_ms:
             back_s = age_ms / 1000.0
             then = (here[0] - velocity[0] * back_s, here[1] - velocity[1] * back_s)
