@@ -22,6 +22,13 @@ room may shrink by at most gamma T of itself in one period, h(k+1) >= (1 - gamma
   pair's room keeps n . (u_i - u_j) >= -gamma h, with no coordination.
 - a neighbour that does not cooperate (a hovering vehicle whose controller died, one a pilot flies, one whose state
   is too old): this UAV takes all of it, b_k = n . v_j - gamma h with v_j its velocity as known (0 hovering).
+- any vehicle may brake to a hover unasked: its autopilot's setpoint timeout when the link loses its setpoints
+  (ArduPilot's GUID_TIMEOUT brakes after 3 s), a pilot's switch, a failsafe. Its going away buys no room, so the
+  room is kept against it stopped too: b_k >= -gamma h (a neighbour going away at any speed, cooperating or not,
+  counts as one that may stop where it is). A cooperating neighbour keeps that row against this UAV as well, so it
+  never closes in faster than gamma h: this UAV is never asked to back away from it (b_k <= 0), which a UAV boxed
+  in ahead could not do. A vehicle that takes time to stop brakes to its stopping point: there (below), not at its
+  position.
 
 The distance is convex in the positions, so the linearised condition is sufficient: a step that keeps it keeps
 the true distance at least as large. The margins e are what the UAV knows it does not know (its own position
@@ -211,9 +218,12 @@ def barrier_rows(
     obstacles: Obstacles,
     params: SafetyParams,
     border_margin: FloatArray | None = None,
+    brake: bool = True,
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
     """Every barrier as a row (owner, a_x, a_y, b, give, wall): a_x u_x + a_y u_y >= b keeps it; ``give`` is how
-    much lower b would be without the row's margins (only R_p, or 2 R_p, to keep); ``wall``: a border's."""
+    much lower b would be without the row's margins (only R_p, or 2 R_p, to keep); ``wall``: a border's.
+    ``brake``: keep the room against every other vehicle stopped where it is too (it may brake unasked); where
+    vehicles take time to stop, that is their stopping points' rows, not their positions'."""
     g = params.gain_per_s
     ob = obstacles
     i = ob.owner
@@ -231,10 +241,23 @@ def barrier_rows(
         room = nx * dx + ny * dy - (ob.base_m + margin)
         v_other = nx * ob.vel_x_m_s + ny * ob.vel_y_m_s
         v_own = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
-        # Cooperating: half about the mean reference velocity; alone and borders: all of it.
+        # Cooperating: half about the mean reference velocity; alone and borders: all of it. Any vehicle may brake
+        # to a hover at any time, its controller unasked (its autopilot's setpoint timeout on a lossy link, a
+        # pilot's switch, a failsafe): its going away gives no room that a stop would take back, so the room is
+        # kept against it stopped where it is too (b >= -gamma h; both rows share the normal: one row, the larger
+        # b). A cooperating neighbour keeps the same row against this UAV stopped, so it never closes in faster
+        # than gamma h itself: this UAV never has to back away from it (b <= 0), which a UAV boxed in ahead could
+        # not do (the half about the mean would ask it to).
         coop = ob.kind == COOPERATING
-        b = np.where(coop, 0.5 * (v_own + v_other - g * room), v_other - g * room)
-        give = np.where(coop, 0.5 * g, g) * margin
+        stopped = -g * room
+        b_alone = np.maximum(v_other, 0.0) - g * room
+        b_half = 0.5 * (v_own + v_other - g * room)
+        if brake:
+            b = np.where(coop, np.minimum(np.maximum(b_half, stopped), 0.0), b_alone)
+            give = np.where(coop, np.where(b_half > stopped, np.where(b_half < 0.0, 0.5 * g, 0.0), g), g) * margin
+        else:
+            b = np.where(coop, b_half, v_other - g * room)
+            give = np.where(coop, 0.5 * g, g) * margin
     # Rows that are not finite (NaN: not sensed) hold whatever the command; :func:`_usable` drops them.
     return i, np.where(given | (d > 0.0), nx, np.nan), ny, b, give, ob.kind == BORDER
 
@@ -291,6 +314,8 @@ def filter_command(
         obstacles=obstacles,
         params=params,
         border_margin=border_margin,
+        # A vehicle that stops at once (model (3)) brakes where it is; one that takes time, at its stopping point.
+        brake=params.stopping is None,
     )
     if params.stopping is not None:
         # A vehicle that cannot stop at once: every barrier kept at the point where it would stop if told to
