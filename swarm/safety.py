@@ -227,20 +227,22 @@ def barrier_rows(
     g = params.gain_per_s
     ob = obstacles
     i = ob.owner
+    kind = ob.kind
     with np.errstate(all="ignore"):
         dx, dy = x_m[i] - ob.x_m, y_m[i] - ob.y_m
         d = np.hypot(dx, dy)
+        # From the obstacle towards the UAV unless the row gives its normal; at d = 0 that is no direction (NaN:
+        # the row is dropped).
+        nx, ny = dx / d, dy / d
         given = ob.normal_x == ob.normal_x  # not NaN
-        safe_d = np.where(d > 0.0, d, 1.0)
-        nx = np.where(given, ob.normal_x, dx / safe_d)
-        ny = np.where(given, ob.normal_y, dy / safe_d)
+        if given.any():
+            nx, ny = np.where(given, ob.normal_x, nx), np.where(given, ob.normal_y, ny)
         mine = own_margin[i]
         if border_margin is not None:
-            mine = np.where(ob.kind == BORDER, border_margin[i], mine)
+            mine = np.where(kind == BORDER, border_margin[i], mine)
         margin = mine + ob.margin_m
-        room = nx * dx + ny * dy - (ob.base_m + margin)
+        g_room = g * (nx * dx + ny * dy - (ob.base_m + margin))
         v_other = nx * ob.vel_x_m_s + ny * ob.vel_y_m_s
-        v_own = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
         # Cooperating: half about the mean reference velocity; alone and borders: all of it. Any vehicle may brake
         # to a hover at any time, its controller unasked (its autopilot's setpoint timeout on a lossy link, a
         # pilot's switch, a failsafe): its going away gives no room that a stop would take back, so the room is
@@ -248,18 +250,22 @@ def barrier_rows(
         # b). A cooperating neighbour keeps the same row against this UAV stopped, so it never closes in faster
         # than gamma h itself: this UAV never has to back away from it (b <= 0), which a UAV boxed in ahead could
         # not do (the half about the mean would ask it to).
-        coop = ob.kind == COOPERATING
-        stopped = -g * room
-        b_alone = np.maximum(v_other, 0.0) - g * room
-        b_half = 0.5 * (v_own + v_other - g * room)
-        if brake:
-            b = np.where(coop, np.minimum(np.maximum(b_half, stopped), 0.0), b_alone)
-            give = np.where(coop, np.where(b_half > stopped, np.where(b_half < 0.0, 0.5 * g, 0.0), g), g) * margin
-        else:
-            b = np.where(coop, b_half, v_other - g * room)
-            give = np.where(coop, 0.5 * g, g) * margin
+        coop = kind == COOPERATING
+        b = (np.maximum(v_other, 0.0) if brake else v_other) - g_room
+        give = np.full(i.size, g)
+        if coop.any():
+            v_own = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
+            b_half = 0.5 * (v_own + v_other - g_room)
+            if brake:
+                b = np.where(coop, np.minimum(np.maximum(b_half, -g_room), 0.0), b)
+                half_g = np.where(b_half > -g_room, np.where(b_half < 0.0, 0.5 * g, 0.0), g)
+            else:
+                b = np.where(coop, b_half, b)
+                half_g = np.full(i.size, 0.5 * g)
+            give = np.where(coop, half_g, give)
+        give = give * margin
     # Rows that are not finite (NaN: not sensed) hold whatever the command; :func:`_usable` drops them.
-    return i, np.where(given | (d > 0.0), nx, np.nan), ny, b, give, ob.kind == BORDER
+    return i, nx, ny, b, give, kind == BORDER
 
 
 def _usable(
@@ -305,6 +311,7 @@ def filter_command(
     h0, v0 = command.heading_rad, command.speed_m_s
     ref_x = speed_before_m_s * np.cos(heading_before_rad)
     ref_y = speed_before_m_s * np.sin(heading_before_rad)
+    ux0, uy0 = v0 * np.cos(h0), v0 * np.sin(h0)
     owner, ax, ay, b, give, wall = barrier_rows(
         x_m=x_m,
         y_m=y_m,
@@ -359,9 +366,7 @@ def filter_command(
         owner, ax, ay, b, give, wall = (
             np.concatenate((a, c)) for a, c in zip((owner, ax, ay, b, give, wall), rows, strict=True)
         )
-    ho = h0[owner]
-    vo = v0[owner]
-    slack = vo * (ax * np.cos(ho) + ay * np.sin(ho)) - b
+    slack = ax * ux0[owner] + ay * uy0[owner] - b
     broken_rows = slack < -1e-9 * (1.0 + np.abs(b))
     none = np.zeros(n, dtype=bool)
     if not broken_rows.any():
@@ -372,7 +377,6 @@ def filter_command(
         broken &= active
     if not broken.any():
         return Filtered(command, none, np.zeros(n), none)
-    ux0, uy0 = v0 * np.cos(h0), v0 * np.sin(h0)
     owner, ax, ay, b, give, wall = _usable(owner, ax, ay, b, give, wall)
 
     idx = np.flatnonzero(broken)
@@ -503,7 +507,28 @@ def _tolerance(b: FloatArray) -> FloatArray:
 
 def _solve(u0: FloatArray, A: FloatArray, B: FloatArray) -> tuple[FloatArray, BoolArray]:
     """Per row: the point closest to u0 with A[k] . u >= B[k] for every k (A's rows unit or zero), and whether
-    there is one. Exact: the optimum is u0, a projection onto one constraint line or a vertex of two."""
+    there is one. Exact: the optimum is u0, a projection onto one constraint line or a vertex of two. A feasible
+    projection onto a line that u0 breaks is the optimum (the feasible set lies in that half-plane, whose
+    nearest point it is), so the vertices are only enumerated for the rows where none is."""
+    tol = _tolerance(B)
+    s0 = np.einsum("mkc,mc->mk", A, u0) - B
+    proj = u0[:, None, :] - s0[:, :, None] * A
+    cand = np.concatenate((u0[:, None, :], proj), axis=1)  # (m, 1 + K, 2)
+    fits = np.all(np.einsum("mkc,mjc->mjk", A, cand) - B[:, None, :] >= -tol[:, None, :], axis=2)
+    fits[:, 1:] &= s0 < -tol  # only the lines u0 breaks
+    cost = np.where(fits, np.sum((cand - u0[:, None, :]) ** 2, axis=2), np.inf)
+    best = np.argmin(cost, axis=1)
+    rows = np.arange(B.shape[0])
+    u = cand[rows, best]
+    ok = np.isfinite(cost[rows, best])
+    if not ok.all():
+        rest = np.flatnonzero(~ok)
+        u[rest], ok[rest] = _vertices(u0[rest], A[rest], B[rest])
+    return u, ok
+
+
+def _vertices(u0: FloatArray, A: FloatArray, B: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """:func:`_solve` by enumeration of every candidate: u0, the projections and the vertices of every two lines."""
     m, K = B.shape
     proj = u0[:, None, :] + (B - np.einsum("mkc,mc->mk", A, u0))[:, :, None] * A
     iu, ju = np.triu_indices(K, 1)
