@@ -20,11 +20,14 @@ Timing (the wall clock; in lockstep every figure is 0 by construction: the world
 setpoint, which acts from the step's position): TIMESYNC maps the autopilot's boot clock onto the
 controller's (swarm/timesync.py), so each step knows how old its telemetry is when it answers and the
 latency until its setpoint acts (that age plus the one-way delay to the autopilot). A state sent to the
-peers is stamped with when its position was measured, on a clock all UAVs share: the autopilot's GPS
+peers is stamped with the instant its position is for, on a clock all UAVs share: the autopilot's GPS
 time (SYSTEM_TIME) where there is one, else the controller's wall clock. A peer's age is then how much
-older its position is than ours. With ``safety.prediction`` the law and the safety filter see every UAV
-where it will be when the setpoint acts: this UAV carried along its last command over the latency, each
-neighbour along its own over its age plus that latency.
+older its position is than ours (negative for a position ahead of our fix). With ``safety.prediction`` the
+law and the safety filter see every UAV where it will be when the setpoint acts: this UAV carried along the
+commands on their way to its autopilot over the latency, each neighbour along its own command over its age
+plus that latency. A UAV flying on the wall clock broadcasts where it will be when its own setpoint acts
+(stamped for then): its commands in flight, which no peer knows, carry it there (with a latency of periods
+a peer would otherwise be placed along the wrong command). In lockstep the position is the step's.
 """
 
 from __future__ import annotations
@@ -61,7 +64,7 @@ from swarm import (
     takeover,
 )
 from swarm.faults import FaultyChannel, LinkFaults
-from swarm.heading import wrap_angle
+from swarm.heading import turned_toward, wrap_angle
 from swarm.law import Command, Role
 from swarm.link import (
     COPTER_MODES,
@@ -90,6 +93,11 @@ AUTOPILOT_LOST_S = 3.0
 TELEMETRY_RESOLUTION_M = 0.016
 SENT_KEPT = 16  # setpoints remembered for prediction: far more than a latency of a few periods needs
 HOLD_MEMORY_S = 10.0  # a gap in the steps answered is forgotten over this time
+# How long an autopilot flies the last velocity setpoint before it brakes, by dialect (is_px4): ArduPilot Copter's
+# GUID_TIMEOUT and PX4's COM_OF_LOSS_T, at their defaults (../shared/MAVLINK.md).
+SETPOINT_TIMEOUT_S = {False: 3.0, True: 1.0}
+SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
+SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
 # PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
 # autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
@@ -466,6 +474,7 @@ class Controller:
     last_velocity: tuple[float, float] | None = None  # the flown velocity at the last step (valley frame)
     answered_step: int | None = None  # the step last answered
     hold_periods: float = 1.0  # how many periods a command has lately had to fly before the next acted (decaying)
+    lossy_until_step: int | None = None  # the link lost telemetry lately: until this step, plan for lost setpoints
     # The last step's predicted position, the velocity sent from it and when it acts (the autopilot's clock): where
     # the UAV should find itself next (the prediction error, a margin).
     expected: tuple[float, float, float, float, float] | None = None
@@ -579,6 +588,22 @@ class Controller:
             return None
         vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
         return float(vx), float(vy)
+
+    def setpoint_missed(self) -> bool:
+        """Did the setpoint that should fly by now not reach the vehicle? Model (3) takes a setpoint's speed at
+        once, so a vehicle measured at another speed than the last one sent that acts before this position was
+        measured flies an older one (the link lost it, or the autopilot timed out to a hover). A vehicle whose
+        velocity lags its setpoints (a velocity loop) tells nothing this way."""
+        m = self.cfg.mission
+        if margins.vehicle_loop(m) is not None or self.tel.position_time_ms is None:
+            return False
+        sample_s = self.tel.position_time_ms / 1000.0
+        acting = [c for c in self.sent if c[0] <= sample_s - SETPOINT_TAKES_S * m.period_s]
+        flown = self.flown_velocity()
+        if not acting or flown is None:
+            return False
+        _, vx, vy = acting[-1]
+        return abs(math.hypot(*flown) - math.hypot(vx, vy)) > SPEED_MATCH_M_S
 
     def fix(self) -> tuple[float, float]:
         """The position the autopilot reports, in the valley frame: LOCAL_POSITION_NED (float metres) placed on
@@ -930,9 +955,14 @@ class Controller:
             self.hold_periods = max(
                 gap, 1.0 + (self.hold_periods - 1.0) * math.exp(-self.cfg.mission.period_s / HOLD_MEMORY_S)
             )
+            if gap >= 2.0:
+                self.lossy_until_step = k + math.ceil(HOLD_MEMORY_S / self.cfg.mission.period_s)
         self.answered_step = k
         self.timing = self.measure(now_s)
         self.update_estimate()
+        if self.phase is Phase.FLYING and self.setpoint_missed():
+            self.table.counts["setpoints_missed"] += 1
+            self.lossy_until_step = k + math.ceil(HOLD_MEMORY_S / self.cfg.mission.period_s)
         self.broadcast(k, now_s)
         agreeing = self.phase in (Phase.HOVER, Phase.RELEASED)  # a released UAV still knows when the flight ends
         if agreeing and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
@@ -1012,14 +1042,25 @@ class Controller:
             flags |= StateFlags.NOT_COOPERATING
         if self.lost:
             flags |= StateFlags.AUTOPILOT_LOST
-        # When the position was measured, on the clock the swarm shares (the module's docstring).
+        # Flying on the wall clock, where the vehicle will be when this step's setpoint acts (and the vehicle has
+        # followed it): its commands in flight carry it there, which no peer knows; from that instant it flies
+        # the command sent. A peer with a latency of periods would otherwise be placed along the wrong command.
+        m = self.cfg.mission
+        ahead_s = 0.0
+        if self.phase is Phase.FLYING and not self.cfg.lockstep and m.safety.prediction:
+            ahead_s = self.timing.latency_s
+            response_s = margins.response_time_s(m)
+            x, y = self.predicted_self(x, y, ahead_s, response_s)
+            ahead_s += response_s
+        # The instant the position is for, on the clock the swarm shares (the module's docstring): when it was
+        # measured, or that much later.
         if self.cfg.lockstep:
-            stamp = step * self.cfg.mission.period_s
+            stamp = step * m.period_s
         elif self.timing.sample_gps_s is not None:
-            stamp = self.timing.sample_gps_s
+            stamp = self.timing.sample_gps_s + ahead_s
             flags |= StateFlags.GPS_TIME
         else:
-            stamp = self.timing.sample_wall_s
+            stamp = self.timing.sample_wall_s + ahead_s / self.cfg.speedup
         self.peer_io.send(
             PeerState(
                 self.cfg.uav,
@@ -1101,7 +1142,12 @@ class Controller:
                 # Only the sensor sees it, or lockstep: what the sensor says it flies, from this burst like its
                 # position (whether the peer's state of this very step is in yet is a race).
                 vx, vy, speed = traffic_velocity(site, tr)
-            if lead != 0.0:
+            if st is not None and j is not None and not self.cfg.lockstep and ages[j] <= 0.0:
+                # Its state is for an instant no earlier than this burst (where it will be once its own setpoint
+                # acts, broadcast): that, carried along the command it sends, beats the sensor's fix carried
+                # along it, which misses the commands still on their way to its autopilot.
+                tx, ty = predicted(st, ages[j] + lead)
+            elif lead != 0.0:
                 tx, ty = tx + vx * lead, ty + vy * lead
             seen[icao] = (tx, ty)
             sensed.append((tx, ty))
@@ -1220,7 +1266,8 @@ class Controller:
         return (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s * self.cfg.speedup
 
     def peer_age_s(self, st: PeerState, step: int) -> float:
-        """How much older a peer's position is than ours (this step's), in the autopilot's seconds: in steps
+        """How much older a peer's position is than ours (this step's; negative for one it broadcast ahead, for
+        when its setpoint acts), in the autopilot's seconds: in steps
         of the shared clock in lockstep; in the field by the measurement times both stamp, on GPS time or,
         without it, on the controllers' wall clocks (as well synchronised as those are). A peer on GPS time
         while we have none: how long ago its state came."""
@@ -1321,10 +1368,23 @@ class Controller:
         R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
         m = self.cfg.mission
         params = per_period = margins.safety_params(m)
-        if self.hold_periods > 1.0:
-            # A command may fly for hold_periods periods before the next one acts: the same share of the room
-            # over that whole time.
-            params = dataclasses.replace(params, gain_per_s=params.gain_per_s / self.hold_periods)
+        hold = self.hold_periods
+        k = self.step_index(self.tel.position_time_ms or 0)
+        blind_cap_m_s = math.inf
+        if self.lossy_until_step is not None and k <= self.lossy_until_step:
+            # A link that loses telemetry loses setpoints too, unseen: the last one that got through flies on
+            # until the next does, or until the autopilot's setpoint timeout brakes the vehicle. Any command may
+            # be that one; each is planned to keep its share of the room for as long, and no faster than what it
+            # cannot see allows (safety.blind_speed_m_s).
+            timeout_s = SETPOINT_TIMEOUT_S[self.tel.is_px4]
+            hold = max(hold, timeout_s / m.period_s)
+            blind_cap_m_s = safety.blind_speed_m_s(
+                sensing_radius_m=m.sensing_radius_m, safety_radius_m=m.safety_radius_m, blind_s=timeout_s, params=params
+            )
+        if hold > 1.0:
+            # A command may fly for hold periods before the next one acts: the same share of the room over that
+            # whole time.
+            params = dataclasses.replace(params, gain_per_s=params.gain_per_s / hold)
         declared = margins.declared(m)  # what the mission says it does not know (the same for every UAV)
         # What this UAV measures it does not know: how far its own prediction (the command flown for T from
         # where it saw itself) was off lately; it covers the latency's spread, lag, wind, noise. Without
@@ -1377,7 +1437,9 @@ class Controller:
             np.array([u.vel_y_m_s for u in near], dtype=float),
             safety.peer_margin_m(
                 position_uncertainty_m=declared.position_m,
-                age_s=np.array([abs(u.age_s) + unpredicted_s for u in near], dtype=float),
+                # How much older what we know of it is than our own fix (a state broadcast ahead, for when its
+                # setpoint acts, is not old).
+                age_s=np.array([max(0.0, u.age_s) + unpredicted_s for u in near], dtype=float),
                 speed_m_s=np.array([u.speed_m_s for u in near], dtype=float),
             ),
             np.array([u.cooperating for u in near], dtype=bool),
@@ -1402,11 +1464,25 @@ class Controller:
         flown = None
         if math.isfinite(vn) and math.isfinite(ve):
             flown = tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in frames.ned_to_valley(m.site, vn, ve))
+        command, heading_before = self.command, np.asarray(before.heading_rad, dtype=float)
+        if not self.cfg.lockstep and margins.vehicle_loop(m) is None:
+            # Model (3) turns at a limited rate from where it points, not from the command before: with a latency
+            # it still points short of that when this command acts, and flies this one turned from there. A
+            # hover (no velocity, no direction) turns it not at all. The filter judges (and sends) the command as
+            # it will be flown.
+            share = min(1.0, self.timing.latency_s / m.period_s) if float(before.speed_m_s[0]) > 0.0 else 0.0
+            h_act = turned_toward(self.heading(), float(heading_before[0]), m.law.max_turn_rad * share)
+            h_new = turned_toward(h_act, float(self.command.heading_rad[0]), m.law.max_turn_rad)
+            command = Command(np.array([h_new]), np.asarray(self.command.speed_m_s, dtype=float))
+            heading_before = np.array([h_act])
+        capped_m_s = max(0.0, float(command.speed_m_s[0]) - blind_cap_m_s)
+        if capped_m_s > 0.0:
+            command = Command(np.asarray(command.heading_rad, dtype=float), np.array([blind_cap_m_s]))
         out = safety.filter_command(
             x_m=np.array([v.x_m]),
             y_m=np.array([v.y_m]),
-            command=self.command,
-            heading_before_rad=np.asarray(before.heading_rad, dtype=float),
+            command=command,
+            heading_before_rad=heading_before,
             speed_before_m_s=np.asarray(before.speed_m_s, dtype=float),
             frame_rad=np.array([frame_rad]),
             own_margin=np.atleast_1d(own),
@@ -1418,13 +1494,15 @@ class Controller:
             border_margin=np.array([border_own]),
         )
         speed = float(out.command.speed_m_s[0])
-        corrected = bool(out.corrected[0])
+        # The filter's change, or the blind cap's before it (the turn is the autopilot's, flown either way).
+        correction_m_s = max(float(out.correction_m_s[0]), capped_m_s)
+        corrected = bool(out.corrected[0]) or capped_m_s > 0.0
         if self.trace_out is not None:
             self.traced.update(
                 own_margin_m=round(float(own), 4),
                 border_margin_m=round(border_own, 4),
                 residual_m=round(self.residual_m, 4),
-                hold_periods=round(self.hold_periods, 3),
+                hold_periods=round(hold, 3),
                 law=[round(float(self.command.heading_rad[0]), 4), round(float(self.command.speed_m_s[0]), 4)],
                 flown_vel=None if flown is None else [round(float(flown[0][0]), 3), round(float(flown[1][0]), 3)],
                 borders=[[round(q, 3) for q in line] for line in lines],
@@ -1432,9 +1510,7 @@ class Controller:
                 near=[[round(u.x_m, 3), round(u.y_m, 3), round(u.age_s, 3), u.cooperating] for u in near],
                 infeasible=bool(out.infeasible[0]),
             )
-        self.tally = self.tally.add(
-            corrected, float(out.correction_m_s[0]), bool(out.infeasible[0]), speed < m.law.speed_min_m_s
-        )
+        self.tally = self.tally.add(corrected, correction_m_s, bool(out.infeasible[0]), speed < m.law.speed_min_m_s)
         self.table.counts["safety"] += corrected
         return out.command
 

@@ -59,6 +59,15 @@ def wrap_angle(a_rad: float) -> float:
 # -- the heading frame ------------------------------------------------------------------------------
 
 
+def turned_toward(heading_rad: float, desired_rad: float, max_turn_rad: float) -> float:
+    """``heading_rad`` turned towards ``desired_rad`` by at most ``max_turn_rad``, the short way round: where a
+    vehicle of model (3), which turns at a limited rate, points after that much turning."""
+    turn = wrap_angle(desired_rad - heading_rad)
+    if abs(turn) <= max_turn_rad:
+        return wrap_angle(desired_rad)
+    return wrap_angle(heading_rad + math.copysign(max_turn_rad, turn))
+
+
 def to_frame(x_m: npt.ArrayLike, y_m: npt.ArrayLike, psi_rad: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Valley-frame points in the heading frame of main heading ``psi_rad`` (broadcast per point)."""
     x, y, psi = np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float), np.asarray(psi_rad, dtype=float)

@@ -501,6 +501,22 @@ def stopping_lead_s(speed_m_s: FloatArray, params: SafetyParams) -> FloatArray:
     return out
 
 
+def blind_speed_m_s(*, sensing_radius_m: float, safety_radius_m: float, blind_s: float, params: SafetyParams) -> float:
+    """The highest speed a command may ask for when it may be flown blind for ``blind_s`` (its successors lost on
+    the way) before the autopilot brakes: two such vehicles just beyond each other's sensing range, both flown
+    head-on at it and then stopping, close in by twice their run and keep 2 R_p. Neighbours within range and
+    sensed borders are the barriers' (planned for as long); this bounds what the UAV cannot see."""
+    room_m = 0.5 * (sensing_radius_m - 2.0 * safety_radius_m)
+    if room_m <= 0.0:
+        return 0.0
+    if params.stopping is None:
+        return min(params.speed_max_m_s, room_m / blind_s)
+    # A vehicle that takes time to stop: its run blind and then its stopping distance, increasing in speed.
+    speeds = np.linspace(0.0, params.speed_max_m_s, 251)
+    run = speeds * blind_s + stopping_lead_s(speeds, params) * speeds
+    return float(speeds[np.flatnonzero(run <= room_m)[-1]])
+
+
 def _tolerance(b: FloatArray) -> FloatArray:
     return np.asarray(1e-9 * (1.0 + np.abs(b)), dtype=np.float64)
 

@@ -173,3 +173,12 @@ def test_auto_does_not_turn_back_soon_after_a_change() -> None:
     # A further turn the same way is allowed after the (short) cooldown.
     same = run_auto(plan, ahead + [math.radians(180)] * 10)
     assert same[-1].epoch == 2 and abs(heading.wrap_angle(same[-1].heading_rad - math.pi)) < 1e-9
+
+
+def test_a_vehicle_turns_toward_a_heading_by_at_most_its_limit_the_short_way() -> None:
+    assert heading.turned_toward(0.0, 0.3, 0.5) == pytest.approx(0.3)
+    assert heading.turned_toward(0.0, 1.2, 0.5) == pytest.approx(0.5)
+    assert heading.turned_toward(0.0, -1.2, 0.5) == pytest.approx(-0.5)
+    # Across +-pi the short way: from 3.0 to -3.0 is +0.28 rad, not -6.
+    assert heading.turned_toward(3.0, -3.0, 0.1) == pytest.approx(heading.wrap_angle(3.1))
+    assert heading.turned_toward(1.0, 2.0, 0.0) == pytest.approx(1.0)

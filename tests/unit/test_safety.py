@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -320,3 +321,20 @@ def test_tally_and_summary() -> None:
     assert safety.Tally.from_dict(t.as_dict()) == t
     s = safety.summary({2: t, 1: safety.Tally()}, True)
     assert s["interventions"] == 2 and s["max_correction_m_s"] == 0.9 and list(s["per_uav"]) == ["1", "2"]
+
+
+def test_a_command_that_may_be_flown_blind_is_no_faster_than_the_unseen_allows() -> None:
+    # Two vehicles just beyond sensing range (7 m), head-on, each flying a stuck command for 3 s: they close in by
+    # twice their run and must keep 2 R_p = 2 m: 2 * 3 s * v <= 5 m.
+    p = params(1.0)
+    v = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=3.0, params=p)
+    assert v == pytest.approx(5.0 / 6.0)
+    assert 2.0 * v * 3.0 <= 7.0 - 2.0 + 1e-12
+    # A vehicle that takes time to stop runs on for its stopping distance too: slower still.
+    slow = dataclasses.replace(p, stopping=((0.0, 1.0, 2.5), (0.0, 0.5, 2.0)))
+    v_loop = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=3.0, params=slow)
+    assert 0.0 < v_loop < v
+    assert v_loop * 3.0 + float(np.interp(v_loop, (0.0, 1.0, 2.5), (0.0, 0.5, 2.0))) <= 2.5 + 1e-12
+    # Never above v_max; nothing when the range cannot hold two vehicles apart.
+    assert safety.blind_speed_m_s(sensing_radius_m=70.0, safety_radius_m=1.0, blind_s=0.5, params=p) == p.speed_max_m_s
+    assert safety.blind_speed_m_s(sensing_radius_m=2.0, safety_radius_m=1.0, blind_s=3.0, params=p) == 0.0
