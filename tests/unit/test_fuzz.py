@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -331,3 +332,12 @@ def test_nested_yaml_aliases_load_in_linear_time(tmp_path: Path) -> None:
     started = time.monotonic()
     assert not load_or_refuse(mission.loads, bomb + (MISSIONS / "regular.yaml").read_text())
     assert time.monotonic() - started < 2.0
+
+
+def test_a_sensing_radius_too_large_to_sample_the_valley_over_is_refused_by_name() -> None:
+    # Found by the mutations above on a mission with a vehicle section: R_s = 1e308 widened the x range to sample
+    # the borders over to an infinite one, and the sampler's ValueError escaped the loader.
+    tree = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    tree["law"]["sensing_radius"] = 1e308
+    with pytest.raises(mission.MissionError, match=r"^fuzz\.yaml: law\.sensing_radius: .*got 1e\+308"):
+        mission.from_dict(tree, "fuzz.yaml")
