@@ -117,10 +117,15 @@ def test_too_few_uavs_in_a_very_wide_valley_build_several_virtual_borders() -> N
     res = f.result
     assert f.run.plan_log is not None and len(f.run.plan_log.virtual_borders) == 2
     assert float(str(res["coverage"])) >= 0.95
-    # Two U-turns: out, back and out again.
-    log = f.run.plan_log
-    assert abs(float(wrap(np.array(log.agreed_rad[-1, 0] - f.mission.plan.heading.initial_rad)))) < math.radians(30)
-    assert len(sim.heading_changes(f.run)) >= 4
+    # Two U-turns: out, back and out again (and, once it is out again at the far end, maybe the start of a third).
+    changes = sim.heading_changes(f.run)
+    assert len(changes) >= 4
+
+    def off_rad(c: sim.HeadingChange, rad: float) -> float:
+        return abs(float(wrap(np.array(c.heading_rad - f.mission.plan.heading.initial_rad - rad))))
+
+    back = next(k for k, c in enumerate(changes) if off_rad(c, math.pi) < math.radians(40))
+    assert any(off_rad(c, 0.0) < math.radians(30) for c in changes[back + 1 :])
 
 
 # -- Line sweep (section 5.3) -------------------------------------------------------------------------
