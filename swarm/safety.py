@@ -22,13 +22,6 @@ room may shrink by at most gamma T of itself in one period, h(k+1) >= (1 - gamma
   pair's room keeps n . (u_i - u_j) >= -gamma h, with no coordination.
 - a neighbour that does not cooperate (a hovering vehicle whose controller died, one a pilot flies, one whose state
   is too old): this UAV takes all of it, b_k = n . v_j - gamma h with v_j its velocity as known (0 hovering).
-- any vehicle may brake to a hover unasked: its autopilot's setpoint timeout when the link loses its setpoints
-  (ArduPilot's GUID_TIMEOUT brakes after 3 s), a pilot's switch, a failsafe. Its going away buys no room, so the
-  room is kept against it stopped too: b_k >= -gamma h (a neighbour going away at any speed, cooperating or not,
-  counts as one that may stop where it is). A cooperating neighbour keeps that row against this UAV as well, so it
-  never closes in faster than gamma h: this UAV is never asked to back away from it (b_k <= 0), which a UAV boxed
-  in ahead could not do. A vehicle that takes time to stop brakes to its stopping point: there (below), not at its
-  position.
 
 The distance is convex in the positions, so the linearised condition is sufficient: a step that keeps it keeps
 the true distance at least as large. The margins e are what the UAV knows it does not know (its own position
@@ -218,12 +211,9 @@ def barrier_rows(
     obstacles: Obstacles,
     params: SafetyParams,
     border_margin: FloatArray | None = None,
-    brake: bool = True,
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
     """Every barrier as a row (owner, a_x, a_y, b, give, wall): a_x u_x + a_y u_y >= b keeps it; ``give`` is how
-    much lower b would be without the row's margins (only R_p, or 2 R_p, to keep); ``wall``: a border's.
-    ``brake``: keep the room against every other vehicle stopped where it is too (it may brake unasked); where
-    vehicles take time to stop, that is their stopping points' rows, not their positions'."""
+    much lower b would be without the row's margins (only R_p, or 2 R_p, to keep); ``wall``: a border's."""
     g = params.gain_per_s
     ob = obstacles
     i = ob.owner
@@ -243,26 +233,14 @@ def barrier_rows(
         margin = mine + ob.margin_m
         g_room = g * (nx * dx + ny * dy - (ob.base_m + margin))
         v_other = nx * ob.vel_x_m_s + ny * ob.vel_y_m_s
-        # Cooperating: half about the mean reference velocity; alone and borders: all of it. Any vehicle may brake
-        # to a hover at any time, its controller unasked (its autopilot's setpoint timeout on a lossy link, a
-        # pilot's switch, a failsafe): its going away gives no room that a stop would take back, so the room is
-        # kept against it stopped where it is too (b >= -gamma h; both rows share the normal: one row, the larger
-        # b). A cooperating neighbour keeps the same row against this UAV stopped, so it never closes in faster
-        # than gamma h itself: this UAV never has to back away from it (b <= 0), which a UAV boxed in ahead could
-        # not do (the half about the mean would ask it to).
+        # Cooperating: half about the mean reference velocity; alone and borders: all of it.
         coop = kind == COOPERATING
-        b = (np.maximum(v_other, 0.0) if brake else v_other) - g_room
+        b = v_other - g_room
         give = np.full(i.size, g)
         if coop.any():
             v_own = nx * vel_x_m_s[i] + ny * vel_y_m_s[i]
-            b_half = 0.5 * (v_own + v_other - g_room)
-            if brake:
-                b = np.where(coop, np.minimum(np.maximum(b_half, -g_room), 0.0), b)
-                half_g = np.where(b_half > -g_room, np.where(b_half < 0.0, 0.5 * g, 0.0), g)
-            else:
-                b = np.where(coop, b_half, b)
-                half_g = np.full(i.size, 0.5 * g)
-            give = np.where(coop, half_g, give)
+            b = np.where(coop, 0.5 * (v_own + v_other - g_room), b)
+            give = np.where(coop, 0.5 * g, give)
         give = give * margin
     # Rows that are not finite (NaN: not sensed) hold whatever the command; :func:`_usable` drops them.
     return i, nx, ny, b, give, kind == BORDER
@@ -321,8 +299,6 @@ def filter_command(
         obstacles=obstacles,
         params=params,
         border_margin=border_margin,
-        # A vehicle that stops at once (model (3)) brakes where it is; one that takes time, at its stopping point.
-        brake=params.stopping is None,
     )
     if params.stopping is not None:
         # A vehicle that cannot stop at once: every barrier kept at the point where it would stop if told to
@@ -530,7 +506,10 @@ def _solve(u0: FloatArray, A: FloatArray, B: FloatArray) -> tuple[FloatArray, Bo
     s0 = np.einsum("mkc,mc->mk", A, u0) - B
     proj = u0[:, None, :] - s0[:, :, None] * A
     cand = np.concatenate((u0[:, None, :], proj), axis=1)  # (m, 1 + K, 2)
-    fits = np.all(np.einsum("mkc,mjc->mjk", A, cand) - B[:, None, :] >= -tol[:, None, :], axis=2)
+    # Feasible to rounding, not to the enumeration's tolerance: a projection just past another line within it is
+    # not the optimum (the vertex there is), and the enumeration below decides those.
+    exact = 1e-12 * (1.0 + np.abs(B))
+    fits = np.all(np.einsum("mkc,mjc->mjk", A, cand) - B[:, None, :] >= -exact[:, None, :], axis=2)
     fits[:, 1:] &= s0 < -tol  # only the lines u0 breaks
     cost = np.where(fits, np.sum((cand - u0[:, None, :]) ** 2, axis=2), np.inf)
     best = np.argmin(cost, axis=1)

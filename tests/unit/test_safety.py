@@ -240,48 +240,26 @@ def test_squeezed_between_two_borders_it_takes_the_safest_and_says_so() -> None:
     assert v * math.cos(h) > 0.5  # and on along the passage
 
 
-def _ahead(vel_x_m_s: float, cooperating: bool) -> float:
-    """The speed along the line this UAV flies (law: 2 m/s on) with a vehicle 2.5 m straight ahead flying
-    ``vel_x_m_s`` (the gain is 1/s: the room of 0.5 m may shrink by 0.5 m in a second)."""
-    nb = safety.Neighbours(
-        np.array([0]),
-        np.array([2.5]),
-        np.array([0.0]),
-        np.array([vel_x_m_s]),
-        np.zeros(1),
-        np.zeros(1),
-        np.array([cooperating]),
-    )
-    out = run_filter([0.0], [0.0], [0.0], [2.0], [0.0], [2.0], neighbours=nb)
-    return float(out.command.speed_m_s[0] * math.cos(out.command.heading_rad[0]))
-
-
 def test_a_neighbour_that_does_not_cooperate_is_avoided_whole() -> None:
-    # Coming at us at 1 m/s. Cooperating, it keeps the room against this UAV stopped, so it never closes in faster
-    # than the barrier lets it: this UAV keeps the room against it stopped, 0.5 m/s. Not cooperating, it comes on
-    # at 1 m/s: this UAV would have to back away, which the turn limit does not allow; it hovers.
-    half, whole = _ahead(-1.0, True), _ahead(-1.0, False)
-    assert half == pytest.approx(0.5, abs=1e-9)
-    assert whole < 0.1
+    # A hovering vehicle 2.5 m straight ahead; the law flies on at 2 m/s. Cooperating, this UAV would take half
+    # the room; not cooperating, all of it: it must slow more.
+    def speed_toward(cooperating: bool) -> float:
+        nb = safety.Neighbours(
+            np.array([0]),
+            np.array([2.5]),
+            np.array([0.0]),
+            np.zeros(1),
+            np.zeros(1),
+            np.zeros(1),
+            np.array([cooperating]),
+        )
+        out = run_filter([0.0], [0.0], [0.0], [2.0], [0.0], [2.0], neighbours=nb)
+        return float(out.command.speed_m_s[0] * math.cos(out.command.heading_rad[0]))
 
-
-def test_a_neighbour_ahead_may_stop_at_any_time() -> None:
-    # Going away at 1 m/s, or hovering, cooperating or not: a vehicle may brake to a hover unasked (its autopilot's
-    # setpoint timeout on a lossy link, a pilot's switch), so the room is kept against it stopped: 0.5 m/s.
-    for vel_x_m_s in (1.0, 0.0):
-        for cooperating in (True, False):
-            assert _ahead(vel_x_m_s, cooperating) == pytest.approx(0.5, abs=1e-9)
-
-
-def test_a_cooperating_neighbour_never_makes_a_boxed_in_uav_back_away() -> None:
-    # Hovering, a cooperating vehicle coming up from behind at 2 m/s: it keeps the room against this UAV stopped
-    # itself, so this one need not flee forward; the law's hover stands.
-    nb = safety.Neighbours(
-        np.array([0]), np.array([-2.5]), np.array([0.0]), np.array([2.0]), np.zeros(1), np.zeros(1), np.array([True])
-    )
-    out = run_filter([0.0], [0.0], [0.0], [0.0], [0.0], [0.0], neighbours=nb)
-    assert not bool(out.corrected[0])
-    assert float(out.command.speed_m_s[0]) == 0.0
+    half, whole = speed_toward(True), speed_toward(False)
+    assert whole < half < 2.0
+    # Not cooperating: the room 0.5 m may shrink by gain * room per second: 0.5 m/s along the line.
+    assert whole == pytest.approx(0.5, abs=1e-9)
 
 
 def test_it_may_slow_below_v_min_to_a_hover() -> None:
