@@ -1,4 +1,4 @@
-"""Make the README's figures: fly every scenario of the paper's section 5 with `swarm sim` and keep its
+"""Make the figures of docs/paper.md: fly every scenario of the paper's section 5 with `swarm sim` and keep its
 figure in docs/figures/.
 
     python tools/make_figures.py [--out runs/figures]
