@@ -474,4 +474,6 @@ def wrap(a: FloatArray) -> FloatArray:
 
 
 def polyline_from(points: Sequence[Sequence[float]]) -> PolylineBorder:
+    """A border from points as a mission file gives them (YAML lists, integers among them): the border keeps a
+    tuple of float pairs, so that it is immutable and compares by value like the rest of a mission."""
     return PolylineBorder(tuple((float(p[0]), float(p[1])) for p in points))

@@ -219,6 +219,9 @@ class HeadingState:
 
 
 def initial_state(plan: HeadingPlan) -> HeadingState:
+    """Epoch 0 on the mission's own heading, proposed by nobody, the frame already on it: every UAV starts from
+    the same state without a message, so the first proposal it hears is the first change and no UAV slews at
+    the start."""
     return HeadingState(HeadingEpoch(0, plan.initial_rad, 0), plan.initial_rad, 0)
 
 

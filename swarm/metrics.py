@@ -118,6 +118,10 @@ class SafetyReport:
 
 
 def safety(traj: Trajectory, valley: Valley, safety_radius_m: float, sensing_radius_m: float) -> SafetyReport:
+    """The paper's min separation and the collision episodes, judged on the trajectory alone (the ground truth,
+    never what a controller believed). A pair closer than 2 R_p, or a UAV within R_p of a border or outside,
+    counts once per maximal run of steps, so that a long brush is one episode and result.json can say where
+    each began and ended."""
     du, dl, inside = border_clearance(traj, valley)
     border_d = np.minimum(du, dl)
     # A UAV outside the valley has a negative clearance: it has crossed its border.

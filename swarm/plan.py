@@ -81,6 +81,9 @@ class PlannerState:
 
 
 def initial_state(plan: Plan) -> PlannerState:
+    """The state every UAV starts a plan in, from the mission alone, so that the swarm agrees before its first
+    message: epoch 0, an empty copy of the virtual borders when they are built in flight from UAV n's samples
+    (designed ones are in the plan itself), and the law on at once unless it waits for UAV n to sense f_n."""
     built = plan.virtual is not None and plan.virtual.built
     return PlannerState(
         heading=heading.initial_state(plan.heading),
