@@ -1,5 +1,6 @@
-"""The README is the front door: short, and every link in it leads somewhere. The docs site's own links are
-checked by `mkdocs build --strict` in bin/test; the README is not part of the site, so it is checked here."""
+"""The README is the front door: short, and every link in it leads somewhere. The site's links are checked by
+`mkdocs build --strict` in bin/test, with the site's anchors; the README is not part of the site, and the pages
+are also read as they are (on GitHub, whose anchors are made a little differently), so both are checked here."""
 
 from __future__ import annotations
 
@@ -49,6 +50,12 @@ def test_the_readme_is_short() -> None:
 
 def test_every_link_in_the_readme_leads_somewhere() -> None:
     assert broken_links(README) == []
+
+
+def test_every_link_between_the_pages_leads_somewhere_when_read_as_markdown() -> None:
+    pages = sorted((ROOT / "docs").rglob("*.md"))
+    assert len(pages) > 10
+    assert {page.relative_to(ROOT).as_posix(): broken_links(page) for page in pages if broken_links(page)} == {}
 
 
 def test_a_broken_link_is_found(tmp_path: Path) -> None:
