@@ -598,12 +598,15 @@ class Controller:
         if margins.vehicle_loop(m) is not None or self.tel.position_time_ms is None:
             return False
         sample_s = self.tel.position_time_ms / 1000.0
-        acting = [c for c in self.sent if c[0] <= sample_s - SETPOINT_TAKES_S * m.period_s]
+        # The setpoints that act within the last period and a half before the fix: on the wall clock one sent
+        # late may act only after it (the older one still flies, which is no loss), so any of them will do.
+        lo_s, hi_s = sample_s - 1.5 * m.period_s, sample_s - SETPOINT_TAKES_S * m.period_s
+        acting = [c for c in self.sent if lo_s < c[0] <= hi_s]
         flown = self.flown_velocity()
         if not acting or flown is None:
             return False
-        _, vx, vy = acting[-1]
-        return abs(math.hypot(*flown) - math.hypot(vx, vy)) > SPEED_MATCH_M_S
+        speed = math.hypot(*flown)
+        return all(abs(speed - math.hypot(vx, vy)) > SPEED_MATCH_M_S for _, vx, vy in acting)
 
     def fix(self) -> tuple[float, float]:
         """The position the autopilot reports, in the valley frame: LOCAL_POSITION_NED (float metres) placed on
