@@ -589,6 +589,10 @@ class Controller:
         vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
         return float(vx), float(vy)
 
+    def mark_lossy(self, step: int) -> None:
+        """The link lost something at this step: plan for lost setpoints until it has been clean for HOLD_MEMORY_S."""
+        self.lossy_until_step = step + math.ceil(HOLD_MEMORY_S / self.cfg.mission.period_s)
+
     def setpoint_missed(self) -> bool:
         """Did the setpoint that should fly by now not reach the vehicle? Model (3) takes a setpoint's speed at
         once, so a vehicle measured at another speed than the last one sent that acts before this position was
@@ -959,13 +963,13 @@ class Controller:
                 gap, 1.0 + (self.hold_periods - 1.0) * math.exp(-self.cfg.mission.period_s / HOLD_MEMORY_S)
             )
             if gap >= 2.0:
-                self.lossy_until_step = k + math.ceil(HOLD_MEMORY_S / self.cfg.mission.period_s)
+                self.mark_lossy(k)
         self.answered_step = k
         self.timing = self.measure(now_s)
         self.update_estimate()
         if self.phase is Phase.FLYING and self.setpoint_missed():
             self.table.counts["setpoints_missed"] += 1
-            self.lossy_until_step = k + math.ceil(HOLD_MEMORY_S / self.cfg.mission.period_s)
+            self.mark_lossy(k)
         self.broadcast(k, now_s)
         agreeing = self.phase in (Phase.HOVER, Phase.RELEASED)  # a released UAV still knows when the flight ends
         if agreeing and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:

@@ -832,12 +832,12 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         raise top.error("duration_s", "a flight whose x range (x + cruise_speed_x * duration_s) is finite", duration)
     if x_range is None:
         x_range = flown
-    lo_m, hi_m = min(flown[0], x_range[0]) - sensing, max(flown[1], x_range[1]) + sensing
+    x_lo_m, x_hi_m = min(flown[0], x_range[0]), max(flown[1], x_range[1])
+    lo_m, hi_m = x_lo_m - sensing, x_hi_m + sensing
     if not math.isfinite(hi_m - lo_m):
         raise MissionError(
             f"{file}: law.sensing_radius: expected a radius that leaves the x range the swarm flies and senses"
-            f" finite (x in [{min(flown[0], x_range[0]):g}, {max(flown[1], x_range[1]):g}] widened by it),"
-            f" got {sensing:g}"
+            f" finite (x in [{x_lo_m:g}, {x_hi_m:g}] widened by it), got {sensing:g}"
         )
     _check_finite(file, valley, lo_m, hi_m)
     return Mission(

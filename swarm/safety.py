@@ -39,6 +39,7 @@ Pure and vectorised over UAVs; constraint rows are given as (owner, ...) arrays 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -487,7 +488,13 @@ def blind_speed_m_s(*, sensing_radius_m: float, safety_radius_m: float, blind_s:
         return 0.0
     if params.stopping is None:
         return min(params.speed_max_m_s, room_m / blind_s)
-    # A vehicle that takes time to stop: its run blind and then its stopping distance, increasing in speed.
+    return _blind_speed_stopping(room_m, blind_s, params)
+
+
+@functools.lru_cache(maxsize=32)
+def _blind_speed_stopping(room_m: float, blind_s: float, params: SafetyParams) -> float:
+    """A vehicle that takes time to stop: its run blind and then its stopping distance, increasing in speed (the
+    same for every step of a mission: asked every period a link is lossy)."""
     speeds = np.linspace(0.0, params.speed_max_m_s, 251)
     run = speeds * blind_s + stopping_lead_s(speeds, params) * speeds
     return float(speeds[np.flatnonzero(run <= room_m)[-1]])
