@@ -94,8 +94,11 @@ TELEMETRY_RESOLUTION_M = 0.016
 SENT_KEPT = 16  # setpoints remembered for prediction: far more than a latency of a few periods needs
 HOLD_MEMORY_S = 10.0  # a gap in the steps answered is forgotten over this time
 # How long an autopilot flies the last velocity setpoint before it brakes, by dialect (is_px4): ArduPilot Copter's
-# GUID_TIMEOUT and PX4's COM_OF_LOSS_T, at their defaults (../shared/MAVLINK.md).
+# GUID_TIMEOUT and PX4's COM_OF_LOSS_T, at their defaults (../shared/MAVLINK.md): planned for when the autopilot
+# does not say its own.
 SETPOINT_TIMEOUT_S = {False: 3.0, True: 1.0}
+SETPOINT_TIMEOUT_PARAM = {False: "GUID_TIMEOUT", True: "COM_OF_LOSS_T"}
+PARAM_WAIT_S = 10.0  # bring-up goes on without the setpoint timeout read or set after this long (counted)
 SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
 SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
@@ -475,6 +478,8 @@ class Controller:
     answered_step: int | None = None  # the step last answered
     hold_periods: float = 1.0  # how many periods a command has lately had to fly before the next acted (decaying)
     lossy_until_step: int | None = None  # the link lost telemetry lately: until this step, plan for lost setpoints
+    timeout_was_s: float | None = None  # the autopilot's setpoint timeout before bring-up set it (put back after)
+    timeout_reported: bool = False  # the setpoint timeout is settled (the "setpoint_timeout" event is out)
     # The last step's predicted position, the velocity sent from it and when it acts (the autopilot's clock): where
     # the UAV should find itself next (the prediction error, a margin).
     expected: tuple[float, float, float, float, float] | None = None
@@ -651,6 +656,7 @@ class Controller:
                 return 3
             self.wait(now)
             self.tick(self.clock())
+        self.restore_setpoint_timeout()
         self.link.flush_log()
         if self.trace_out is not None:
             self.trace_out.close()
@@ -853,7 +859,12 @@ class Controller:
                     link.request_interval(msg_id, m.period_s)
                 for msg_id in WANTED_EACH_SECOND:
                     link.request_interval(msg_id, 1.0)
-            if tel.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) is not None and tel.position_time_ms is not None:
+            timeout_settled = self.configure_setpoint_timeout(now_s, retry)
+            if (
+                timeout_settled
+                and tel.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) is not None
+                and tel.position_time_ms is not None
+            ):
                 self.set_phase(Phase.STREAMING if tel.is_px4 else Phase.WAIT_ARMABLE, now_s)
         elif self.phase is Phase.WAIT_ARMABLE:
             if tel.armable:
@@ -887,6 +898,51 @@ class Controller:
                 link.takeoff(m.site.altitude_m)
         elif self.phase is Phase.CLIMBING and self.airborne():
             self.set_phase(Phase.HOVER, now_s)
+
+    def configure_setpoint_timeout(self, now_s: float, retry: bool) -> bool:
+        """Read the autopilot's setpoint timeout and set it as the mission asks (swarm.safety's
+        setpoint_timeout_target_s); True once done, or once PARAM_WAIT_S have gone by without (an autopilot
+        that does not answer, or refuses the value: the value planned for is then what it said, or its default)."""
+        tel, m = self.tel, self.cfg.mission
+        name = SETPOINT_TIMEOUT_PARAM[tel.is_px4]
+        current = tel.params.get(name)
+        setting = m.safety.setpoint_timeout
+        target = None if current is None else safety.setpoint_timeout_target_s(setting, current, m.period_s)
+        if self.timeout_reported:
+            return True
+        if current is not None and target is None:
+            if self.timeout_was_s is None:
+                self.timeout_was_s = current
+            self.timeout_reported = True
+            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=True)
+            return True
+        if now_s - self.phase_since_s > PARAM_WAIT_S:
+            self.timeout_reported = True
+            self.table.counts["setpoint_timeout_unsettled"] += 1
+            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=False)
+            return True
+        if retry:
+            if target is None:
+                self.link.param_read(name)
+            else:
+                if self.timeout_was_s is None:
+                    self.timeout_was_s = current
+                self.link.param_set(name, target)
+        return False
+
+    def setpoint_timeout_s(self) -> float:
+        """How long the autopilot flies a setpoint before it brakes: what it said, else its dialect's default."""
+        value = self.tel.params.get(SETPOINT_TIMEOUT_PARAM[self.tel.is_px4])
+        return SETPOINT_TIMEOUT_S[self.tel.is_px4] if value is None or value <= 0.0 else value
+
+    def restore_setpoint_timeout(self) -> None:
+        """Put back the setpoint timeout bring-up changed (ArduPilot keeps parameters over a reboot)."""
+        name = SETPOINT_TIMEOUT_PARAM[self.tel.is_px4]
+        now = self.tel.params.get(name)
+        if self.timeout_was_s is not None and now is not None and abs(now - self.timeout_was_s) > 1e-3:
+            with contextlib.suppress(OSError):  # an autopilot already gone keeps what it has
+                self.link.param_set(name, self.timeout_was_s)
+                self.emit("setpoint_timeout_restored", param=name, now_s=self.timeout_was_s)
 
     # -- control --------------------------------------------------------------------------------
 
@@ -1383,7 +1439,7 @@ class Controller:
             # until the next does, or until the autopilot's setpoint timeout brakes the vehicle. Any command may
             # be that one; each is planned to keep its share of the room for as long, and no faster than what it
             # cannot see allows (safety.blind_speed_m_s).
-            timeout_s = SETPOINT_TIMEOUT_S[self.tel.is_px4]
+            timeout_s = self.setpoint_timeout_s()
             hold = max(hold, timeout_s / m.period_s)
             blind_cap_m_s = safety.blind_speed_m_s(
                 sensing_radius_m=m.sensing_radius_m, safety_radius_m=m.safety_radius_m, blind_s=timeout_s, params=params

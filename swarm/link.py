@@ -125,6 +125,7 @@ class Telemetry:
     beams: dict[int, BeamReading] = field(default_factory=dict)
     traffic: dict[int, Traffic] = field(default_factory=dict)
     acks: dict[int, int] = field(default_factory=dict)  # command id -> last MAV_RESULT
+    params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUEs seen, by name
 
     def yaw_at(self, time_ms: int, within_ms: float) -> float | None:
         """The yaw at ``time_ms``: an ATTITUDE of that time, else the nearest one within ``within_ms`` carried
@@ -227,6 +228,10 @@ class Telemetry:
                     self.counts["timesync_rejected"] += 1
         elif kind == "COMMAND_ACK":
             self.acks[int(msg.command)] = int(msg.result)
+        elif kind == "PARAM_VALUE":
+            value = float(msg.param_value)
+            if math.isfinite(value):
+                self.params[str(msg.param_id).rstrip("\x00")] = value
         elif kind == "STATUSTEXT":
             self.statustext = str(msg.text)[:50]
 
@@ -345,6 +350,15 @@ class MavLink:
         self.telemetry.timesync_asked.append(stamp_ns)
         self.conn.mav.timesync_send(0, stamp_ns)
         return stamp_ns
+
+    def param_read(self, name: str) -> None:
+        """PARAM_REQUEST_READ by name; the PARAM_VALUE answer lands in ``telemetry.params``."""
+        self.conn.mav.param_request_read_send(self.target, 1, name.encode(), -1)
+
+    def param_set(self, name: str, value: float) -> None:
+        """PARAM_SET of a REAL32 parameter; the autopilot answers with the value it took (PARAM_VALUE)."""
+        self.telemetry.params.pop(name, None)
+        self.conn.mav.param_set_send(self.target, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
 
     def request_interval(self, message_id: int, interval_s: float) -> None:
         self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Any, TypeGuard
+from typing import Any, Literal, TypeGuard
 
 import numpy as np
 import yaml
@@ -498,9 +498,22 @@ def _safety(top: _Reader, period_s: float) -> SafetyConfig:
         disturbance_m_s=optional("disturbance_m_s", lambda v: v >= 0, "a speed >= 0 (m/s)"),
         margin_m=s.number("margin_m", 0.0, check=lambda v: v >= 0, expected="metres >= 0"),
         response_time_s=optional("response_time_s", lambda v: v >= 0, "seconds >= 0"),
+        setpoint_timeout=_setpoint_timeout(s),
     )
     s.done()
     return config
+
+
+def _setpoint_timeout(s: _Reader) -> float | Literal["auto", "keep"]:
+    """``safety.setpoint_timeout_s``: ``auto`` (the default), ``keep`` or seconds (swarm.safety)."""
+    value = s.raw("setpoint_timeout_s", "auto")
+    if value in ("auto", "keep"):
+        return "auto" if value == "auto" else "keep"
+    return s.number(
+        "setpoint_timeout_s",
+        check=lambda v: 0.1 <= v <= 60.0,
+        expected="auto, keep, or seconds in [0.1, 60] (ArduPilot's GUID_TIMEOUT takes up to 5)",
+    )
 
 
 def _gps(f: _Reader) -> GpsNoise | None:

@@ -24,8 +24,9 @@ GLOBAL_POSITION_INT, at no cost: the world waits) and the setpoint that answers 
 as a whole. A lost exchange would leave the stub waiting out its lockstep timeout, so the relay answers the
 step for the vehicle at once with the setpoint it flies anyway: the last one delivered, restamped with the
 step's time (signed, in a signed run, on a signing stream of its own); once none has got through for the
-autopilot's setpoint timeout (ArduPilot's GUID_TIMEOUT, 3 s), a hold (zero velocity), as the autopilot would
-brake. Frames other than telemetry and setpoints (the
+autopilot's setpoint timeout (the last PARAM_VALUE of GUID_TIMEOUT or COM_OF_LOSS_T on its way to the
+controller, which sets it at bring-up; ArduPilot's default of 3 s before), a hold (zero velocity), as the
+autopilot would brake. Frames other than telemetry and setpoints (the
 controller's heartbeats) pass unfaulted in lockstep: they are paced by the wall clock, and drawing faults
 for them would make the draws for the step's exchange depend on wall-clock timing.
 
@@ -54,6 +55,9 @@ from swarm.signing import timestamp_now
 
 GLOBAL_POSITION_INT = 33
 SET_POSITION_TARGET_LOCAL_NED = 84
+PARAM_VALUE = 22
+_PARAM_VALUE_LEN = 25  # value (float), count, index (uint16), id (char[16]), type (uint8)
+_TIMEOUT_PARAMS = (b"GUID_TIMEOUT", b"COM_OF_LOSS_T")
 _V2_MAGIC = 0xFD
 _V2_HEADER = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid (3 bytes)
 _HOLD_M_S = 0.01  # a horizontal velocity below this is a hold (the autopilot brakes to a hover)
@@ -93,6 +97,21 @@ def position_time_ms(datagram: bytes) -> int | None:
     for msgid, at, length in _frames(datagram):
         if msgid == GLOBAL_POSITION_INT and length >= 4:
             found = struct.unpack_from("<I", datagram, at)[0]
+    return found
+
+
+def setpoint_timeout_s(datagram: bytes) -> float | None:
+    """The value of the last PARAM_VALUE of a setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T) in a datagram, or
+    None: what the autopilot will brake after, as it tells its controller. Reads the frames alone (MAVLink 2
+    cuts a payload's trailing zeros: put back)."""
+    found = None
+    for msgid, at, length in _frames(datagram):
+        if msgid == PARAM_VALUE:
+            payload = datagram[at : at + length].ljust(_PARAM_VALUE_LEN, b"\0")
+            if payload[8:24].rstrip(b"\0") in _TIMEOUT_PARAMS:
+                value = struct.unpack_from("<f", payload, 0)[0]
+                if math.isfinite(value) and value > 0.0:
+                    found = float(value)
     return found
 
 
@@ -153,7 +172,7 @@ class FaultyLink:
     uav: int = 0
     lockstep: bool = True
     speedup: float = 1.0  # the wall clock: the simulator's speed-up (extrapolates the autopilot's clock)
-    setpoint_timeout_s: float = 3.0  # the autopilot's: after this without a setpoint it holds (GUID_TIMEOUT)
+    setpoint_timeout_s: float = 3.0  # the autopilot's (GUID_TIMEOUT's default, until a PARAM_VALUE says otherwise)
     signing_key: bytes | None = None  # a signed run: the relay signs its answers (its own signing stream)
     cut: Cut | None = None
     counts: Counter[str] = field(default_factory=Counter)
@@ -187,6 +206,9 @@ class FaultyLink:
     # -- the two sides --------------------------------------------------------------------------
 
     def from_autopilot(self, data: bytes, wall_s: float) -> Out:
+        timeout = setpoint_timeout_s(data)
+        if timeout is not None:
+            self.setpoint_timeout_s = timeout  # the relay answers for the vehicle as it now would
         t = position_time_ms(data)
         if t is not None:
             self.autopilot_time_ms = t

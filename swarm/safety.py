@@ -42,6 +42,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -561,9 +562,37 @@ class SafetyConfig:
     disturbance_m_s: float | None = None  # velocity disturbance bound; default from the declared wind gusts
     margin_m: float = 0.0  # a fixed extra margin, beyond R_p
     response_time_s: float | None = None  # the vehicle's velocity response; default the declared vehicle model's
+    # The autopilot's setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T): "auto" shortens a longer one to
+    # SETPOINT_TIMEOUT_PERIODS periods at bring-up, "keep" leaves it, seconds set it (see setpoint_timeout_target_s).
+    setpoint_timeout: float | Literal["auto", "keep"] = "auto"
 
     def gain(self, period_s: float) -> float:
         return self.gain_per_s if self.gain_per_s is not None else 0.5 / period_s
+
+
+# A setpoint every period; one may come a period late on a loaded companion computer and one more may be lost,
+# and neither should brake the vehicle: three periods. Longer only lets a lost link fly a stale command longer.
+SETPOINT_TIMEOUT_PERIODS = 3.0
+SETPOINT_TIMEOUT_MATCH_S = 1e-3  # a parameter read back this close to the one set is it (REAL32)
+
+
+def setpoint_timeout_target_s(
+    setting: float | Literal["auto", "keep"], current_s: float | None, period_s: float
+) -> float | None:
+    """The setpoint timeout to set on the autopilot at bring-up, or None to leave it. A lost link flies the last
+    setpoint that got through until this timeout brakes the vehicle, and the controller plans every command on
+    a lossy link for that long (and caps its speed by it: :func:`blind_speed_m_s`); "auto" only ever shortens it
+    (the vehicle then stops sooner when its controller is gone), to SETPOINT_TIMEOUT_PERIODS periods."""
+    if setting == "keep":
+        return None
+    if setting == "auto":
+        wanted = SETPOINT_TIMEOUT_PERIODS * period_s
+        if current_s is not None and current_s <= wanted + SETPOINT_TIMEOUT_MATCH_S:
+            return None
+        return wanted
+    if current_s is not None and abs(current_s - setting) <= SETPOINT_TIMEOUT_MATCH_S:
+        return None
+    return float(setting)
 
 
 OFF = SafetyConfig(filter=False, prediction=False)

@@ -2,14 +2,14 @@
 
     python tools/fit_velocity_loop.py [--csv FILE] [--json OUT]
 
-The recording (default: ../shared/evidence/arducopter-4.5.7-sitl-velocity-steps.csv, ArduPilot Copter 4.5.7
-SITL in GUIDED) has rows ``t_s,kind,vn,ve,yaw_rad,n,e``: ``setpoint`` rows (velocity setpoints, stamped with the
-newest telemetry time when sent), ``position`` rows (LOCAL_POSITION_NED at 20 Hz) and ``attitude`` rows. The
-loop flies the setpoint schedule with :func:`autopilot_stub.dynamics.fly` (the loop is isotropic, so north and
-east serve as its x and y), and Levenberg-Marquardt least squares on the velocity (both axes, every position row
-from the first setpoint on) fits accel_max, jerk_max, time_constant and drag, the gains staying ArduPilot's
-defaults. It prints the fitted values, the RMS error per axis, the 63 % / 90 % rise times of model and data for
-every setpoint change, and the largest yaw rate of the recording (the loop's yaw_rate_max).
+The recording (default: tests/data/arducopter-4.5.7-sitl-velocity-steps.csv, a copy of ../shared/evidence/'s,
+ArduPilot Copter 4.5.7 SITL in GUIDED) has rows ``t_s,kind,vn,ve,yaw_rad,n,e``: ``setpoint`` rows (velocity
+setpoints, stamped with the newest telemetry time when sent), ``position`` rows (LOCAL_POSITION_NED at 20 Hz) and
+``attitude`` rows. The loop flies the setpoint schedule with :func:`autopilot_stub.dynamics.fly` (the loop is
+isotropic, so north and east serve as its x and y), and Levenberg-Marquardt least squares on the velocity (both
+axes, every position row from the first setpoint on) fits accel_max, jerk_max, time_constant and drag, the gains
+staying ArduPilot's defaults. It prints the fitted values, the RMS error per axis, the 63 % / 90 % rise times of
+model and data for every setpoint change, and the largest yaw rate of the recording (the loop's yaw_rate_max).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from autopilot_stub.dynamics import ARDUCOPTER, Limits, VelocityLoop
 FloatArray = npt.NDArray[np.float64]
 
 ROOT = Path(__file__).resolve().parent.parent
-EVIDENCE = ROOT.parent / "shared" / "evidence" / "arducopter-4.5.7-sitl-velocity-steps.csv"
+EVIDENCE = ROOT / "tests" / "data" / "arducopter-4.5.7-sitl-velocity-steps.csv"  # a copy of ../shared/evidence/
 FITTED = ("accel_max_m_s2", "jerk_max_m_s3", "time_constant_s", "drag_per_s")
 # Flown only through the loop: no speed limit of the law's, no turn limit (the loop has none).
 _LIMITS = Limits(speed_min_m_s=0.0, speed_max_m_s=math.inf, max_turn_rad=math.pi, period_s=1.0)

@@ -85,6 +85,29 @@ def test_run_leaves_its_files(regular_run: tuple[dict[str, object], Path]) -> No
     assert png[:4] == b"\x89PNG"
 
 
+def test_bring_up_shortens_the_setpoint_timeout_and_puts_it_back(regular_run: tuple[dict[str, object], Path]) -> None:
+    # ArduPilot's GUID_TIMEOUT of 3 s becomes three periods (1.5 s) for the flight: a lost link flies a stale
+    # setpoint half as long (swarm.safety.setpoint_timeout_target_s); the stub took it, and it is put back after.
+    _, out = regular_run
+    stub = [json.loads(line) for line in (out / "stub-events.jsonl").read_text().splitlines()]
+    set_on = {e["uav"] for e in stub if e["event"] == "param" and e["name"] == "GUID_TIMEOUT" and e["value"] == 1.5}
+    assert set_on == set(range(1, 7))
+    for i in range(1, 7):
+        events = [json.loads(line) for line in (out / f"controller-{i}.jsonl").read_text().splitlines()]
+        told = [e for e in events if e["event"] == "setpoint_timeout"]
+        assert told == [
+            {
+                "event": "setpoint_timeout",
+                "uav": i,
+                "param": "GUID_TIMEOUT",
+                "was_s": 3.0,
+                "now_s": 1.5,
+                "settled": True,
+            }
+        ]
+        assert [e["now_s"] for e in events if e["event"] == "setpoint_timeout_restored"] == [3.0]
+
+
 def test_tlog_reads_back_with_pymavlink(regular_run: tuple[dict[str, object], Path]) -> None:
     from swarm.link import mavutil
 

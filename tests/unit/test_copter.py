@@ -418,8 +418,7 @@ def test_without_a_vehicle_section_the_world_is_model_3(regular: Mission, tmp_pa
 
 @pytest.fixture(scope="module")
 def recording() -> fit_velocity_loop.Recording:
-    if not fit_velocity_loop.EVIDENCE.exists():
-        pytest.skip(f"the recording is not here: {fit_velocity_loop.EVIDENCE}")
+    # In the repository (tests/data/), so that every clone checks the fit.
     return fit_velocity_loop.read_recording(fit_velocity_loop.EVIDENCE)
 
 

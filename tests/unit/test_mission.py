@@ -103,6 +103,11 @@ def test_regular_mission_has_the_papers_numbers(regular: mission.Mission) -> Non
         (variant({"version": True}), "version: expected 1, got a boolean"),
         (variant({"duration_s": float("nan")}), "duration_s: expected a positive number"),
         (variant({"colour": "red"}), "m.yaml: colour: unknown key"),
+        (
+            variant({"safety": {"setpoint_timeout_s": "soon"}}),
+            "m.yaml: safety.setpoint_timeout_s: expected auto, keep, or seconds in [0.1, 60]",
+        ),
+        (variant({"safety": {"setpoint_timeout_s": 0.0}}), "safety.setpoint_timeout_s: expected auto, keep, or"),
         ([1, 2], "m.yaml: (top level): expected a mapping of keys, got a list"),
         (variant({"law": 3}), "m.yaml: law: expected a mapping of keys, got the number 3"),
     ],
@@ -222,3 +227,12 @@ def test_faults_mavlink_section() -> None:
 def test_reverse_deadband_is_a_law_option() -> None:
     assert mission.from_dict(variant({"law.reverse_deadband_rad": 0.0})).law.reverse_deadband_rad == 0.0
     assert "law.reverse_deadband_rad: expected an angle" in error_of(variant({"law.reverse_deadband_rad": 2}))
+
+
+def test_the_setpoint_timeout_is_auto_unless_set() -> None:
+    assert mission.from_dict(variant(), "m.yaml").safety.setpoint_timeout == "auto"
+    for value in ("keep", "auto", 1.0, 5):
+        assert (
+            mission.from_dict(variant({"safety": {"setpoint_timeout_s": value}}), "m.yaml").safety.setpoint_timeout
+            == value
+        )

@@ -8,7 +8,7 @@ import pytest
 
 from swarm.faults import LinkFaults
 from swarm.link import mavlink
-from swarm.relay import AutopilotClock, Cut, FaultyLink, Way, position_time_ms
+from swarm.relay import AutopilotClock, Cut, FaultyLink, Way, position_time_ms, setpoint_timeout_s
 
 AP = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
@@ -149,6 +149,42 @@ def test_a_long_outage_brakes_as_the_autopilot_would() -> None:
             last_real = k
         elif v == 0.0:
             assert (k - last_real) * T_MS >= 3000
+
+
+def param_value(name: bytes, value: float) -> bytes:
+    return frame(mavlink.MAVLink_param_value_message(name, value, mavlink.MAV_PARAM_TYPE_REAL32, 12, 2))
+
+
+def test_the_setpoint_timeout_is_read_off_the_autopilots_param_value() -> None:
+    # MAVLink 2 cuts a payload's trailing zeros: a short name and a zero type still read.
+    assert setpoint_timeout_s(param_value(b"GUID_TIMEOUT", 1.5)) == 1.5
+    assert setpoint_timeout_s(param_value(b"COM_OF_LOSS_T", 0.5) + burst(T_MS)[1]) == 0.5
+    assert setpoint_timeout_s(param_value(b"GUID_TIMEOUT_X", 1.5)) is None  # another parameter
+    assert setpoint_timeout_s(param_value(b"LOIT_BRK_ACCEL", 250.0)) is None
+    assert setpoint_timeout_s(param_value(b"GUID_TIMEOUT", float("nan"))) is None
+    assert setpoint_timeout_s(param_value(b"GUID_TIMEOUT", 1.5)[:-6]) is None  # truncated frame
+    assert setpoint_timeout_s(b"\xfd" * 40) is None
+
+
+def test_a_shorter_setpoint_timeout_passing_to_the_controller_brakes_sooner() -> None:
+    # The controller set GUID_TIMEOUT to 1.5 s at bring-up; the relay, answering for the vehicle, holds after
+    # 1.5 s of losses as the autopilot now would.
+    link = FaultyLink(LinkFaults(loss=0.9, burst_s=30, period_s=0.5), seed=1)
+    assert link.setpoint_timeout_s == 3.0
+    assert link.from_autopilot(param_value(b"GUID_TIMEOUT", 1.5), 0.0) == [
+        (Way.DOWN, param_value(b"GUID_TIMEOUT", 1.5))
+    ]
+    assert link.setpoint_timeout_s == 1.5
+    flown = fly_lockstep(link, 400)
+    since_ms = []  # at each held step, how long nothing had got through
+    last_real = 0
+    for k in range(11, 400):
+        v = flown["answers"][k][0]
+        if k in flown["seen"] and v == round(1.0 + k / 1000.0, 4):
+            last_real = k
+        elif v == 0.0:
+            since_ms.append((k - last_real) * T_MS)
+    assert since_ms and 1500 <= min(since_ms) < 3000
 
 
 def test_lockstep_refuses_delays() -> None:

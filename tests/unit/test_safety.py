@@ -316,3 +316,22 @@ def test_a_command_that_may_be_flown_blind_is_no_faster_than_the_unseen_allows()
     # Never above v_max; nothing when the range cannot hold two vehicles apart.
     assert safety.blind_speed_m_s(sensing_radius_m=70.0, safety_radius_m=1.0, blind_s=0.5, params=p) == p.speed_max_m_s
     assert safety.blind_speed_m_s(sensing_radius_m=2.0, safety_radius_m=1.0, blind_s=3.0, params=p) == 0.0
+
+
+def test_bring_up_shortens_a_long_setpoint_timeout_and_leaves_a_short_one() -> None:
+    # auto: three periods, never longer than the autopilot's own (ArduPilot's 3 s default becomes 1.5 s at T = 0.5 s;
+    # PX4's 1 s stays).
+    assert safety.setpoint_timeout_target_s("auto", 3.0, 0.5) == pytest.approx(3 * 0.5)
+    assert safety.setpoint_timeout_target_s("auto", 1.0, 0.5) is None
+    assert safety.setpoint_timeout_target_s("auto", 1.5 + 5e-4, 0.5) is None  # read back as REAL32: it is set
+    assert safety.setpoint_timeout_target_s("auto", None, 0.5) == pytest.approx(1.5)
+    assert safety.setpoint_timeout_target_s("keep", 3.0, 0.5) is None
+    assert safety.setpoint_timeout_target_s(2.0, 3.0, 0.5) == 2.0
+    assert safety.setpoint_timeout_target_s(2.0, 1.0, 0.5) == 2.0  # a number is set either way
+    assert safety.setpoint_timeout_target_s(2.0, 2.0, 0.5) is None
+    # What the shorter timeout buys: a command flown blind for 1.5 s instead of 3 s may be twice as fast, above
+    # the paper's cruise of 1.2 m/s on the shipped missions' R_s = 7, R_p = 1.
+    p = params(1.0)
+    fast = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=1.5, params=p)
+    slow = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=3.0, params=p)
+    assert fast == pytest.approx(2.0 * slow) and fast > 1.2
