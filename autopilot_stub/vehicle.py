@@ -401,6 +401,7 @@ class Vehicle:
         self.stream_gap_us = PX4_STREAM_GAP_US  # the world widens it to a step while it steps whole steps
         self.setpoint_stamp_ms: int | None = None  # time_boot_ms of the last accepted setpoint
         self.lockstepped = False
+        self.lockstep_joined_us: int | None = None  # when it last joined the lockstep (simulated time)
         self.armed_on_ground_us: int | None = None
         self.first_setpoint_us: int | None = None  # the first velocity setpoint flown in the air (the RC stand-in)
 
@@ -812,7 +813,7 @@ class Vehicle:
             # PX4 OFFBOARD: the stream is the controller's answer even on the ground (lockstep joins);
             # armed, a climb (vz < 0) takes off, anything else stays landed.
             self.setpoint_stamp_ms = int(msg.time_boot_ms)
-            self._join_lockstep()
+            self._join_lockstep(now_us)
             if not self.armed or vd >= 0.0:
                 self.counters["setpoint_on_ground"] += 1
                 return
@@ -846,11 +847,12 @@ class Vehicle:
             self.landed_state = M.MAV_LANDED_STATE_IN_AIR  # the climb ends here, as in ArduPilot
             self._event("takeoff_interrupted", alt_m=self.physical.alt_m)
         self.motion = Motion.VELOCITY
-        self._join_lockstep()
+        self._join_lockstep(now_us)
 
-    def _join_lockstep(self) -> None:
+    def _join_lockstep(self, now_us: int) -> None:
         if not self.lockstepped:
             self.lockstepped = True
+            self.lockstep_joined_us = now_us
             self._event("lockstep_join")
 
     def _on_param_request_list(self, msg: Any, link: int, now_us: int) -> None:

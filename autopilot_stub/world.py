@@ -18,7 +18,9 @@ when to call it from the wall time it is passed:
   at once (``dt = T``, model (3) exactly) as soon as every lockstepped vehicle has received a
   SET_POSITION_TARGET_LOCAL_NED whose ``time_boot_ms`` is >= t_k in ms, or when
   ``lockstep_timeout_s`` of wall time has passed (counted: ``lockstep_timeouts``, and a
-  ``lockstep_timeout`` event naming the vehicles that were late; they fly their last setpoint). While a
+  ``lockstep_timeout`` event naming the vehicles that were late; they fly their last setpoint). A vehicle
+  whose first setpoint comes between two boundaries (the bring-up runs paced) flies as before until the next
+  one, so its first lockstep step is a whole one however the wall clock timed that setpoint. While a
   vehicle is armed on the ground, lockstep steps are paced at ``speedup`` too: DISARM_DELAY (10 s) must
   not disarm it in the wall-clock second a controller written for real time takes to send its takeoff.
 
@@ -137,6 +139,7 @@ class World:
         self._last_dt_s = mission.period_s
         self._prev_heading = self.state.heading_rad.copy()
         self._limits = self._build_limits()
+        self._rows_before: list[tuple[int, float, float, float, float, float, float]] | None = None
         self.wind = config.wind if config.wind is not None and config.wind.active else None
         self._wind_rngs = [np.random.default_rng(seed_sequence(config.wind_seed, i)) for i in range(n)]
         mean_x, mean_y = (
@@ -313,6 +316,16 @@ class World:
         if self.rc_pending:
             self._rc_switches()
         rows = [v.setpoint(self.now_us) for v in self.vehicles]
+        if self.lockstep and dt_us != self.period_us and self._rows_before is not None:
+            # A vehicle that joined the lockstep between two step boundaries (its first setpoint came while the
+            # bring-up ran paced) flies as before until the boundary: the first step it flies is then a whole
+            # one, whatever the wall clock took to bring that setpoint, and lockstep runs repeat.
+            boundary_us = self.now_us - self.now_us % self.period_us
+            for i, v in enumerate(self.vehicles):
+                joined_us = v.lockstep_joined_us
+                if v.lockstepped and joined_us is not None and joined_us > boundary_us:
+                    rows[i] = self._rows_before[i]
+        self._rows_before = rows
         cols = list(zip(*rows, strict=True))
         sp = dynamics.Setpoint(
             motion=np.array(cols[0], dtype=np.int8),

@@ -480,6 +480,7 @@ class Controller:
     lossy_until_step: int | None = None  # the link lost telemetry lately: until this step, plan for lost setpoints
     timeout_was_s: float | None = None  # the autopilot's setpoint timeout before bring-up set it (put back after)
     timeout_reported: bool = False  # the setpoint timeout is settled (the "setpoint_timeout" event is out)
+    hover_step: int | None = None  # the first step answered hovering, before the law
     # The last step's predicted position, the velocity sent from it and when it acts (the autopilot's clock): where
     # the UAV should find itself next (the prediction error, a margin).
     expected: tuple[float, float, float, float, float] | None = None
@@ -1031,7 +1032,12 @@ class Controller:
         if agreeing and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
             self.start_step = max(self.airborne_since.values()) + START_MARGIN_STEPS
             self.emit("law_start_agreed", step=self.start_step)
-        if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step:
+        if self.phase is Phase.HOVER and self.hover_step is None:
+            self.hover_step = k
+        # In lockstep the law's first command answers a step of a vehicle already lockstepped by a hover
+        # setpoint: the autopilot then flies it for that whole step, however late the bring-up brought it.
+        joined = not self.cfg.lockstep or (self.hover_step is not None and k > self.hover_step)
+        if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step and joined:
             self.set_phase(Phase.FLYING, now_s)
             self.law_step0 = k
             self.emit("law_start", step=k, time_ms=t, wall_time=self.wall_clock())

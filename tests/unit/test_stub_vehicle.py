@@ -372,6 +372,33 @@ def test_lockstep_waits_for_every_flying_vehicle_or_times_out(regular: Mission) 
     assert w.counters["lockstep_timeouts"] == 3 and w.vehicles[1].counters["lockstep_late"] == 3
 
 
+def test_a_first_setpoint_between_step_boundaries_acts_from_the_next_one(regular: Mission) -> None:
+    # The bring-up runs paced: a controller's first setpoint lands at whatever tick the wall clock brought it to.
+    # It flies from the step boundary on, so the first step is whole and the run is the same however it was timed.
+    paths = []
+    for late_ticks in (1, 4):
+        b = Bench(regular, 1)
+        w = b.world
+        b.fly(0)
+        while not w.at_boundary:
+            w.advance(w.tick_us)
+        for _ in range(late_ticks):
+            w.advance(w.tick_us)
+        before = (w.vehicles[0].physical.x_m, w.vehicles[0].physical.y_m)
+        b.velocity(0, 1.0, 0.0, stamp_ms=w.now_us // 1000)
+        assert w.vehicles[0].lockstepped
+        while not w.at_boundary:
+            w.advance(w.tick_us)
+        assert (w.vehicles[0].physical.x_m, w.vehicles[0].physical.y_m) == before  # nothing flown yet
+        path = []
+        for _ in range(3):
+            b.velocity(0, 1.0, 0.0, stamp_ms=w.now_us // 1000)
+            w.advance(w.period_us)
+            path.append((w.vehicles[0].physical.x_m - before[0], w.vehicles[0].physical.y_m - before[1]))
+        paths.append(path)
+    assert paths[0] == paths[1] and math.hypot(*paths[0][0]) == pytest.approx(regular.period_s * 1.0, rel=1e-6)
+
+
 def test_paced_ticks_follow_the_speedup(regular: Mission) -> None:
     b = Bench(regular, 1)
     sched = Scheduler(b.world, lockstep=False, speedup=10.0, lockstep_timeout_s=1.0)
