@@ -102,6 +102,8 @@ ROWS: tuple[Row, ...] = (
         wind_across_m_s=1.0,
         gust_m_s=0.2,
     ),
+    # Beyond the issue's rows: what flying real ArduPilot Copter SITL at real time asks of the controllers.
+    Row("wall clock 1x, velocity loop fitted to ArduPilot", ("--speedup", "1"), override=ARDUCOPTER),
     # The earlier table's rows that still say something.
     Row("controller 3 killed at t = 100 s", ("--kill-controller", "3@100")),
     Row("peer loss 10 %", ("--peer-loss", "0.1")),
@@ -467,7 +469,7 @@ def window_coverage(m: mission.Mission, run_out: Path, res: Mapping[str, Any], d
     return got.fraction, [got.x_from_m, got.x_to_m]
 
 
-def fly(row: Row, base_path: Path, seed: int, work: Path, keep: Path | None) -> dict[str, Any]:
+def fly(row: Row, base_path: Path, seed: int, work: Path, keep: Path | None, trace: bool = False) -> dict[str, Any]:
     """One `swarm run` of a row at a seed; its record."""
     base_name = mission.load(base_path).name
     record: dict[str, Any] = {"mission": base_name, "row": row.name, "seed": seed, "status": "ran"}
@@ -499,6 +501,7 @@ def fly(row: Row, base_path: Path, seed: int, work: Path, keep: Path | None) -> 
                 mavlink_fault_uavs=mav_uavs,
                 fault_seed=seed,
                 signing_key=keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file).signing_key,
+                trace=trace,
             )
         except (ValueError, keys.KeyFileError) as exc:  # MissionError is a ValueError
             record["status"] = f"error: {exc}"
@@ -562,6 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--only", nargs="*", help="only these rows (a row's exact name, or part of names)")
     ap.add_argument("--keep", type=Path, help="keep the run directories of runs that miss a target here")
+    ap.add_argument("--trace", action="store_true", help="controllers trace every step (swarm run --trace), for --keep")
     return ap
 
 
@@ -588,7 +592,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for path, m in zip(paths, missions, strict=True):
                 for r in rows:
                     for seed in seeds_for(r.args, seeds):
-                        run = fly(r, path, seed, Path(tmp), args.keep)
+                        run = fly(r, path, seed, Path(tmp), args.keep, args.trace)
                         runs.append(run)
                         print(run_line(run, m.safety_radius_m), flush=True)
                         if run.get("ended") == "interrupted":
