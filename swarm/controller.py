@@ -100,6 +100,9 @@ SETPOINT_TIMEOUT_S = {False: 3.0, True: 1.0}
 SETPOINT_TIMEOUT_PARAM = {False: "GUID_TIMEOUT", True: "COM_OF_LOSS_T"}
 PARAM_WAIT_S = 10.0  # bring-up goes on without the setpoint timeout read or set after this long (counted)
 SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
+# A peer state older than this many periods missed a step: its controller did not answer it (or its message was
+# lost on the way); its vehicle may brake for lost setpoints (swarm.controller's view).
+MISSED_STEP_PERIODS = 1.5
 SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
 # PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
@@ -907,8 +910,15 @@ class Controller:
         tel, m = self.tel, self.cfg.mission
         name = SETPOINT_TIMEOUT_PARAM[tel.is_px4]
         current = tel.params.get(name)
+        auto_s = safety.auto_setpoint_timeout_s(
+            period_s=m.period_s,
+            cruise_speed_m_s=m.law.cruise_speed_x_m_s,
+            sensing_radius_m=m.sensing_radius_m,
+            safety_radius_m=m.safety_radius_m,
+            params=margins.safety_params(m),
+        )
         setting = m.safety.setpoint_timeout
-        target = None if current is None else safety.setpoint_timeout_target_s(setting, current, m.period_s)
+        target = None if current is None else safety.setpoint_timeout_target_s(setting, current, auto_s)
         if self.timeout_reported:
             return True
         if current is not None and target is None:
@@ -1180,7 +1190,11 @@ class Controller:
         k = self.step_index(self.tel.position_time_ms or 0)
         newest = {j: st for j in range(1, m.n + 1) if j != self.cfg.uav and (st := self.table.newest(j)) is not None}
         ages = {j: self.peer_age_s(st, k) for j, st in newest.items()}
-        fresh = {j: st for j in newest if (st := self.table.fresh(j, self.peer_clock(now_s))) is not None}
+        if self.cfg.lockstep:
+            # By the steps the states are of, not by when they came: a lockstep run must not depend on timing.
+            fresh = {j: st for j, st in newest.items() if ages[j] <= self.table.max_age_s}
+        else:
+            fresh = {j: st for j in newest if (st := self.table.fresh(j, self.peer_clock(now_s))) is not None}
         by_sysid = {st.autopilot_sysid: j for j, st in newest.items() if st.autopilot_sysid}
         # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
         # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
@@ -1211,6 +1225,13 @@ class Controller:
                 # Only the sensor sees it, or lockstep: what the sensor says it flies, from this burst like its
                 # position (whether the peer's state of this very step is in yet is a race).
                 vx, vy, speed = traffic_velocity(site, tr)
+            # A peer whose last state is older than a step did not answer it: its vehicle flies a setpoint not
+            # planned for now, and once none has reached it for the autopilot's timeout it brakes where it is.
+            # Not our partner in the barrier then, and kept clear of where it is as well as of where it goes.
+            missed = j is not None and j in ages and ages[j] > MISSED_STEP_PERIODS * m.period_s
+            if missed:
+                self.table.counts["peer_missed_step"] += 1
+                near.append(Near(tx, ty, 0.0, 0.0, 0.0, 0.0, False))
             if st is not None and j is not None and not self.cfg.lockstep and ages[j] <= 0.0:
                 # Its state is for an instant no earlier than this burst (where it will be once its own setpoint
                 # acts, broadcast): that, carried along the command it sends, beats the sensor's fix carried
@@ -1220,7 +1241,7 @@ class Controller:
                 tx, ty = tx + vx * lead, ty + vy * lead
             seen[icao] = (tx, ty)
             sensed.append((tx, ty))
-            near.append(Near(tx, ty, vx, vy, 0.0, speed, st is not None and self.cooperating(st)))
+            near.append(Near(tx, ty, vx, vy, 0.0, speed, st is not None and self.cooperating(st) and not missed))
         heard: dict[int, tuple[float, float]] = {}
         for j, last in newest.items():
             if ages[j] > 0 and last.autopilot_sysid in seen:

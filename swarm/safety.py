@@ -562,8 +562,8 @@ class SafetyConfig:
     disturbance_m_s: float | None = None  # velocity disturbance bound; default from the declared wind gusts
     margin_m: float = 0.0  # a fixed extra margin, beyond R_p
     response_time_s: float | None = None  # the vehicle's velocity response; default the declared vehicle model's
-    # The autopilot's setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T): "auto" shortens a longer one to
-    # SETPOINT_TIMEOUT_PERIODS periods at bring-up, "keep" leaves it, seconds set it (see setpoint_timeout_target_s).
+    # The autopilot's setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T): "auto" shortens a longer one at bring-up
+    # (auto_setpoint_timeout_s), "keep" leaves it, seconds set it (setpoint_timeout_target_s).
     setpoint_timeout: float | Literal["auto", "keep"] = "auto"
 
     def gain(self, period_s: float) -> float:
@@ -571,25 +571,47 @@ class SafetyConfig:
 
 
 # A setpoint every period; one may come a period late on a loaded companion computer and one more may be lost,
-# and neither should brake the vehicle: three periods. Longer only lets a lost link fly a stale command longer.
-SETPOINT_TIMEOUT_PERIODS = 3.0
+# and neither should brake the vehicle: three periods at least.
+SETPOINT_TIMEOUT_MIN_PERIODS = 3
+SETPOINT_TIMEOUT_MAX_S = 5.0  # ArduPilot's GUID_TIMEOUT range ends here
 SETPOINT_TIMEOUT_MATCH_S = 1e-3  # a parameter read back this close to the one set is it (REAL32)
 
 
+def auto_setpoint_timeout_s(
+    *, period_s: float, cruise_speed_m_s: float, sensing_radius_m: float, safety_radius_m: float, params: SafetyParams
+) -> float:
+    """The setpoint timeout ``auto`` sets: the longest whole number of periods for which a command may fly blind
+    and still ask for the cruise speed (:func:`blind_speed_m_s`), and at least SETPOINT_TIMEOUT_MIN_PERIODS. Longer
+    lets a lost link fly a stale command longer and caps every command below the cruise; shorter brakes the
+    vehicle (an abrupt stop its neighbours must absorb) after fewer lost setpoints in a row."""
+    n = SETPOINT_TIMEOUT_MIN_PERIODS
+    while (n + 1) * period_s <= SETPOINT_TIMEOUT_MAX_S:
+        blind = blind_speed_m_s(
+            sensing_radius_m=sensing_radius_m,
+            safety_radius_m=safety_radius_m,
+            blind_s=(n + 1) * period_s,
+            params=params,
+        )
+        if blind < cruise_speed_m_s:
+            break
+        n += 1
+    return n * period_s
+
+
 def setpoint_timeout_target_s(
-    setting: float | Literal["auto", "keep"], current_s: float | None, period_s: float
+    setting: float | Literal["auto", "keep"], current_s: float | None, auto_s: float
 ) -> float | None:
     """The setpoint timeout to set on the autopilot at bring-up, or None to leave it. A lost link flies the last
     setpoint that got through until this timeout brakes the vehicle, and the controller plans every command on
-    a lossy link for that long (and caps its speed by it: :func:`blind_speed_m_s`); "auto" only ever shortens it
-    (the vehicle then stops sooner when its controller is gone), to SETPOINT_TIMEOUT_PERIODS periods."""
+    a lossy link for that long (and caps its speed by it: :func:`blind_speed_m_s`); "auto" (``auto_s``, from
+    :func:`auto_setpoint_timeout_s`) only ever shortens it: the vehicle then also stops sooner when its
+    controller is gone."""
     if setting == "keep":
         return None
     if setting == "auto":
-        wanted = SETPOINT_TIMEOUT_PERIODS * period_s
-        if current_s is not None and current_s <= wanted + SETPOINT_TIMEOUT_MATCH_S:
+        if current_s is not None and current_s <= auto_s + SETPOINT_TIMEOUT_MATCH_S:
             return None
-        return wanted
+        return auto_s
     if current_s is not None and abs(current_s - setting) <= SETPOINT_TIMEOUT_MATCH_S:
         return None
     return float(setting)

@@ -86,11 +86,11 @@ def test_run_leaves_its_files(regular_run: tuple[dict[str, object], Path]) -> No
 
 
 def test_bring_up_shortens_the_setpoint_timeout_and_puts_it_back(regular_run: tuple[dict[str, object], Path]) -> None:
-    # ArduPilot's GUID_TIMEOUT of 3 s becomes three periods (1.5 s) for the flight: a lost link flies a stale
-    # setpoint half as long (swarm.safety.setpoint_timeout_target_s); the stub took it, and it is put back after.
+    # ArduPilot's GUID_TIMEOUT of 3 s becomes four periods (2 s) for the flight: a lost link flies a stale
+    # setpoint for 2 s at most (swarm.safety.auto_setpoint_timeout_s); the stub took it, and it is put back after.
     _, out = regular_run
     stub = [json.loads(line) for line in (out / "stub-events.jsonl").read_text().splitlines()]
-    set_on = {e["uav"] for e in stub if e["event"] == "param" and e["name"] == "GUID_TIMEOUT" and e["value"] == 1.5}
+    set_on = {e["uav"] for e in stub if e["event"] == "param" and e["name"] == "GUID_TIMEOUT" and e["value"] == 2.0}
     assert set_on == set(range(1, 7))
     for i in range(1, 7):
         events = [json.loads(line) for line in (out / f"controller-{i}.jsonl").read_text().splitlines()]
@@ -101,7 +101,7 @@ def test_bring_up_shortens_the_setpoint_timeout_and_puts_it_back(regular_run: tu
                 "uav": i,
                 "param": "GUID_TIMEOUT",
                 "was_s": 3.0,
-                "now_s": 1.5,
+                "now_s": 2.0,
                 "settled": True,
             }
         ]

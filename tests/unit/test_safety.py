@@ -319,19 +319,28 @@ def test_a_command_that_may_be_flown_blind_is_no_faster_than_the_unseen_allows()
 
 
 def test_bring_up_shortens_a_long_setpoint_timeout_and_leaves_a_short_one() -> None:
-    # auto: three periods, never longer than the autopilot's own (ArduPilot's 3 s default becomes 1.5 s at T = 0.5 s;
-    # PX4's 1 s stays).
-    assert safety.setpoint_timeout_target_s("auto", 3.0, 0.5) == pytest.approx(3 * 0.5)
-    assert safety.setpoint_timeout_target_s("auto", 1.0, 0.5) is None
-    assert safety.setpoint_timeout_target_s("auto", 1.5 + 5e-4, 0.5) is None  # read back as REAL32: it is set
-    assert safety.setpoint_timeout_target_s("auto", None, 0.5) == pytest.approx(1.5)
-    assert safety.setpoint_timeout_target_s("keep", 3.0, 0.5) is None
-    assert safety.setpoint_timeout_target_s(2.0, 3.0, 0.5) == 2.0
-    assert safety.setpoint_timeout_target_s(2.0, 1.0, 0.5) == 2.0  # a number is set either way
-    assert safety.setpoint_timeout_target_s(2.0, 2.0, 0.5) is None
-    # What the shorter timeout buys: a command flown blind for 1.5 s instead of 3 s may be twice as fast, above
-    # the paper's cruise of 1.2 m/s on the shipped missions' R_s = 7, R_p = 1.
+    # auto: the longest whole number of periods a command may fly blind and still cruise, at least three. With
+    # R_s = 7, R_p = 1 and model (3): (7 - 2) / (2 * 1.2 m/s) = 2.08 s, so 4 periods of 0.5 s.
     p = params(1.0)
-    fast = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=1.5, params=p)
-    slow = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=3.0, params=p)
-    assert fast == pytest.approx(2.0 * slow) and fast > 1.2
+    auto = safety.auto_setpoint_timeout_s(
+        period_s=0.5, cruise_speed_m_s=1.2, sensing_radius_m=7.0, safety_radius_m=1.0, params=p
+    )
+    assert auto == pytest.approx(2.0)
+    blind = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=auto, params=p)
+    longer = safety.blind_speed_m_s(sensing_radius_m=7.0, safety_radius_m=1.0, blind_s=auto + 0.5, params=p)
+    assert blind >= 1.2 > longer
+    # A vehicle that takes time to stop may fly blind less long; never fewer than three periods; a fast cruise.
+    slow = dataclasses.replace(p, stopping=((0.0, 1.0, 2.5), (0.0, 0.5, 2.0)))
+    kw = {"period_s": 0.5, "sensing_radius_m": 7.0, "safety_radius_m": 1.0}
+    assert safety.auto_setpoint_timeout_s(cruise_speed_m_s=1.2, params=slow, **kw) < auto
+    assert safety.auto_setpoint_timeout_s(cruise_speed_m_s=2.5, params=p, **kw) == pytest.approx(1.5)
+    assert safety.auto_setpoint_timeout_s(cruise_speed_m_s=0.1, params=p, **kw) == pytest.approx(5.0)
+    # auto only ever shortens (PX4's 1 s stays); REAL32 read back as set; keep; a number is set either way.
+    assert safety.setpoint_timeout_target_s("auto", 3.0, auto) == pytest.approx(2.0)
+    assert safety.setpoint_timeout_target_s("auto", 1.0, auto) is None
+    assert safety.setpoint_timeout_target_s("auto", 2.0 + 5e-4, auto) is None
+    assert safety.setpoint_timeout_target_s("auto", None, auto) == pytest.approx(2.0)
+    assert safety.setpoint_timeout_target_s("keep", 3.0, auto) is None
+    assert safety.setpoint_timeout_target_s(2.5, 3.0, auto) == 2.5
+    assert safety.setpoint_timeout_target_s(2.5, 1.0, auto) == 2.5
+    assert safety.setpoint_timeout_target_s(2.5, 2.5, auto) is None
