@@ -505,14 +505,14 @@ def _safety(top: _Reader, period_s: float) -> SafetyConfig:
 
 
 def _setpoint_timeout(s: _Reader) -> float | Literal["auto", "keep"]:
-    """``safety.setpoint_timeout_s``: ``auto`` (the default), ``keep`` or seconds (swarm.safety)."""
-    value = s.raw("setpoint_timeout_s", "auto")
+    """``safety.setpoint_timeout_s``: ``keep`` (the default), ``auto`` or seconds (swarm.safety)."""
+    value = s.raw("setpoint_timeout_s", "keep")
     if value in ("auto", "keep"):
         return "auto" if value == "auto" else "keep"
     return s.number(
         "setpoint_timeout_s",
         check=lambda v: 0.1 <= v <= 60.0,
-        expected="auto, keep, or seconds in [0.1, 60] (ArduPilot's GUID_TIMEOUT takes up to 5)",
+        expected="keep, auto, or seconds in [0.1, 60] (ArduPilot's GUID_TIMEOUT takes up to 5)",
     )
 
 

@@ -562,9 +562,9 @@ class SafetyConfig:
     disturbance_m_s: float | None = None  # velocity disturbance bound; default from the declared wind gusts
     margin_m: float = 0.0  # a fixed extra margin, beyond R_p
     response_time_s: float | None = None  # the vehicle's velocity response; default the declared vehicle model's
-    # The autopilot's setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T): "auto" shortens a longer one at bring-up
-    # (auto_setpoint_timeout_s), "keep" leaves it, seconds set it (setpoint_timeout_target_s).
-    setpoint_timeout: float | Literal["auto", "keep"] = "auto"
+    # The autopilot's setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T): "keep" leaves it (read, and planned for),
+    # "auto" shortens a longer one at bring-up (auto_setpoint_timeout_s), seconds set it (setpoint_timeout_target_s).
+    setpoint_timeout: float | Literal["auto", "keep"] = "keep"
 
     def gain(self, period_s: float) -> float:
         return self.gain_per_s if self.gain_per_s is not None else 0.5 / period_s

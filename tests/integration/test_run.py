@@ -85,13 +85,11 @@ def test_run_leaves_its_files(regular_run: tuple[dict[str, object], Path]) -> No
     assert png[:4] == b"\x89PNG"
 
 
-def test_bring_up_shortens_the_setpoint_timeout_and_puts_it_back(regular_run: tuple[dict[str, object], Path]) -> None:
-    # ArduPilot's GUID_TIMEOUT of 3 s becomes four periods (2 s) for the flight: a lost link flies a stale
-    # setpoint for 2 s at most (swarm.safety.auto_setpoint_timeout_s); the stub took it, and it is put back after.
+def test_bring_up_reads_the_setpoint_timeout_and_leaves_it(regular_run: tuple[dict[str, object], Path]) -> None:
+    # By default each controller reads GUID_TIMEOUT, plans for what it says and changes nothing.
     _, out = regular_run
     stub = [json.loads(line) for line in (out / "stub-events.jsonl").read_text().splitlines()]
-    set_on = {e["uav"] for e in stub if e["event"] == "param" and e["name"] == "GUID_TIMEOUT" and e["value"] == 2.0}
-    assert set_on == set(range(1, 7))
+    assert not [e for e in stub if e["event"] == "param"]
     for i in range(1, 7):
         events = [json.loads(line) for line in (out / f"controller-{i}.jsonl").read_text().splitlines()]
         told = [e for e in events if e["event"] == "setpoint_timeout"]
@@ -101,11 +99,11 @@ def test_bring_up_shortens_the_setpoint_timeout_and_puts_it_back(regular_run: tu
                 "uav": i,
                 "param": "GUID_TIMEOUT",
                 "was_s": 3.0,
-                "now_s": 2.0,
+                "now_s": 3.0,
                 "settled": True,
             }
         ]
-        assert [e["now_s"] for e in events if e["event"] == "setpoint_timeout_restored"] == [3.0]
+        assert not [e for e in events if e["event"] == "setpoint_timeout_restored"]
 
 
 def test_tlog_reads_back_with_pymavlink(regular_run: tuple[dict[str, object], Path]) -> None:
@@ -148,6 +146,33 @@ def test_one_controller_flies_a_separately_started_stub(tmp_path: Path, transpor
         one_vehicle.fly_one(path, url, "--lockstep")
     # UAV 1 flew the law: along the valley, at about v0x, near its border.
     assert 8.0 < one_vehicle.moved_along_x_m(tmp_path) < 20 * 0.5 * 2.5
+
+
+def test_setpoint_timeout_auto_is_set_for_the_flight_and_put_back(tmp_path: Path) -> None:
+    # safety.setpoint_timeout_s: auto: ArduPilot's 3 s becomes the longest blind time that still lets the UAV
+    # cruise, 4 periods (2 s) on the regular mission (swarm.safety.auto_setpoint_timeout_s); set back at the end.
+    d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
+    d["duration_s"] = 10
+    d["safety"] = {"setpoint_timeout_s": "auto"}
+    path = tmp_path / "auto.yaml"
+    path.write_text(yaml.safe_dump(d))
+    port = free_udp_ports(1, contiguous=True)[0]
+
+    def stub_values() -> list[float]:
+        lines = (tmp_path / "events.jsonl").read_text().splitlines() if (tmp_path / "events.jsonl").exists() else []
+        return [e["value"] for e in map(json.loads, lines) if e["event"] == "param" and e["name"] == "GUID_TIMEOUT"]
+
+    with one_vehicle.stub(path, tmp_path, "--lockstep", "--base-port", str(port)):
+        events = one_vehicle.fly_one(path, f"udpout:127.0.0.1:{port}", "--lockstep")
+        deadline = time.monotonic() + 10.0
+        while stub_values()[-1:] != [3.0] and time.monotonic() < deadline:
+            time.sleep(0.1)  # the stub takes the last PARAM_SET after the controller has gone
+    told = [e for e in events if e["event"] == "setpoint_timeout"]
+    assert told == [
+        {"event": "setpoint_timeout", "uav": 1, "param": "GUID_TIMEOUT", "was_s": 3.0, "now_s": 2.0, "settled": True}
+    ]
+    assert [e["now_s"] for e in events if e["event"] == "setpoint_timeout_restored"] == [3.0]
+    assert stub_values() == [2.0, 3.0]
 
 
 def test_a_run_stopped_with_sigterm_still_leaves_its_results(tmp_path: Path) -> None:

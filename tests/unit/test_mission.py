@@ -105,9 +105,9 @@ def test_regular_mission_has_the_papers_numbers(regular: mission.Mission) -> Non
         (variant({"colour": "red"}), "m.yaml: colour: unknown key"),
         (
             variant({"safety": {"setpoint_timeout_s": "soon"}}),
-            "m.yaml: safety.setpoint_timeout_s: expected auto, keep, or seconds in [0.1, 60]",
+            "m.yaml: safety.setpoint_timeout_s: expected keep, auto, or seconds in [0.1, 60]",
         ),
-        (variant({"safety": {"setpoint_timeout_s": 0.0}}), "safety.setpoint_timeout_s: expected auto, keep, or"),
+        (variant({"safety": {"setpoint_timeout_s": 0.0}}), "safety.setpoint_timeout_s: expected keep, auto, or"),
         ([1, 2], "m.yaml: (top level): expected a mapping of keys, got a list"),
         (variant({"law": 3}), "m.yaml: law: expected a mapping of keys, got the number 3"),
     ],
@@ -229,8 +229,8 @@ def test_reverse_deadband_is_a_law_option() -> None:
     assert "law.reverse_deadband_rad: expected an angle" in error_of(variant({"law.reverse_deadband_rad": 2}))
 
 
-def test_the_setpoint_timeout_is_auto_unless_set() -> None:
-    assert mission.from_dict(variant(), "m.yaml").safety.setpoint_timeout == "auto"
+def test_the_setpoint_timeout_is_kept_unless_set() -> None:
+    assert mission.from_dict(variant(), "m.yaml").safety.setpoint_timeout == "keep"
     for value in ("keep", "auto", 1.0, 5):
         assert (
             mission.from_dict(variant({"safety": {"setpoint_timeout_s": value}}), "m.yaml").safety.setpoint_timeout
