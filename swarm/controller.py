@@ -1549,11 +1549,10 @@ class Controller:
             np.array([q[0] for q in normals], dtype=float),
             np.array([q[1] for q in normals], dtype=float),
         )
-        # The velocity flown now, as measured (a vehicle that cannot stop at once keeps its stopping point clear).
-        vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
-        flown = None
-        if math.isfinite(vn) and math.isfinite(ve):
-            flown = tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in frames.ned_to_valley(m.site, vn, ve))
+        # The velocity flown now, as measured (a vehicle that cannot stop at once keeps its stopping point clear):
+        # of this position's time, not a LOCAL_POSITION_NED that a lost frame left behind.
+        measured = self.flown_velocity()
+        flown = None if measured is None else (np.array([measured[0]]), np.array([measured[1]]))
         command, heading_before = self.command, np.asarray(before.heading_rad, dtype=float)
         if not self.cfg.lockstep and margins.vehicle_loop(m) is None:
             # Model (3) turns at a limited rate from where it points, not from the command before: with a latency

@@ -132,16 +132,25 @@ class FaultyChannel:
     faults: LinkFaults
     rng: np.random.Generator
     counts: Counter[str] = field(default_factory=Counter)
+    # A serial or radio link is a queue: jitter delays a datagram and those behind it, never lets one overtake
+    # another (only ``reorder`` does). Datagrams between peers go their own ways (fifo False).
+    fifo: bool = False
     _queue: list[tuple[float, int, bytes]] = field(default_factory=list)
     _order: int = 0
+    _last_due_s: float = -math.inf
     model: FaultModel = field(init=False)
 
     def __post_init__(self) -> None:
         self.model = FaultModel(self.faults, self.rng, self.counts)
 
     def push(self, data: bytes, now_s: float, slot: int | None = None) -> None:
+        in_order_s = self.faults.delay_s + self.faults.jitter_s
         for delay in self.model.fate(slot):
-            heapq.heappush(self._queue, (now_s + delay, self._order, data))
+            due_s = now_s + delay
+            if self.fifo and delay <= in_order_s:
+                due_s = max(due_s, self._last_due_s)
+                self._last_due_s = due_s
+            heapq.heappush(self._queue, (due_s, self._order, data))
             self._order += 1
 
     def pop_due(self, now_s: float) -> list[bytes]:

@@ -195,7 +195,7 @@ class FaultyLink:
         if self.faults is not None:
             for k, way in enumerate(Way):
                 rng = np.random.default_rng([self.seed, self.uav, k, _SEED_TAG])
-                self._channels[way] = FaultyChannel(self.faults, rng, Counter())
+                self._channels[way] = FaultyChannel(self.faults, rng, Counter(), fifo=True)
         self._group: list[bytes] = []
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True

@@ -57,3 +57,30 @@ def test_same_seed_same_faults() -> None:
 def test_invalid_faults_are_refused(bad: LinkFaults) -> None:
     with pytest.raises(ValueError):
         bad.validate()
+
+
+def test_jitter_on_a_queue_keeps_the_order_and_only_reordering_breaks_it() -> None:
+    # An autopilot's link (the relay's channels) is a queue: a datagram sent 1 ms after another never overtakes
+    # it, whatever its draw of jitter; between peers datagrams go their own ways. MAVLink signing refuses a frame
+    # older than the last one taken, so a jitter that reordered a telemetry burst lost half of it.
+    jitter = LinkFaults(delay_s=0.25, jitter_s=0.05)
+    for fifo, keeps_order in ((True, True), (False, False)):
+        ch = FaultyChannel(jitter, np.random.default_rng(3), fifo=fifo)
+        for i in range(200):
+            ch.push(bytes([i]), i * 0.001)
+        out = [d[0] for d in ch.pop_due(10.0)]
+        assert sorted(out) == list(range(200))
+        assert (out == list(range(200))) is keeps_order
+    # Each datagram still waits at least its delay, and at most the delay and jitter of the worst before it.
+    ch = FaultyChannel(jitter, np.random.default_rng(3), fifo=True)
+    for i in range(50):
+        ch.push(bytes([i]), i * 0.1)
+    timed = ch.pop_due_timed(100.0)
+    for i, (due_s, _) in enumerate(timed):
+        assert 0.25 <= due_s - i * 0.1 <= 0.30 + 1e-12
+    # Reordering still holds a datagram back behind the next ones.
+    ch = FaultyChannel(LinkFaults(delay_s=0.25, jitter_s=0.05, reorder=0.3), np.random.default_rng(3), fifo=True)
+    for i in range(200):
+        ch.push(bytes([i]), i * 0.01)
+    out = [d[0] for d in ch.pop_due(100.0)]
+    assert out != list(range(200)) and ch.counts["reordered"] > 30
