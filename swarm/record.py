@@ -15,9 +15,11 @@ Entities (valley frame, metres; timelines ``step`` and ``sim_time``):
     metrics/speed/<i>, metrics/heading/<i>, metrics/separation, metrics/min_pair_half,
     metrics/min_border, metrics/coverage          time series
 
-The recorder can write a file, stream to a viewer (``live=True``), or both. It is fed step by step
-(``log_step``) so a live run shows the flight as it happens, and flushed as it goes, so a run that
-stops half-way still leaves a readable file.
+The recorder can write a file, stream to a viewer (``live=True``), or both. A live run feeds it step by
+step (``log_step``) so that it shows the flight as it happens, flushed as it goes, so a run that stops
+half-way still leaves a readable file. A whole flight (``record_trajectory``: the in-process engine, a run's
+ground truth at its end) goes in columns, one ``send_columns`` call per entity (``log_flight``), with the
+same rows as step by step: a ``log`` call costs some 30 us, a value in a column well under one.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import pyarrow as pa
 import rerun as rr
 
 from swarm.geometry import Valley
@@ -37,6 +40,7 @@ from swarm.metrics import Trajectory, coverage
 from swarm.mission import Mission
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 TRAIL_STEPS = 60
 COVERAGE_EVERY = 50  # steps between coverage updates (the metric costs a few ms)
 APP_ID = "valley-swarm"
@@ -139,6 +143,108 @@ class Recorder:
             cov = coverage(traj, m.valley, m.coverage_radius_m, m.coverage_from_x_m, x_to, column_m=0.25)
             rec.log("metrics/coverage", rr.Scalars(cov.fraction))
 
+    def log_flight(self, traj: Trajectory, first_step: int = 0) -> None:
+        """Every per-step entity of a whole flight, one ``send_columns`` call each: the rows that
+        :meth:`log_step` would log at steps ``first_step``.. (without its wall-clock ``log_time``)."""
+        rec, m, n, K = self.rec, self.mission, traj.n, traj.steps
+        if K == 0:
+            return
+        steps = np.arange(first_step, first_step + K)
+        times = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=traj.t_s)]
+        pos = np.stack([traj.x_m, traj.y_m], axis=-1)  # (K, n, 2)
+        flat = pos.reshape(-1, 2)
+        per_uav = np.full(K, n)
+        colors = np.tile(np.asarray(self.colors, dtype=np.uint8).reshape(-1, 3), (K, 1))
+        rec.send_columns(
+            "uavs",
+            indexes=times,
+            columns=[
+                *rr.Points2D.columns(
+                    positions=flat, colors=colors, labels=[str(i + 1) for i in range(n)] * K
+                ).partition(per_uav),
+                *rr.Points2D.columns(radii=np.full(K, 0.6)),
+            ],
+        )
+        rec.send_columns(
+            "uavs/coverage",
+            indexes=times,
+            columns=[
+                *rr.Points2D.columns(positions=flat).partition(per_uav),
+                *rr.Points2D.columns(radii=np.full(K, m.coverage_radius_m), colors=np.tile([60, 160, 60, 40], (K, 1))),
+            ],
+        )
+        rec.send_columns(
+            "uavs/trails",
+            indexes=times,
+            columns=[
+                *rr.LineStrips2D.columns(strips=_trails(traj), colors=colors).partition(per_uav),
+                *rr.LineStrips2D.columns(radii=np.full(K, 0.12)),
+            ],
+        )
+        rec.send_columns(
+            "chain",
+            indexes=times,
+            columns=rr.LineStrips2D.columns(
+                strips=_strips(flat, np.arange(0, K * n + 1, n)),
+                colors=np.tile([40, 90, 200], (K, 1)),
+                radii=np.full(K, 0.08),
+            ),
+        )
+        # The barrier sensors' border points: each step the upper border's found points, then the lower's.
+        x, y = traj.x_m.ravel(), traj.y_m.ravel()
+        seen = [border.nearest(x, y, m.sensing_radius_m) for border in (m.valley.upper, m.valley.lower)]
+        sx = np.hstack([s.x_m.reshape(K, n) for s in seen])
+        sy = np.hstack([s.y_m.reshape(K, n) for s in seen])
+        ok = np.isfinite(np.hstack([s.distance_m.reshape(K, n) for s in seen]))
+        rec.send_columns(
+            "sensed/borders",
+            indexes=times,
+            columns=[
+                *rr.Points2D.columns(positions=np.column_stack([sx[ok], sy[ok]])).partition(ok.sum(axis=1)),
+                *rr.Points2D.columns(radii=np.full(K, 0.35), colors=np.tile([220, 120, 0], (K, 1))),
+            ],
+        )
+        self._log_coverage_column(traj, first_step)
+
+    def _log_coverage_column(self, traj: Trajectory, first_step: int) -> None:
+        """The ground covered and the coverage so far, every COVERAGE_EVERY steps, as :meth:`log_step` logs them."""
+        m = self.mission
+        at = [k for k in range(1, traj.steps) if (first_step + k) % COVERAGE_EVERY == 0]
+        if not at:
+            return
+        centres, counts, covered, cov_at = [], [], [], []
+        for k in at:
+            xs, ys = traj.x_m[: k + 1], traj.y_m[: k + 1]
+            step = max(1, (k + 1) // 400)
+            centres.append(np.column_stack([xs[::step].ravel(), ys[::step].ravel()]))
+            counts.append(centres[-1].shape[0])
+            x_to = float(xs[-1].min())
+            if x_to > m.coverage_from_x_m and m.valley.is_function_of_x:
+                part = Trajectory(traj.t_s[: k + 1], xs, ys, np.zeros_like(xs), np.zeros_like(xs))
+                cov = coverage(part, m.valley, m.coverage_radius_m, m.coverage_from_x_m, x_to, column_m=0.25)
+                covered.append(cov.fraction)
+                cov_at.append(k)
+        steps = np.asarray(at) + first_step
+        self.rec.send_columns(
+            "coverage/area",
+            indexes=[rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=traj.t_s[at])],
+            columns=[
+                *rr.Points2D.columns(positions=np.vstack(centres)).partition(counts),
+                *rr.Points2D.columns(
+                    radii=np.full(len(at), m.coverage_radius_m), colors=np.tile([60, 160, 60, 25], (len(at), 1))
+                ),
+            ],
+        )
+        if cov_at:
+            self.rec.send_columns(
+                "metrics/coverage",
+                indexes=[
+                    rr.TimeColumn("step", sequence=np.asarray(cov_at) + first_step),
+                    rr.TimeColumn("sim_time", duration=traj.t_s[cov_at]),
+                ],
+                columns=rr.Scalars.columns(scalars=covered),
+            )
+
     def log_series(self, traj: Trajectory, first_step: int = 0) -> None:
         """Per-step time series of a whole flight, in columns (cheap)."""
         rec, m = self.rec, self.mission
@@ -175,6 +281,31 @@ class Recorder:
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+
+
+def _strips(points: FloatArray, offsets: IntArray) -> pa.Array:
+    """Line strips as one Arrow array: strip j is points[offsets[j]:offsets[j + 1]] (built at once: the
+    SDK converts a list of strips one strip at a time)."""
+    strip_type = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+    coords = pa.array(np.ascontiguousarray(points, dtype=np.float32).ravel())
+    return pa.ListArray.from_arrays(
+        pa.array(offsets.astype(np.int32)),
+        pa.FixedSizeListArray.from_arrays(coords, type=strip_type.value_type),
+        type=strip_type,
+    )
+
+
+def _trails(traj: Trajectory) -> pa.Array:
+    """Each UAV's last TRAIL_STEPS positions at every step (the trails of :meth:`Recorder.log_step`), as
+    strips in step-major, UAV-minor order."""
+    K, n = traj.steps, traj.n
+    length = np.minimum(np.arange(K) + 1, TRAIL_STEPS)  # per step
+    per_strip = np.repeat(length, n)
+    offsets = np.concatenate([[0], np.cumsum(per_strip)])
+    strip = np.repeat(np.arange(K * n), per_strip)
+    row, uav = strip // n, strip % n
+    at = row - per_strip[strip] + 1 + (np.arange(offsets[-1]) - offsets[strip])
+    return _strips(np.column_stack([traj.x_m[at, uav], traj.y_m[at, uav]]), offsets)
 
 
 def _palette(n: int) -> list[list[int]]:
@@ -224,10 +355,7 @@ def record_trajectory(
     hi = float(np.nanmax(traj.x_m)) if traj.steps else mission.x_range_m[1]
     r = Recorder(mission, path, live=live, x_range=(lo, hi))
     try:
-        for k in range(traj.steps):
-            r.log_step(
-                first_step + k, float(traj.t_s[k]), traj.x_m[k], traj.y_m[k], traj.heading_rad[k], traj.speed_m_s[k]
-            )
+        r.log_flight(traj, first_step)
         r.log_series(traj, first_step)
         if plan_info:
             log_plan(r.rec, plan_info, first_step)
