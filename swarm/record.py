@@ -36,7 +36,7 @@ import pyarrow as pa
 import rerun as rr
 
 from swarm.geometry import Valley
-from swarm.metrics import Trajectory, coverage
+from swarm.metrics import Trajectory, border_clearance, coverage
 from swarm.mission import Mission
 
 FloatArray = npt.NDArray[np.float64]
@@ -257,17 +257,16 @@ class Recorder:
             rec.send_columns(
                 f"metrics/heading/{i + 1}", indexes=times, columns=rr.Scalars.columns(scalars=traj.heading_rad[:, i])
             )
-        half_pair = np.full(traj.steps, math.inf)
-        for k in range(traj.steps):
-            dx = traj.x_m[k][:, None] - traj.x_m[k][None, :]
-            dy = traj.y_m[k][:, None] - traj.y_m[k][None, :]
-            d = np.hypot(dx, dy)
-            np.fill_diagonal(d, np.inf)
-            half_pair[k] = d.min() / 2.0 if traj.n > 1 and traj.n <= 400 else math.nan
-        x, y = traj.x_m.ravel(), traj.y_m.ravel()
-        du = m.valley.upper.nearest(x, y, math.inf).distance_m.reshape(traj.x_m.shape)
-        dl = m.valley.lower.nearest(x, y, math.inf).distance_m.reshape(traj.x_m.shape)
-        inside = m.valley.contains(x, y).reshape(traj.x_m.shape)
+        half_pair = np.full(traj.steps, math.nan)
+        if 1 < traj.n <= 400:
+            # Every pair at every step, in blocks of steps of some 4 million pairs.
+            block = max(1, 4_000_000 // (traj.n * traj.n))
+            off_diagonal = ~np.eye(traj.n, dtype=bool)
+            for a in range(0, traj.steps, block):
+                xs, ys = traj.x_m[a : a + block], traj.y_m[a : a + block]
+                d = np.hypot(xs[:, :, None] - xs[:, None, :], ys[:, :, None] - ys[:, None, :])
+                half_pair[a : a + block] = np.where(off_diagonal, d, np.inf).min(axis=(1, 2)) / 2.0
+        du, dl, inside = border_clearance(traj, m.valley)
         border = np.where(inside, np.minimum(du, dl), -np.minimum(du, dl)).min(axis=1)
         rec.send_columns("metrics/min_pair_half", indexes=times, columns=rr.Scalars.columns(scalars=half_pair))
         rec.send_columns("metrics/min_border", indexes=times, columns=rr.Scalars.columns(scalars=border))
