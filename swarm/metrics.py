@@ -194,37 +194,26 @@ def densify(traj: Trajectory, max_gap_m: float) -> tuple[FloatArray, FloatArray]
     return np.concatenate([xs.ravel(), x[-1]]), np.concatenate([ys.ravel(), y[-1]])
 
 
-def _capsule_spans(
-    xc: FloatArray, ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray, r: float
-) -> tuple[FloatArray, FloatArray]:
-    """Where the vertical line x = xc cuts the capsule of radius r around the segment a-b (the ground a
-    disk sweeps in one step): [low, high], NaN where it misses. The capsule is convex, so this is one
-    interval, bounded by the two end disks and the segment's two copies offset by r along its normal."""
-    lows, highs = [], []
-    for px, py in ((ax, ay), (bx, by)):
-        h = np.sqrt(r * r - (xc - px) ** 2)  # NaN outside the disk
-        lows.append(py - h)
-        highs.append(py + h)
-    dx, dy = bx - ax, by - ay
-    length = np.hypot(dx, dy)
-    moving = np.abs(dx) > 1e-12 * np.maximum(length, 1.0)
-    safe_len = np.where(length > 0.0, length, 1.0)
-    # Unit normal pointing up (+y); for a segment along +x or -x it is (0, 1).
-    nx, ny = -dy / safe_len, dx / safe_len
-    flip = ny < 0.0
-    nx, ny = np.where(flip, -nx, nx), np.where(flip, -ny, ny)
-    for sign, bucket in ((1.0, highs), (-1.0, lows)):
-        ox = ax + sign * r * nx
-        f = (xc - ox) / np.where(moving, dx, 1.0)
-        on = moving & (f >= 0.0) & (f <= 1.0)
-        bucket.append(np.where(on, ay + sign * r * ny + f * dy, np.nan))
-    return np.fmin.reduce(lows), np.fmax.reduce(highs)
+@dataclass(frozen=True)
+class _Segments:
+    """The step segments a-b of every UAV with what the cut of each one's capsule needs per segment (its
+    two straight sides, offset by r along the upward normal), sorted by the x where the capsule starts."""
+
+    ax: FloatArray
+    ay: FloatArray
+    bx: FloatArray
+    by: FloatArray
+    uav: IntArray
+    x_lo: FloatArray  # min(ax, bx) - r
+    x_hi: FloatArray  # max(ax, bx) + r
+    moving: npt.NDArray[np.bool_]  # not straight up or down
+    dx: FloatArray  # bx - ax where moving, else 1 (a divisor)
+    dy: FloatArray
+    side_x: tuple[FloatArray, FloatArray]  # upper and lower side: the x and y of its first point
+    side_y: tuple[FloatArray, FloatArray]
 
 
-def _swept_spans(traj: Trajectory, r: float, xc: FloatArray) -> tuple[IntArray, FloatArray, FloatArray, IntArray]:
-    """Where each column x = xc (sorted) cuts the ground swept by the R_a disks: one row (column, low,
-    high, UAV) per step segment that reaches the column."""
-    cols = xc.size
+def _segments(traj: Trajectory, r: float) -> _Segments:
     n = traj.n
     # Every step of every UAV is a segment; the last position also stands alone.
     if traj.steps >= 2:
@@ -237,23 +226,90 @@ def _swept_spans(traj: Trajectory, r: float, xc: FloatArray) -> tuple[IntArray, 
     ok = np.isfinite(ax) & np.isfinite(ay) & np.isfinite(bx) & np.isfinite(by)
     ax, ay, bx, by, uav = ax[ok], ay[ok], bx[ok], by[ok], uav[ok]
     seg_lo = np.minimum(ax, bx) - r
-    seg_hi = np.maximum(ax, bx) + r
     order = np.argsort(seg_lo)
-    ax, ay, bx, by, seg_lo, seg_hi = ax[order], ay[order], bx[order], by[order], seg_lo[order], seg_hi[order]
-    uav = uav[order]
+    ax, ay, bx, by, seg_lo, uav = ax[order], ay[order], bx[order], by[order], seg_lo[order], uav[order]
+    dx, dy = bx - ax, by - ay
+    length = np.hypot(dx, dy)
+    moving = np.abs(dx) > 1e-12 * np.maximum(length, 1.0)
+    safe_len = np.where(length > 0.0, length, 1.0)
+    # Unit normal pointing up (+y); for a segment along +x or -x it is (0, 1).
+    nx, ny = -dy / safe_len, dx / safe_len
+    flip = ny < 0.0
+    nx, ny = np.where(flip, -nx, nx), np.where(flip, -ny, ny)
+    sides = [(ax + sign * r * nx, ay + sign * r * ny) for sign in (1.0, -1.0)]
+    return _Segments(
+        ax,
+        ay,
+        bx,
+        by,
+        uav,
+        seg_lo,
+        np.maximum(ax, bx) + r,
+        moving,
+        np.where(moving, dx, 1.0),
+        dy,
+        (sides[0][0], sides[1][0]),
+        (sides[0][1], sides[1][1]),
+    )
+
+
+def _capsule_spans(xc: FloatArray, seg: _Segments, idx: IntArray, r: float) -> tuple[FloatArray, FloatArray]:
+    """Where the vertical line x = xc[j] cuts the capsule of radius r around segment idx[j] (the ground a
+    disk sweeps in one step): [low, high], NaN where it misses. The capsule is convex, so this is one
+    interval, bounded by the two end disks and the segment's two copies offset by r along its normal."""
+    low: FloatArray | None = None
+    high: FloatArray | None = None
+    for px, py in ((seg.ax[idx], seg.ay[idx]), (seg.bx[idx], seg.by[idx])):
+        h = np.sqrt(r * r - (xc - px) ** 2)  # NaN outside the disk
+        low = py - h if low is None else np.fmin(low, py - h)
+        high = py + h if high is None else np.fmax(high, py + h)
+    assert low is not None and high is not None
+    moving, dx, dy = seg.moving[idx], seg.dx[idx], seg.dy[idx]
+    for side, out in ((0, high), (1, low)):
+        f = (xc - seg.side_x[side][idx]) / dx
+        on = moving & (f >= 0.0) & (f <= 1.0)
+        y = seg.side_y[side][idx] + f * dy
+        if side == 0:
+            high = np.fmax(out, np.where(on, y, np.nan))
+        else:
+            low = np.fmin(out, np.where(on, y, np.nan))
+    return low, high
+
+
+Spans = tuple[IntArray, FloatArray, FloatArray, IntArray]
+# Spans already cut, by (radius, columns): one per trajectory, shared by the measures of one flight that cut
+# the same columns (coverage and overlap of a mission), see mission_coverage.
+SpanCache = dict[tuple[float, bytes], Spans]
+
+
+def _swept_spans(traj: Trajectory, r: float, xc: FloatArray, cache: SpanCache | None = None) -> Spans:
+    """Where each column x = xc (sorted) cuts the ground swept by the R_a disks: one row (column, low,
+    high, UAV) per step segment that reaches the column."""
+    key = (r, np.ascontiguousarray(xc, dtype=np.float64).tobytes())
+    if cache is not None and key in cache:
+        return cache[key]
+    spans = _cut(traj, r, xc)
+    if cache is not None:
+        cache[key] = spans
+    return spans
+
+
+def _cut(traj: Trajectory, r: float, xc: FloatArray) -> Spans:
+    seg = _segments(traj, r)
+    seg_lo, seg_hi = seg.x_lo, seg.x_hi
     reach = float((seg_hi - seg_lo).max()) if seg_lo.size else 0.0
     # Candidates for column c: segments whose x-extent (+- r) starts within `reach` before it.
     lo_i = np.searchsorted(seg_lo, xc - reach, side="left")
     hi_i = np.searchsorted(seg_lo, xc, side="right")
     counts = hi_i - lo_i
-    col = np.repeat(np.arange(cols), counts)
+    col = np.repeat(np.arange(xc.size), counts)
     starts = np.cumsum(counts) - counts
     idx = np.repeat(lo_i, counts) + (np.arange(int(counts.sum())) - np.repeat(starts, counts))
     near = seg_hi[idx] >= xc[col]
     col, idx = col[near], idx[near]
     with np.errstate(invalid="ignore"):
-        span_lo, span_hi = _capsule_spans(xc[col], ax[idx], ay[idx], bx[idx], by[idx], r)
-    return col, span_lo, span_hi, uav[idx]
+        span_lo, span_hi = _capsule_spans(xc[col], seg, idx, r)
+    return col, span_lo, span_hi, seg.uav[idx]
 
 
 def _merged_length(
@@ -266,7 +322,9 @@ def _merged_length(
     # keys at once without mixing them.
     shift = key * band - base
     lo_s, hi_s = lo + shift, hi + shift
-    order = np.lexsort((lo_s, key))
+    # The bands are disjoint, so sorting by the shifted low end alone sorts by (key, low); stable, as
+    # lexsort was, for the same order of equal ends.
+    order = np.argsort(lo_s, kind="stable")
     key, lo_s, hi_s = key[order], lo_s[order], hi_s[order]
     running = np.maximum.accumulate(hi_s) if hi_s.size else hi_s
     before = np.concatenate([[-np.inf], running[:-1]])
@@ -283,9 +341,12 @@ def coverage(
     x_to_m: float,
     column_m: float = 0.05,
     tolerance_m: float = 1e-3,
+    *,
+    cache: SpanCache | None = None,
 ) -> Coverage:
     """Condition 3 over [x_from, x_to]: the valley cut into columns ``column_m`` wide; in each column,
-    the exact length of its cross-section covered by the ground the R_a disks swept, step by step."""
+    the exact length of its cross-section covered by the ground the R_a disks swept, step by step.
+    ``cache``: a dict shared by the measures of this trajectory, so that columns are cut only once."""
     if not x_to_m > x_from_m:
         return Coverage(1.0, x_from_m, x_to_m, [])
     r = coverage_radius_m
@@ -293,7 +354,7 @@ def coverage(
     xc = x_from_m + (np.arange(cols) + 0.5) * (x_to_m - x_from_m) / cols
     top, bottom = valley.upper.y_at(xc), valley.lower.y_at(xc)
     width = np.maximum(top - bottom, 0.0)
-    col, span_lo, span_hi, _ = _swept_spans(traj, r, xc)
+    col, span_lo, span_hi, _ = _swept_spans(traj, r, xc, cache)
     lo = np.maximum(span_lo, bottom[col])
     hi = np.minimum(span_hi, top[col])
     keep = hi > lo  # False for NaN too
@@ -346,6 +407,8 @@ def area_coverage(
     x_to_m: float = math.inf,
     column_m: float = 0.05,
     tolerance_m: float = 1e-3,
+    *,
+    cache: SpanCache | None = None,
 ) -> AreaCoverage:
     """The fraction of a polygon (with x in [x_from, x_to]) covered by the ground the R_a disks swept.
     Exact along each column (the capsule of every step cut by the column's line, the polygon's cross-
@@ -357,7 +420,7 @@ def area_coverage(
     x0 = max(x_from_m, float(outline[:, 0].min()))
     x1 = min(x_to_m, float(outline[:, 0].max()))
     width_step = (x1 - x0) / xc.size
-    col, span_lo, span_hi, _ = _swept_spans(traj, coverage_radius_m, xc)
+    col, span_lo, span_hi, _ = _swept_spans(traj, coverage_radius_m, xc, cache)
     lo, hi, key, _ = _clip_to_intervals(col, span_lo, span_hi, icol, ia, ib)
     y_base = float(ia.min())
     band = float(ib.max()) - y_base + 1.0
@@ -447,6 +510,8 @@ def overlap_ratio(
     x_from_m: float,
     x_to_m: float,
     column_m: float = 0.05,
+    *,
+    cache: SpanCache | None = None,
 ) -> float:
     """How many times over the covered ground was covered, less one: the sum over UAVs of the area each
     one's R_a disk swept (within the valley, for x in [x_from, x_to]) divided by the area they swept
@@ -464,7 +529,7 @@ def overlap_ratio(
         xc, icol, ia, ib = region_columns(valley.outline(), x_from_m, x_to_m, column_m)
     if ia.size == 0:
         return 0.0
-    col, span_lo, span_hi, uav = _swept_spans(traj, coverage_radius_m, xc)
+    col, span_lo, span_hi, uav = _swept_spans(traj, coverage_radius_m, xc, cache)
     lo, hi, key, span = _clip_to_intervals(col, span_lo, span_hi, icol, ia, ib)
     y_base = float(np.nanmin(ia))
     band = float(np.nanmax(ib)) - y_base + 1.0
@@ -559,13 +624,15 @@ def mission_coverage(
         valley = sweep_range(mission) if mission.coverage_of is CoverageOf.SWEEP_RANGE else mission.valley
         kind = CoverageKind.SWEEP_RANGE if mission.coverage_of is CoverageOf.SWEEP_RANGE else CoverageKind.FUNCTION
         hi = final_x(traj, window_uavs)[0] if mission.coverage_to_x_m is None else mission.coverage_to_x_m
-        cov = coverage(traj, valley, r, lo, hi)
-        ovl = overlap_ratio(traj, valley, r, lo, hi)
+        cache: SpanCache = {}
+        cov = coverage(traj, valley, r, lo, hi, cache=cache)
+        ovl = overlap_ratio(traj, valley, r, lo, hi, cache=cache)
         return MissionCoverage(kind, cov.fraction, cov.x_from_m, cov.x_to_m, cov.uncovered_m, None, ovl, None, valley)
     hi = math.inf if mission.coverage_to_x_m is None else mission.coverage_to_x_m
     outline = mission.valley.outline()
-    area = area_coverage(traj, outline, r, lo, hi)
-    ovl = overlap_ratio(traj, mission.valley, r, lo, hi)
+    cache = {}
+    area = area_coverage(traj, outline, r, lo, hi, cache=cache)
+    ovl = overlap_ratio(traj, mission.valley, r, lo, hi, cache=cache)
     return MissionCoverage(
         CoverageKind.POLYGON, area.fraction, area.x_from_m, area.x_to_m, area.uncovered_x, area.uncovered_m2, ovl, area
     )
