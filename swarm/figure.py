@@ -1,6 +1,9 @@
 """The paper-style figure of a flight (like Figures 5, 8, 9, 12): paths between the borders with the
 swarm at a few sampled times, main-heading arrows where it changed, virtual borders dashed, and the
-area covered by the R_a disks with what was left uncovered in red."""
+area covered by the R_a disks with what was left uncovered in red.
+
+Drawn on a bare Agg canvas (no pyplot, no GUI backend to import), the disks and the uncovered strips as one
+collection each, in a layout of fixed margins (a layout engine measures every artist in a first draw)."""
 
 from __future__ import annotations
 
@@ -9,16 +12,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt
 import numpy as np
 import numpy.typing as npt
 from matplotlib.axes import Axes
-from matplotlib.collections import PatchCollection
-from matplotlib.patches import Circle, Rectangle
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import EllipseCollection, PolyCollection
+from matplotlib.figure import Figure
 
 from swarm.geometry import Border, OffsetBorder, PolylineBorder, Valley
 from swarm.metrics import AreaCoverage, Trajectory, area_coverage, densify, sweep_range
@@ -26,6 +25,8 @@ from swarm.mission import CoverageOf, Mission
 
 FloatArray = npt.NDArray[np.float64]
 SNAPSHOTS = 6
+# The fixed layout, in inches: room for the tick labels and axis labels, and per line of a panel's title.
+_LEFT_IN, _RIGHT_IN, _BOTTOM_IN, _TITLE_LINE_IN, _TITLE_PAD_IN = 0.75, 0.2, 0.55, 0.17, 0.12
 
 
 @dataclass(frozen=True)
@@ -92,12 +93,36 @@ def draw(
     ex = extras or Extras()
     x_lo, x_hi, y_lo, y_hi = _limits(traj, ex.sweep_range or valley, coverage_radius_m)
     wide = (x_hi - x_lo) / max(y_hi - y_lo, 1e-9)
+    label = f"{title}: paths of {traj.n} UAVs, the swarm at {SNAPSHOTS} times"
+    if ex.heading_changes:
+        label += ", arrows: new main headings"
+    paths_title = label + (f"\n{ex.subtitle}" if ex.subtitle else "")
+    red = bool((ex.area is not None and ex.area.strips) or uncovered_x)
+    cov_title = (
+        "covered area (union of the R_a disks)"
+        + (", uncovered in red" if red else "")
+        + "".join(f"\n{note}" for note in ex.notes)
+    )
+    heads = [_TITLE_LINE_IN * (t.count("\n") + 1) + _TITLE_PAD_IN for t in (paths_title, cov_title)]
     # Two panels stacked for a long valley, side by side for a compact one (a U-turn).
-    if wide > 1.6:
-        height = min(11.0, 2 * (12.0 / wide) + 1.8)
-        fig, (ax_paths, ax_cov) = plt.subplots(2, 1, figsize=(12, height), constrained_layout=True)
+    stacked = wide > 1.6
+    size = (12.0, min(11.0, 2 * (12.0 / wide) + 1.8)) if stacked else (15.0, 7.0 / max(wide, 0.5) + 0.8)
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    w, h = size
+    if stacked:
+        panel_h = max(0.5, (h - 2 * _BOTTOM_IN - heads[0] - heads[1]) / 2)
+        boxes = [
+            (_LEFT_IN, _BOTTOM_IN + panel_h + heads[1] + _BOTTOM_IN, w - _LEFT_IN - _RIGHT_IN, panel_h),
+            (_LEFT_IN, _BOTTOM_IN, w - _LEFT_IN - _RIGHT_IN, panel_h),
+        ]
     else:
-        fig, (ax_paths, ax_cov) = plt.subplots(1, 2, figsize=(15, 7.0 / max(wide, 0.5) + 0.8), constrained_layout=True)
+        panel_w = max(0.5, (w - 2 * (_LEFT_IN + _RIGHT_IN)) / 2)
+        boxes = [
+            (_LEFT_IN, _BOTTOM_IN, panel_w, h - _BOTTOM_IN - heads[0]),
+            (2 * _LEFT_IN + _RIGHT_IN + panel_w, _BOTTOM_IN, panel_w, h - _BOTTOM_IN - heads[1]),
+        ]
+    ax_paths, ax_cov = (fig.add_axes((x / w, y / h, bw / w, bh / h)) for x, y, bw, bh in boxes)
     n = traj.n
     grays = np.linspace(0.0, 0.6, n)
     for ax in (ax_paths, ax_cov):
@@ -142,19 +167,31 @@ def draw(
         ax_paths.annotate(
             f"{float(str(ch['heading_deg'])):.0f}°", (cx, cy), fontsize=7, xytext=(3, -9), textcoords="offset points"
         )
-    label = f"{title}: paths of {n} UAVs, the swarm at {SNAPSHOTS} times"
-    if ex.heading_changes:
-        label += ", arrows: new main headings"
-    ax_paths.set_title(label + (f"\n{ex.subtitle}" if ex.subtitle else ""), fontsize=9)
+    ax_paths.set_title(paths_title, fontsize=9)
 
     px, py = densify(traj, 0.5 * coverage_radius_m)
     keep = np.isfinite(px) & np.isfinite(py)
-    circles = [Circle((float(a), float(b)), coverage_radius_m) for a, b in zip(px[keep], py[keep], strict=True)]
-    ax_cov.add_collection(PatchCollection(circles, facecolor="tab:green", edgecolor="none", alpha=0.25))
+    # One collection for every disk (not an artist each), drawn in data units.
+    ax_cov.add_collection(
+        EllipseCollection(
+            2 * coverage_radius_m,
+            2 * coverage_radius_m,
+            0.0,
+            units="xy",
+            offsets=np.column_stack([px[keep], py[keep]]),
+            offset_transform=ax_cov.transData,
+            facecolor="tab:green",
+            edgecolor="none",
+            alpha=0.25,
+        )
+    )
     if ex.area is not None and ex.area.strips:
-        w = ex.area.column_m
-        bars = [Rectangle((x - 0.5 * w, a), w, b - a) for x, a, b in ex.area.strips]
-        ax_cov.add_collection(PatchCollection(bars, facecolor="tab:red", edgecolor="tab:red", linewidth=0.3))
+        half = 0.5 * ex.area.column_m
+        x, a, b = np.asarray(ex.area.strips, dtype=float).T
+        corners = np.stack(
+            [np.column_stack(c) for c in ((x - half, a), (x + half, a), (x + half, b), (x - half, b))], 1
+        )
+        ax_cov.add_collection(PolyCollection(list(corners), facecolor="tab:red", edgecolor="tab:red", linewidth=0.3))
     else:
         band = ex.sweep_range or valley
         for a, b in uncovered_x or []:
@@ -168,17 +205,10 @@ def draw(
         for xw in ex.coverage_window_x:
             if math.isfinite(xw) and x_lo < xw < x_hi:
                 ax_cov.axvline(xw, color="gray", linestyle=":", linewidth=1.0)
-    red = bool((ex.area is not None and ex.area.strips) or uncovered_x)
-    ax_cov.set_title(
-        "covered area (union of the R_a disks)"
-        + (", uncovered in red" if red else "")
-        + "".join(f"\n{note}" for note in ex.notes),
-        fontsize=9,
-    )
+    ax_cov.set_title(cov_title, fontsize=9)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp.png")
     fig.savefig(tmp, dpi=110)
-    plt.close(fig)
     tmp.replace(out)
 
 
