@@ -6,10 +6,10 @@ machine's speed by `tools/bench_sim.py`'s n = 6 figure.
 Each repetition runs `swarm sim MISSION --out DIR` as a new process (start-up, imports, the flight, the
 metrics, the files) and, in turn, the same with `--no-figure --no-recording`; the two alternate, so that a
 burst of other work on the machine falls on both. It prints the min and median wall time of each, the
-machine's n = 6 time per step (the best of three means over 2,000 steps, as bench_sim), the load average
-before and after, and each time scaled to the reference machine of issue 14 (one where bench_sim reads
-0.2 ms per step at n = 6): time x 0.2 / (this machine's ms per step). Targets there: 1.5 s with outputs,
-0.8 s without.
+machine's n = 6 time per step before and after (each the best of three means over 2,000 steps, as
+bench_sim), the load average before and after, and each time scaled to the reference machine of issue 14
+(one where bench_sim reads 0.2 ms per step at n = 6): time x 0.2 / (the mean of the two ms per step here).
+Targets there: 1.5 s with outputs, 0.8 s without.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_sim import time_per_step, widened  # noqa: E402
+from bench_sim import time_per_step, widened
 
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE_MS_PER_STEP = 0.2  # bench_sim at n = 6 on issue 14's reference machine
@@ -58,18 +58,21 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7, help="runs of each kind (default 7)")
     args = ap.parse_args()
     load_before = os.getloadavg()
-    per_step_ms = time_per_step(widened(6), 2000) * 1e3
+    speed = [time_per_step(widened(6), 2000) * 1e3]
     times: dict[str, list[float]] = {"with outputs": [], "without outputs": []}
     with tempfile.TemporaryDirectory(prefix="bench-outputs-") as tmp:
         one_run(args.mission, Path(tmp) / "warm", outputs=True)  # page cache, .pyc files, the font cache
         for k in range(args.repeats):
             for label, outputs in (("with outputs", True), ("without outputs", False)):
                 times[label].append(one_run(args.mission, Path(tmp) / f"run-{k}-{outputs}", outputs))
+    speed.append(time_per_step(widened(6), 2000) * 1e3)
     load_after = os.getloadavg()
+    per_step_ms = statistics.mean(speed)
     scale = REFERENCE_MS_PER_STEP / per_step_ms
     print(f"machine: {os.cpu_count()} cores, load average {load_before[0]:.2f} before, {load_after[0]:.2f} after")
     print(
-        f"bench_sim n = 6: {per_step_ms:.3f} ms per step (reference machine: {REFERENCE_MS_PER_STEP}; scale {scale:.3f})"
+        f"bench_sim n = 6: {speed[0]:.3f} ms per step before, {speed[1]:.3f} after (reference machine:"
+        f" {REFERENCE_MS_PER_STEP}; scale {scale:.3f} from their mean)"
     )
     print(f"swarm sim {args.mission.name}, whole process, {args.repeats} runs each:")
     print(f"  {'':16} {'min s':>7} {'median s':>9} {'max s':>7}   {'on the reference (min, median)':>31}   target")
