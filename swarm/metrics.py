@@ -117,6 +117,42 @@ class SafetyReport:
     episodes: list[Episode]
 
 
+# Up to this many UAVs every pair at every step is measured at once (in blocks of steps); beyond, step by step
+# with the neighbour search's sort-and-sweep.
+_ALL_PAIRS_UP_TO = 64
+_PAIRS_PER_BLOCK = 1 << 20
+
+
+def _close_pairs(
+    traj: Trajectory, radius_m: float, closer_than_m: float
+) -> tuple[float, dict[tuple[int, int], list[tuple[int, float]]]]:
+    """The least distance of any pair within ``radius_m`` at any step, and for each pair (i < j) the steps
+    (and distances) at which it was closer than ``closer_than_m``, in step order."""
+    pair_min = math.inf
+    close: dict[tuple[int, int], list[tuple[int, float]]] = {}
+    n = traj.n
+    if 2 <= n <= _ALL_PAIRS_UP_TO:
+        iu, ju = np.triu_indices(n, 1)
+        block = max(1, _PAIRS_PER_BLOCK // iu.size)
+        for a in range(0, traj.steps, block):
+            xs, ys = traj.x_m[a : a + block], traj.y_m[a : a + block]
+            d = np.hypot(xs[:, iu] - xs[:, ju], ys[:, iu] - ys[:, ju])  # as pairs_within measures them
+            near = d <= radius_m
+            if near.any():
+                pair_min = min(pair_min, float(d[near].min()))
+            for k, p in zip(*np.nonzero(near & (d < closer_than_m)), strict=True):
+                close.setdefault((int(iu[p]), int(ju[p])), []).append((a + int(k), float(d[k, p])))
+        return pair_min, close
+    for k in range(traj.steps):
+        pr = pairs_within(traj.x_m[k], traj.y_m[k], radius_m)
+        if pr.distance_m.size:
+            pair_min = min(pair_min, float(pr.distance_m.min()))
+            hit = (pr.distance_m < closer_than_m) & (pr.i < pr.j)
+            for i, j, d in zip(pr.i[hit], pr.j[hit], pr.distance_m[hit], strict=True):
+                close.setdefault((int(i), int(j)), []).append((k, float(d)))
+    return pair_min, close
+
+
 def safety(traj: Trajectory, valley: Valley, safety_radius_m: float, sensing_radius_m: float) -> SafetyReport:
     """The paper's min separation and the collision episodes, judged on the trajectory alone (the ground truth,
     never what a controller believed). A pair closer than 2 R_p, or a UAV within R_p of a border or outside,
@@ -127,15 +163,7 @@ def safety(traj: Trajectory, valley: Valley, safety_radius_m: float, sensing_rad
     # A UAV outside the valley has a negative clearance: it has crossed its border.
     clearance = np.where(inside, border_d, -border_d)
     radius = max(2.0 * sensing_radius_m, 4.0 * safety_radius_m)
-    pair_min = math.inf
-    close: dict[tuple[int, int], list[tuple[int, float]]] = {}
-    for k in range(traj.steps):
-        pr = pairs_within(traj.x_m[k], traj.y_m[k], radius)
-        if pr.distance_m.size:
-            pair_min = min(pair_min, float(pr.distance_m.min()))
-            hit = (pr.distance_m < 2.0 * safety_radius_m) & (pr.i < pr.j)
-            for i, j, d in zip(pr.i[hit], pr.j[hit], pr.distance_m[hit], strict=True):
-                close.setdefault((int(i), int(j)), []).append((k, float(d)))
+    pair_min, close = _close_pairs(traj, radius, 2.0 * safety_radius_m)
     episodes: list[Episode] = []
     for (i, j), hits in close.items():
         steps = np.zeros(traj.steps, dtype=bool)
@@ -155,18 +183,18 @@ def safety(traj: Trajectory, valley: Valley, safety_radius_m: float, sensing_rad
                 )
             )
     bad = clearance < safety_radius_m
-    for i in np.flatnonzero(bad.any(axis=0)):
-        for a, b in _runs(bad[:, i]):
+    for u in np.flatnonzero(bad.any(axis=0)):
+        for a, b in _runs(bad[:, u]):
             episodes.append(
                 Episode(
                     "border",
-                    (int(i) + 1,),
+                    (int(u) + 1,),
                     a,
                     b,
                     float(traj.t_s[a]),
-                    float(traj.x_m[a, i]),
-                    float(traj.x_m[b, i]),
-                    float(clearance[a : b + 1, i].min()),
+                    float(traj.x_m[a, u]),
+                    float(traj.x_m[b, u]),
+                    float(clearance[a : b + 1, u].min()),
                 )
             )
     episodes.sort(key=lambda e: (e.first_step, e.uavs))

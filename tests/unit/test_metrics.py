@@ -116,3 +116,16 @@ def test_coverage_agrees_with_brute_force_on_a_wandering_flight() -> None:
     covered = (np.hypot(ax + u * dx - px, ay + u * dy - py) <= 3.0).any(axis=1)
     assert cov.fraction == pytest.approx(covered.mean(), abs=0.01)
     assert 0.3 < cov.fraction < 0.99
+
+
+def test_close_pairs_at_once_and_step_by_step_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every pair at every step at once (a few UAVs) finds what the per-step neighbour search finds, to the bit."""
+    rng = np.random.default_rng(7)
+    walk = np.cumsum(rng.normal(0.0, 0.4, size=(300, 12, 2)), axis=0) + rng.uniform(0.0, 12.0, size=(1, 12, 2))
+    walk[40, 3] = np.nan  # a lost fix is no pair
+    t = np.arange(300) * 0.5
+    traj = Trajectory(t, walk[..., 0], walk[..., 1], np.zeros((300, 12)), np.zeros((300, 12)))
+    at_once = metrics._close_pairs(traj, 14.0, 2.0)
+    monkeypatch.setattr(metrics, "_ALL_PAIRS_UP_TO", 0)
+    step_by_step = metrics._close_pairs(traj, 14.0, 2.0)
+    assert at_once[1] and at_once == step_by_step
