@@ -208,7 +208,8 @@ def draw(
     ax_cov.set_title(cov_title, fontsize=9)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    # zlib level 3: half the time of the default 6 on these figures, and no larger.
+    fig.savefig(tmp, dpi=110, pil_kwargs={"compress_level": 3})
     tmp.replace(out)
 
 
