@@ -340,12 +340,12 @@ def _cut(traj: Trajectory, r: float, xc: FloatArray) -> Spans:
     return col, span_lo, span_hi, seg.uav[idx]
 
 
-def _merged_length(
+def _merged(
     key: IntArray, lo: FloatArray, hi: FloatArray, keys: int, base: float, band: float
 ) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]:
     """The length of the union of the intervals [lo, hi] that share a key, for every key in 0..keys-1.
-    All intervals must lie within [base, base + band - 1]. Also returns the intervals sorted by (key,
-    lo) with the running end of the union before each one (for finding the gaps)."""
+    All intervals must lie within [base, base + band - 1]. Also the intervals sorted by (key, lo), as
+    (key, shifted lo, running end of the union with each one, and before it), for the gaps."""
     # Shift each key into its own band of y so one running maximum merges the intervals of all
     # keys at once without mixing them.
     shift = key * band - base
@@ -358,6 +358,20 @@ def _merged_length(
     before = np.concatenate([[-np.inf], running[:-1]])
     gained = np.maximum(0.0, hi_s - np.maximum(lo_s, before))
     covered = np.bincount(key, weights=gained, minlength=keys).astype(np.float64, copy=False)
+    return covered, key, lo_s, running, before
+
+
+def _merged_length(key: IntArray, lo: FloatArray, hi: FloatArray, keys: int, base: float, band: float) -> FloatArray:
+    """The length of the union of the intervals that share a key, for every key (see :func:`_merged`)."""
+    return _merged(key, lo, hi, keys, base, band)[0]
+
+
+def _merged_runs(
+    key: IntArray, lo: FloatArray, hi: FloatArray, keys: int, base: float, band: float
+) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`_merged_length`, with the intervals sorted by (key, lo) and the running end of the union
+    before each one (for finding the gaps), back in y."""
+    covered, key, lo_s, running, before = _merged(key, lo, hi, keys, base, band)
     return covered, key, lo_s - key * band + base, running - key * band + base, before - key * band + base
 
 
@@ -389,7 +403,7 @@ def coverage(
     col, lo, hi = col[keep], lo[keep], hi[keep]
     base = float(np.nanmin(bottom)) if bottom.size else 0.0
     band = float(np.nanmax(top)) - base + 1.0 if top.size else 1.0
-    covered = _merged_length(col, lo, hi, cols, base, band)[0]
+    covered = _merged_length(col, lo, hi, cols, base, band)
     missing = width - covered
     total = float(width.sum())
     fraction = 1.0 if total <= 0.0 else float(np.clip(covered.sum() / total, 0.0, 1.0))
@@ -452,7 +466,7 @@ def area_coverage(
     lo, hi, key, _ = _clip_to_intervals(col, span_lo, span_hi, icol, ia, ib)
     y_base = float(ia.min())
     band = float(ib.max()) - y_base + 1.0
-    covered, skey, slo, srun, sbefore = _merged_length(key, lo, hi, ia.size, y_base, band)
+    covered, skey, slo, srun, sbefore = _merged_runs(key, lo, hi, ia.size, y_base, band)
     lengths = ib - ia
     missing = lengths - covered
     area = float(lengths.sum()) * width_step
@@ -561,10 +575,10 @@ def overlap_ratio(
     lo, hi, key, span = _clip_to_intervals(col, span_lo, span_hi, icol, ia, ib)
     y_base = float(np.nanmin(ia))
     band = float(np.nanmax(ib)) - y_base + 1.0
-    together = _merged_length(key, lo, hi, ia.size, y_base, band)[0].sum()
+    together = _merged_length(key, lo, hi, ia.size, y_base, band).sum()
     if together <= 0.0:
         return 0.0
-    each = _merged_length(key * n + uav[span], lo, hi, ia.size * n, y_base, band)[0].sum()
+    each = _merged_length(key * n + uav[span], lo, hi, ia.size * n, y_base, band).sum()
     return float(each / together - 1.0)
 
 
