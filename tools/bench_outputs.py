@@ -9,13 +9,15 @@ burst of other work on the machine falls on both. It prints the min and median w
 machine's n = 6 time per step before and after (each the best of three means over 2,000 steps, as
 bench_sim), the load average before and after, and each time scaled to the reference machine of issue 14
 (one where bench_sim reads 0.2 ms per step at n = 6): time x 0.2 / (the mean of the two ms per step here).
-Targets there: 1.5 s with outputs, 0.8 s without.
+Targets there: 1.5 s with outputs, 0.8 s without. Beside them, the process's CPU time (user + system), which
+other work on the machine changes far less than the wall time.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -38,18 +40,21 @@ def swarm_command() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "swarm.cli"]
 
 
-def one_run(mission: Path, out: Path, outputs: bool) -> float:
+def one_run(mission: Path, out: Path, outputs: bool) -> tuple[float, float]:
+    """Wall time and CPU time (user + system) of one `swarm sim` process."""
     if out.exists():
         shutil.rmtree(out)
     argv = [*swarm_command(), "sim", str(mission), "--out", str(out)]
     if not outputs:
         argv += ["--no-figure", "--no-recording"]
+    cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run(argv, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"swarm sim failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
-    return wall
+    return wall, (after.ru_utime - cpu.ru_utime) + (after.ru_stime - cpu.ru_stime)
 
 
 def main() -> None:
@@ -60,11 +65,14 @@ def main() -> None:
     load_before = os.getloadavg()
     speed = [time_per_step(widened(6), 2000) * 1e3]
     times: dict[str, list[float]] = {"with outputs": [], "without outputs": []}
+    cpu: dict[str, list[float]] = {"with outputs": [], "without outputs": []}
     with tempfile.TemporaryDirectory(prefix="bench-outputs-") as tmp:
         one_run(args.mission, Path(tmp) / "warm", outputs=True)  # page cache, .pyc files, the font cache
         for k in range(args.repeats):
             for label, outputs in (("with outputs", True), ("without outputs", False)):
-                times[label].append(one_run(args.mission, Path(tmp) / f"run-{k}-{outputs}", outputs))
+                wall, used = one_run(args.mission, Path(tmp) / f"run-{k}-{outputs}", outputs)
+                times[label].append(wall)
+                cpu[label].append(used)
     speed.append(time_per_step(widened(6), 2000) * 1e3)
     load_after = os.getloadavg()
     per_step_ms = statistics.mean(speed)
@@ -75,12 +83,15 @@ def main() -> None:
         f" {REFERENCE_MS_PER_STEP}; scale {scale:.3f} from their mean)"
     )
     print(f"swarm sim {args.mission.name}, whole process, {args.repeats} runs each:")
-    print(f"  {'':16} {'min s':>7} {'median s':>9} {'max s':>7}   {'on the reference (min, median)':>31}   target")
+    print(
+        f"  {'':16} {'min s':>7} {'median s':>9} {'max s':>7}   {'on the reference (min, median)':>31}   target"
+        f"   {'CPU s (min, median)':>20}"
+    )
     for label, values in times.items():
         lo, med, hi = min(values), statistics.median(values), max(values)
         print(
             f"  {label:16} {lo:>7.2f} {med:>9.2f} {hi:>7.2f}   {lo * scale:>14.2f} s {med * scale:>9.2f} s"
-            f"     {TARGETS_S[label]:.1f} s"
+            f"     {TARGETS_S[label]:.1f} s   {min(cpu[label]):>10.2f} {statistics.median(cpu[label]):>9.2f}"
         )
 
 
