@@ -71,8 +71,10 @@ nav:
       - develop.md
       - API reference:
           - The pure core: api/core.md
-          - One UAV: api/node.md
+          - Files: api/io.md
           - The network: api/network.md
-          - The MAVLink edge: api/mavlink.md
-          - The run: api/run.md
+          - Missions: api/mission.md
           - The autopilot stub: api/stub.md
+          - The MAVLink edge: api/mavlink.md
+          - One UAV: api/node.md
+          - The run: api/run.md

@@ -4,7 +4,7 @@ Prints one line per vehicle, ``vehicle I sysid S url URL [out URL] [gcs URL]`` (
 passes to pymavlink's ``mavlink_connection``), then ``truth FILE`` / ``events FILE`` when recorded and
 ``ready``, flushing stdout, so a runner can parse it. Stops cleanly on SIGINT/SIGTERM (exit 0), and
 with ``--watchdog S`` (what `swarm run` passes) also when its parent dies or its stdin, the runner's
-heartbeat, reaches end of file or is silent for S seconds (swarm.lifecycle). Exit codes: 0 stopped,
+heartbeat, reaches end of file or is silent for S seconds (swarm.io.lifecycle). Exit codes: 0 stopped,
 1 a port is taken or cannot be bound, 2 a bad mission file or command line, 4 the disk filled (or a
 write failed) under the ground truth: the files keep what was written.
 """
@@ -25,9 +25,10 @@ from autopilot_stub import rc
 from autopilot_stub.endpoints import EndpointConfig, PortError
 from autopilot_stub.stub import DEFAULT_LOCKSTEP_TIMEOUT_S, DEFAULT_WARMUP_SPEEDUP, Stub, StubConfig
 from autopilot_stub.vehicle import PERSONALITIES
-from swarm import keys, lifecycle
-from swarm import mission as mission_mod
-from swarm.wind import Wind
+from swarm.core.wind import Wind
+from swarm.io import lifecycle
+from swarm.mission import loader as mission_mod
+from swarm.net import keys
 
 DEFAULT_BASE_PORT = 14560
 MAX_VEHICLES = 244  # system ids 1..244: MAVSDK's ground station is 245, ground stations use 255

@@ -6,10 +6,10 @@ exception) and packs. A datagram is self-contained: whatever is left of it unpar
 frame, counted and dropped, never glued to the next datagram (which may come from another sender).
 
 With a signing key (``--signing-key-file``) every well-formed frame must also carry a valid MAVLink 2
-signature (swarm.signing.Verifier, one per vehicle): unsigned, wrongly signed, replayed and stale frames are
+signature (swarm.net.signing.Verifier, one per vehicle): unsigned, wrongly signed, replayed and stale frames are
 dropped and counted by reason (``signing_unsigned``, ``signing_bad_signature``, ``signing_replayed``,
 ``signing_stale_timestamp``). pymavlink itself is given no key: it would check signatures in a way one
-forged frame can turn against the real sender (see swarm.signing). The key can change while the stub runs
+forged frame can turn against the real sender (see swarm.net.signing). The key can change while the stub runs
 (SETUP_SIGNING), so a decoder asks its vehicle for the verifier in force at each frame.
 """
 
@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm.signing import REJECT_REASONS, Verifier, signature_block
+from swarm.net.signing import REJECT_REASONS, Verifier, signature_block
 
 # Malformed-input counters (each also counts towards "malformed").
 BAD_CRC = "bad_crc"

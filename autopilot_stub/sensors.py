@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from swarm.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder, Valley
+from swarm.core.geometry import Border, FunctionBorder, OffsetBorder, PolylineBorder, Valley
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]

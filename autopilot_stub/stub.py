@@ -19,9 +19,9 @@ from autopilot_stub.endpoints import EndpointConfig, Endpoints, VehicleUrls
 from autopilot_stub.rc import RcSwitch
 from autopilot_stub.truth import TruthLog
 from autopilot_stub.world import Scheduler, World, WorldConfig
-from swarm.mission import Mission
-from swarm.signing import timestamp_now
-from swarm.wind import Wind
+from swarm.core.wind import Wind
+from swarm.mission.loader import Mission
+from swarm.net.signing import timestamp_now
 
 DEFAULT_LOCKSTEP_TIMEOUT_S = 1.0
 # Lockstep: the pace of the bring-up (while no vehicle is lockstepped, or one is armed on the ground).

@@ -4,8 +4,8 @@ Two files, appended and flushed step by step, so a run stopped by a signal or a 
 readable record:
 
 - the trajectory CSV, ``step,t,uav,x,y,heading,speed`` (valley frame, metres, radians, m/s; the header
-  and number formats of ``swarm.results``, so ``swarm.results.read_trajectory_csv`` reads it and
-  ``swarm.metrics`` computes the figures from it). ``speed`` and ``heading`` are those flown during the
+  and number formats of ``swarm.io.results``, so ``swarm.io.results.read_trajectory_csv`` reads it and
+  ``swarm.core.metrics`` computes the figures from it). ``speed`` and ``heading`` are those flown during the
   step that ended there (model (3)'s state);
 - the events file, one JSON object per line, each with ``event``, ``step`` and ``t_s``: ``start``,
   ``collision`` / ``collision_end`` (see :class:`CollisionTracker`), ``lockstep_timeout``, the vehicles'
@@ -24,8 +24,8 @@ from typing import Any, TextIO
 import numpy as np
 import numpy.typing as npt
 
-from swarm.geometry import Valley, pairs_within
-from swarm.results import TRAJECTORY_HEADER
+from swarm.core.geometry import Valley, pairs_within
+from swarm.io.results import TRAJECTORY_HEADER
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -40,7 +40,7 @@ class _Episode:
 
 
 class CollisionTracker:
-    """Collision episodes judged step by step on the ground truth, as ``swarm.metrics`` judges them: a
+    """Collision episodes judged step by step on the ground truth, as ``swarm.core.metrics`` judges them: a
     pair closer than 2 R_p, or a vehicle within R_p of a border or outside the valley (kind ``border``,
     ``outside`` true when it began outside). Each maximal run of steps is one episode: a ``collision``
     event when it begins (``uavs`` 1-based, ``x_m`` where, ``distance_m`` the pair distance or the

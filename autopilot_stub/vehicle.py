@@ -71,10 +71,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_stub import params as prm
 from autopilot_stub.codec import NAN_PARAMS, malformed
-from autopilot_stub.dynamics import Motion
-from swarm import frames
-from swarm.frames import Site
-from swarm.signing import Verifier
+from swarm.core import frames
+from swarm.core.dynamics import Motion
+from swarm.core.frames import Site
+from swarm.net.signing import Verifier
 
 US = 1_000_000
 HOME_AMSL_M = 584.0  # home's altitude above mean sea level: ArduPilot SITL's default (CMAC)

@@ -45,17 +45,16 @@ import numpy as np
 import numpy.typing as npt
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot_stub import dynamics, gps, sensors
+from autopilot_stub import sensors
 from autopilot_stub.codec import Decoder, DistanceSensorPacker, malformed, signing_rejected
 from autopilot_stub.rc import RcSwitch
 from autopilot_stub.truth import CollisionTracker, TruthLog
 from autopilot_stub.vehicle import HOME_AMSL_M, PERSONALITIES, PX4_STREAM_GAP_US, US, Physical, Pose, Vehicle
-from swarm import frames
-from swarm.geometry import pairs_within, wrap
-from swarm.law import roles
-from swarm.mission import BorderRange, Mission
-from swarm.signing import timestamp_now
-from swarm.wind import Wind, seed_sequence
+from swarm.core import dynamics, frames, gps
+from swarm.core.geometry import pairs_within, wrap
+from swarm.core.wind import Wind, seed_sequence
+from swarm.mission.loader import Mission
+from swarm.net.signing import timestamp_now
 
 FloatArray = npt.NDArray[np.float64]
 M = mavlink
@@ -156,11 +155,9 @@ class World:
         self.gps_noise = mission.gps
         self._gps_rngs = [np.random.default_rng(gps.seed_sequence(mission.fault_seed, i)) for i in range(n)]
         self.gps_error = gps.no_error(n)
-        r_s = mission.sensing_radius_m
-        self.range_m = np.full(n, r_s)
-        if mission.extreme_border_range is BorderRange.UNLIMITED and n == mission.n:
-            role = roles(n)
-            self.range_m[role != 0] = UNLIMITED_RANGE_M
+        # The barrier sensors' ranges are the mission's (one vehicle of a bigger mission sees R_s).
+        ranges = np.array(mission.barrier_ranges_m if n == mission.n else (mission.sensing_radius_m,) * n)
+        self.range_m = np.where(np.isinf(ranges), UNLIMITED_RANGE_M, ranges)
         self.decoders: dict[object, Decoder] = {}
         if config.signing_key is not None:
             # Signing timestamps start at the wall time of boot (given, so the world stays clock-free).

@@ -11,9 +11,13 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from swarm import keys, lifecycle, metrics, mission, readfile, results, rundir, safety, signing, sim
-from swarm.faults import LinkFaults
-from swarm.plan import LawStart
+from swarm.core import metrics, safety
+from swarm.core.plan import LawStart
+from swarm.io import lifecycle, readfile, results, rundir
+from swarm.mission import loader as mission
+from swarm.net import keys, signing
+from swarm.net.faults import LinkFaults
+from swarm.run import sim
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the mission flew but fell short (collision, coverage)
@@ -22,7 +26,7 @@ RUN_FILE_BYTES = 256 * 1024 * 1024  # a run directory's result.json and plan.jso
 
 
 def _out_dir(args: argparse.Namespace, m: mission.Mission) -> Path:
-    """The run's directory, made ready for it (swarm.rundir), for swarm sim and swarm run alike: ``--out``
+    """The run's directory, made ready for it (swarm.io.rundir), for swarm sim and swarm run alike: ``--out``
     new or empty, or a run directory replaced with ``--force``; by default a new ``runs/<mission>-<time>``."""
     if args.out:
         return rundir.prepare(Path(args.out), args.force, keep=(Path(args.mission),))
@@ -134,7 +138,7 @@ def _sim(args: argparse.Namespace) -> int:
     res: dict[str, Any] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
     start = flight.plan_log.law_start_step if flight.plan_log is not None else None
     res |= metrics.evaluate(
-        flight.trajectory, m, law_start_step=start if m.plan.law_start is not LawStart.AT_ONCE else None
+        flight.trajectory, m.task, law_start_step=start if m.plan.law_start is not LawStart.AT_ONCE else None
     )
     res["mission_file"] = str(args.mission)
     if flight.safety is not None:
@@ -150,11 +154,11 @@ def _sim(args: argparse.Namespace) -> int:
         results.write_atomic(out / "trajectory.csv", results.trajectory_csv(flight.trajectory))
         results.write_json(out / "result.json", res)
     if not args.no_recording:
-        from swarm import record
+        from swarm.run import record
 
         record.record_trajectory(m, flight.trajectory, out / "flight.rrd", live=args.live, plan_info=plan_info)
     if not args.no_figure:
-        from swarm import figure
+        from swarm.run import figure
 
         figure.draw_run(flight.trajectory, m, res, plan_info, out / "figure.png")
     print(_summary(res))
@@ -168,7 +172,7 @@ def _plan_info(flight: sim.SimRun, m: mission.Mission) -> dict[str, Any]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from swarm import runner
+    from swarm.run import runner
 
     m = mission.load(args.mission)
     try:
@@ -269,7 +273,7 @@ def _add_mavlink_fault_flags(p: argparse.ArgumentParser) -> None:
 
 def mavlink_faults(args: argparse.Namespace, m: mission.Mission) -> tuple[LinkFaults | None, tuple[int, ...]]:
     """The MAVLink faults of `swarm run`: the command line's, else the mission's ``faults.mavlink``. Delays
-    need the wall clock: in lockstep the autopilot's clock waits for each step's answer (swarm/relay.py)."""
+    need the wall clock: in lockstep the autopilot's clock waits for each step's answer (swarm/mavlink/relay.py)."""
     values = {field: getattr(args, flag[2:].replace("-", "_")) for flag, (field, _) in MAVLINK_FAULT_FLAGS.items()}
     given = LinkFaults(period_s=m.period_s, **values)
     given.validate()
@@ -369,7 +373,8 @@ def _cut(text: str | None) -> tuple[int, float, float] | None:
 def cmd_controller(args: argparse.Namespace) -> int:
     import signal
 
-    from swarm import controller, link
+    from swarm.mavlink import link
+    from swarm.node import controller
 
     m = mission.load(args.mission)
     if not 1 <= args.uav <= m.n:
@@ -393,7 +398,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     if not url:
         print("error: --mavlink URL is required (or a vehicles: list in the mission)", file=sys.stderr)
         return EXIT_BAD_INPUT
-    from swarm import provision
+    from swarm.mavlink import provision
 
     url_flag = "--mavlink" if args.mavlink else f"{args.mission}: vehicles[{args.uav - 1}]"
     if (problem := provision.url_problem(url)) is not None:
@@ -434,7 +439,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    # swarm run's watchdog (swarm.lifecycle): without a word from the runner, stop commanding (the
+    # swarm run's watchdog (swarm.io.lifecycle): without a word from the runner, stop commanding (the
     # vehicle's GUIDED timeout brakes it) and exit. Off by default: a field controller never stops on its own.
     watchdog = lifecycle.start_watchdog(args.watchdog, lambda reason: stopping.update(now=True))
     try:
@@ -500,7 +505,7 @@ def cmd_check(args: argparse.Namespace) -> int:
             f"warning: {failed} of the paper's assumptions fail for this mission; the paper's guarantees "
             "do not apply (its own regular valley breaks Assumption 2)"
         )
-    from swarm import margins
+    from swarm.node import margins
 
     widths = mission.valley_widths(m)
     room = margins.room(m, None if widths is None else widths[2])
@@ -519,7 +524,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     result.json, plan.json and mission.yaml), so the figure can be made again without flying again."""
     import json
 
-    from swarm import figure
+    from swarm.run import figure
 
     run_dir = Path(args.run)
     if (said := lifecycle.reconcile(run_dir)) is not None:
@@ -562,7 +567,7 @@ def cmd_keys_set(args: argparse.Namespace) -> int:
     """`swarm keys setup|off [MISSION] [--vehicle URL]...`: SETUP_SIGNING to each vehicle, then a check."""
     import time
 
-    from swarm import provision
+    from swarm.mavlink import provision
 
     off = args.keys_command == "off"
     m = mission.load(args.mission) if args.mission else None

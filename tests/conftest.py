@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm import mission
+from swarm.mission import loader as mission
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"

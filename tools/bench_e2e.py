@@ -26,7 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_sim import REGULAR, widened_spec
 
-from swarm import mission, runner
+from swarm.mission import loader as mission
+from swarm.run import runner
 
 
 def late_fraction(out: Path, n: int) -> tuple[float, int, float]:

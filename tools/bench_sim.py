@@ -22,7 +22,9 @@ from typing import Any
 
 import yaml
 
-from swarm import mission, safety, sim
+from swarm.core import safety
+from swarm.mission import loader as mission
+from swarm.run import sim
 
 ROOT = Path(__file__).resolve().parent.parent
 REGULAR = ROOT / "missions" / "regular.yaml"

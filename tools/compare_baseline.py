@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm import metrics, mission, sim
+from swarm.core import metrics
+from swarm.mission import loader as mission
+from swarm.run import sim
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"

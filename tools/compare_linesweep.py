@@ -18,7 +18,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from swarm import metrics, mission, sim
+from swarm.core import metrics
+from swarm.mission import loader as mission
+from swarm.run import sim
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
@@ -44,7 +46,7 @@ def compare(path: Path) -> dict[str, object]:
     m = mission.load(path)
     run = sim.run(m)
     start = run.plan_log.law_start_step if run.plan_log is not None else None
-    res = metrics.evaluate(run.trajectory, m, law_start_step=start)
+    res = metrics.evaluate(run.trajectory, m.task, law_start_step=start)
     assert m.plan.virtual is not None
     res["q"] = m.plan.virtual.offset_m
     return res

@@ -41,7 +41,12 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from swarm import cli, frames, keys, metrics, mission, results, runner  # noqa: E402
+from swarm import cli  # noqa: E402
+from swarm.core import frames, metrics  # noqa: E402
+from swarm.io import results  # noqa: E402
+from swarm.mission import loader as mission  # noqa: E402
+from swarm.net import keys  # noqa: E402
+from swarm.run import runner  # noqa: E402
 
 DEFAULT_MISSIONS = ("regular", "u_valley")
 MIN_COVERAGE = 0.99  # issue 10's coverage target over the window
@@ -465,7 +470,7 @@ def window_coverage(m: mission.Mission, run_out: Path, res: Mapping[str, Any], d
         return cov, window
     hi = float(min(traj.x_m[-1, i] for i in alive))
     # The mission's own coverage function, with the window's end fixed (all UAVs' swept ground counts).
-    got = metrics.mission_coverage(traj, dataclasses.replace(m, coverage_to_x_m=hi))
+    got = metrics.mission_coverage(traj, dataclasses.replace(m.task, coverage_to_x_m=hi))
     return got.fraction, [got.x_from_m, got.x_to_m]
 
 

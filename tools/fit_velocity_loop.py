@@ -1,11 +1,11 @@
-"""Fit the stub's copter velocity loop (autopilot_stub.dynamics.VelocityLoop) to a recorded autopilot response.
+"""Fit the stub's copter velocity loop (swarm.core.dynamics.VelocityLoop) to a recorded autopilot response.
 
     python tools/fit_velocity_loop.py [--csv FILE] [--json OUT]
 
 The recording (default: tests/data/arducopter-4.5.7-sitl-velocity-steps.csv, a copy of ../shared/evidence/'s,
 ArduPilot Copter 4.5.7 SITL in GUIDED) has rows ``t_s,kind,vn,ve,yaw_rad,n,e``: ``setpoint`` rows (velocity
 setpoints, stamped with the newest telemetry time when sent), ``position`` rows (LOCAL_POSITION_NED at 20 Hz) and
-``attitude`` rows. The loop flies the setpoint schedule with :func:`autopilot_stub.dynamics.fly` (the loop is
+``attitude`` rows. The loop flies the setpoint schedule with :func:`swarm.core.dynamics.fly` (the loop is
 isotropic, so north and east serve as its x and y), and Levenberg-Marquardt least squares on the velocity (both
 axes, every position row from the first setpoint on) fits accel_max, jerk_max, time_constant and drag, the gains
 staying ArduPilot's defaults. It prints the fitted values, the RMS error per axis, the 63 % / 90 % rise times of
@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from autopilot_stub import dynamics
-from autopilot_stub.dynamics import ARDUCOPTER, Limits, VelocityLoop
+from swarm.core import dynamics
+from swarm.core.dynamics import ARDUCOPTER, Limits, VelocityLoop
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -14,7 +14,7 @@ import argparse
 
 import numpy as np
 
-from swarm import expr
+from swarm.core import expr
 
 
 def sample(

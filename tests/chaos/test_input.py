@@ -21,7 +21,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from swarm import cli, keys, rundir
+from swarm import cli
+from swarm.io import rundir
+from swarm.net import keys
 from tests.conftest import MISSIONS
 
 SWARM = str(Path(sys.executable).with_name("swarm"))

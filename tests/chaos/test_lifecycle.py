@@ -17,7 +17,8 @@ from typing import Any
 import pytest
 import yaml
 
-from swarm import lifecycle, results, runner
+from swarm.io import lifecycle, results
+from swarm.run import runner
 from tests.conftest import MISSIONS
 
 SWARM = str(Path(sys.executable).with_name("swarm"))

@@ -12,8 +12,8 @@ import threading
 import time
 from pathlib import Path
 
-from swarm import keys
-from swarm.protocol import PeerState, StateFlags
+from swarm.net import keys
+from swarm.net.protocol import PeerState, StateFlags
 from tests.chaos.test_takeover import QUICK, SWARM, mission
 
 

@@ -16,8 +16,9 @@ from typing import Any
 
 import yaml
 
-from swarm import keys, results
-from swarm.link import mavlink, mavutil  # swarm.link first: MAVLink 2 before pymavlink loads
+from swarm.io import results
+from swarm.mavlink.link import mavlink, mavutil  # swarm.mavlink.link first: MAVLink 2 before pymavlink loads
+from swarm.net import keys
 from tests.conftest import MISSIONS
 
 SWARM = str(Path(sys.executable).with_name("swarm"))

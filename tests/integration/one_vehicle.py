@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from swarm import results
+from swarm.io import results
 from tests.conftest import MISSIONS
 
 SWARM = str(Path(sys.executable).with_name("swarm"))

@@ -13,7 +13,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import faults  # noqa: E402
 
-from swarm import mission  # noqa: E402
+from swarm.mission import loader as mission  # noqa: E402
 
 REGULAR = ROOT / "missions" / "regular.yaml"
 

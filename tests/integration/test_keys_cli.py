@@ -13,8 +13,8 @@ from typing import Any
 
 import yaml
 
-from swarm import keys, signing
-from swarm.link import mavutil
+from swarm.mavlink.link import mavutil
+from swarm.net import keys, signing
 from tests.conftest import MISSIONS
 from tests.integration.test_stub import REGULAR, bring_up, command, connect, stub, wait
 

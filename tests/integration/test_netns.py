@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 import yaml
 
-from swarm import results
+from swarm.io import results
 from tests.conftest import MISSIONS, ROOT
 
 UAVS = 3

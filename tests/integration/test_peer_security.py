@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm import results
-from swarm.protocol import PeerState, StateFlags
-from swarm.runner import free_udp_ports
+from swarm.io import results
+from swarm.net.protocol import PeerState, StateFlags
+from swarm.run.runner import free_udp_ports
 from tests.integration import one_vehicle
 
 KEY = b"the swarm key of this test run"

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from swarm import mission, record, sim
+from swarm.mission import loader as mission
+from swarm.run import record, sim
 from tests.conftest import MISSIONS
 
 PER_STEP = (

@@ -15,8 +15,11 @@ from typing import Any
 import pytest
 import yaml
 
-from swarm import metrics, mission, results, sim
-from swarm.runner import free_udp_ports
+from swarm.core import metrics
+from swarm.io import results
+from swarm.mission import loader as mission
+from swarm.run import sim
+from swarm.run.runner import free_udp_ports
 from tests.conftest import MISSIONS
 from tests.integration import one_vehicle
 from tests.integration.test_record import entities, rerun_cli
@@ -45,7 +48,7 @@ def test_regular_mission_flies_as_in_the_engine(regular_run: tuple[dict[str, obj
     assert float(res["coverage"]) >= 0.999
     assert res["steps"] == 500
     m = mission.load(MISSIONS / "regular.yaml")
-    engine = metrics.evaluate(sim.run(m).trajectory, m)
+    engine = metrics.evaluate(sim.run(m).trajectory, m.task)
     assert abs(float(res["min_separation"]) - engine["min_separation"]) <= 0.1
 
 
@@ -107,7 +110,7 @@ def test_bring_up_reads_the_setpoint_timeout_and_leaves_it(regular_run: tuple[di
 
 
 def test_tlog_reads_back_with_pymavlink(regular_run: tuple[dict[str, object], Path]) -> None:
-    from swarm.link import mavutil
+    from swarm.mavlink.link import mavutil
 
     _, out = regular_run
     log = mavutil.mavlink_connection(str(out / "uav-3.tlog"), dialect="ardupilotmega")
@@ -150,7 +153,7 @@ def test_one_controller_flies_a_separately_started_stub(tmp_path: Path, transpor
 
 def test_setpoint_timeout_auto_is_set_for_the_flight_and_put_back(tmp_path: Path) -> None:
     # safety.setpoint_timeout_s: auto: ArduPilot's 3 s becomes the longest blind time that still lets the UAV
-    # cruise, 4 periods (2 s) on the regular mission (swarm.safety.auto_setpoint_timeout_s); set back at the end.
+    # cruise, 4 periods (2 s) on the regular mission (swarm.core.safety.auto_setpoint_timeout_s); set back at the end.
     d = yaml.safe_load((MISSIONS / "regular.yaml").read_text())
     d["duration_s"] = 10
     d["safety"] = {"setpoint_timeout_s": "auto"}
@@ -259,7 +262,7 @@ def test_a_vehicles_mission_flies_given_endpoints_on_the_wall_clock(tmp_path: Pa
     traj = results.read_trajectory_csv(out / "trajectory.csv")
     truth = results.read_trajectory_csv(tmp_path / "stub-truth.csv")
     moved = traj.x_m[-1] - traj.x_m[0]
-    # Forward, all of them: real vehicles are taken for copters that cannot stop at once (swarm.margins), and the
+    # Forward, all of them: real vehicles are taken for copters that cannot stop at once (swarm.node.margins), and the
     # safety filter holds some back in the zig-zag start.
     # (A fixed metre was not derived: on a fresh clone's full run the filter held UAV 3 to 0.83 m in those 8 s.)
     assert all(0.0 < float(v) < 8 * 2.5 for v in moved), (moved.tolist(), res.get("safety"))
@@ -373,7 +376,7 @@ def test_a_controller_killed_with_sigkill_loses_nothing_and_its_vehicle_is_avoid
     ]
     assert {(e["uav"], e.get("prev"), e.get("next")) for e in relinked} >= {(2, 1, 4), (4, 2, 5)}
     # The dead controller's tlog up to its last flush still reads back.
-    from swarm.link import mavutil
+    from swarm.mavlink.link import mavutil
 
     log = mavutil.mavlink_connection(str(out / "uav-3.tlog"), dialect="ardupilotmega")
     positions = 0
@@ -414,7 +417,7 @@ def test_in_lockstep_prediction_changes_nothing_and_without_the_filter_the_engin
     _, out_predicted = _fly(tmp_path, "predicted", predicted)
     assert (out_plain / "trajectory.csv").read_bytes() == (out_predicted / "trajectory.csv").read_bytes()
     m = mission.load(tmp_path / "plain.yaml")
-    engine = metrics.evaluate(sim.run(m).trajectory, m)
+    engine = metrics.evaluate(sim.run(m).trajectory, m.task)
     assert res["steps"] == engine["steps"] == 120 and res["safety"]["interventions"] == 0
     assert abs(float(res["min_separation"]) - engine["min_separation"]) <= 0.1
 

@@ -30,8 +30,10 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: it pick
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot_stub import dynamics
-from swarm import frames, mission, results, sim
+from swarm.core import dynamics, frames
+from swarm.io import results
+from swarm.mission import loader as mission
+from swarm.run import sim
 from tests.conftest import MISSIONS
 
 M = mavlink
@@ -209,7 +211,7 @@ def test_a_pymavlink_client_flies_a_vehicle_in_lockstep(tmp_path: Path) -> None:
 
 def test_lockstep_reproduces_the_in_process_engine(tmp_path: Path) -> None:
     """Six pymavlink clients hover their vehicles until all are up, then each flies the commands that
-    swarm.sim computed for its UAV: the stub's ground truth is swarm.sim's trajectory."""
+    swarm.run.sim computed for its UAV: the stub's ground truth is swarm.run.sim's trajectory."""
     m = mission.load(REGULAR)
     steps = 40
     ref = sim.run(m, steps=steps).trajectory

@@ -11,9 +11,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from autopilot_stub import gps
-from autopilot_stub.gps import GpsNoise
-from swarm import frames, mission, results
+from swarm.core import frames, gps
+from swarm.core.gps import GpsNoise
+from swarm.io import results
+from swarm.mission import loader as mission
 from tests.integration.test_stub import REGULAR, bring_up, connect, setpoint, stub, wait
 
 SEED = 11

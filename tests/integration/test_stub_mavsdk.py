@@ -18,7 +18,8 @@ from mavsdk.plugins.action import ActionError, ActionResult
 from mavsdk.plugins.offboard import VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from swarm import frames, mission
+from swarm.core import frames
+from swarm.mission import loader as mission
 from tests.integration.test_stub import REGULAR, free_port, stub
 
 

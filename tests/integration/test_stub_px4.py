@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm.runner import free_udp_ports
+from swarm.run.runner import free_udp_ports
 from tests.integration import one_vehicle
 
 

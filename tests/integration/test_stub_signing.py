@@ -14,8 +14,10 @@ from typing import Any
 
 import yaml
 
-from swarm import frames, mission, signing
-from swarm.link import mavutil
+from swarm.core import frames
+from swarm.mavlink.link import mavutil
+from swarm.mission import loader as mission
+from swarm.net import signing
 from tests.conftest import MISSIONS
 from tests.integration.test_stub import REGULAR, bring_up, stub, wait
 

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot_stub import dynamics
-from swarm import frames, mission, results
-from swarm.wind import seed_sequence
+from swarm.core import dynamics, frames
+from swarm.core.wind import seed_sequence
+from swarm.io import results
+from swarm.mission import loader as mission
 from tests.integration.test_stub import REGULAR, bring_up, connect, setpoint, stub, wait
 
 

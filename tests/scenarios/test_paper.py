@@ -13,7 +13,10 @@ import numpy as np
 import pytest
 import yaml
 
-from swarm import metrics, mission, results, sim
+from swarm.core import metrics
+from swarm.io import results
+from swarm.mission import loader as mission
+from swarm.run import sim
 from tests.conftest import MISSIONS
 
 pytestmark = pytest.mark.scenario
@@ -104,7 +107,7 @@ def regular_with(*, safety_filter: bool = False, **law: object) -> mission.Missi
 
 
 def evaluate(m: mission.Mission) -> dict[str, object]:
-    return metrics.evaluate(sim.run(m).trajectory, m)
+    return metrics.evaluate(sim.run(m).trajectory, m.task)
 
 
 def test_delayed_timing_crashes_the_middle_uavs_as_notes_says() -> None:

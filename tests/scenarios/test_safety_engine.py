@@ -10,7 +10,9 @@ from typing import Any
 import pytest
 import yaml
 
-from swarm import metrics, mission, sim
+from swarm.core import metrics
+from swarm.mission import loader as mission
+from swarm.run import sim
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
@@ -30,7 +32,7 @@ def flown(name: str, override: dict[str, Any]) -> dict[str, Any]:
     merge(d, override)
     m = mission.from_dict(d, str(MISSIONS / f"{name}.yaml"))
     run = sim.run(m)
-    res = metrics.evaluate(run.trajectory, m)
+    res = metrics.evaluate(run.trajectory, m.task)
     res["safety"] = run.safety
     res["safety_radius_m"] = m.safety_radius_m
     return res

@@ -14,10 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm import metrics, mission, sim
-from swarm.geometry import wrap
-from swarm.heading import HeadingMode
-from swarm.plan import LawStart
+from swarm.core import metrics
+from swarm.core.geometry import wrap
+from swarm.core.heading import HeadingMode
+from swarm.core.plan import LawStart
+from swarm.mission import loader as mission
+from swarm.run import sim
 from tests.conftest import MISSIONS
 
 pytestmark = pytest.mark.scenario
@@ -41,7 +43,7 @@ def flown(name: str) -> Flown:
         start = None
         if run.plan_log is not None and m.plan.law_start is not LawStart.AT_ONCE:
             start = run.plan_log.law_start_step
-        _CACHE[name] = Flown(m, run, metrics.evaluate(run.trajectory, m, law_start_step=start))
+        _CACHE[name] = Flown(m, run, metrics.evaluate(run.trajectory, m.task, law_start_step=start))
     return _CACHE[name]
 
 

@@ -13,8 +13,10 @@ from typing import Any
 
 import pytest
 
-from swarm import metrics, mission, sim
-from swarm.plan import LawStart
+from swarm.core import metrics
+from swarm.core.plan import LawStart
+from swarm.mission import loader as mission
+from swarm.run import sim
 from tests.conftest import MISSIONS
 
 pytestmark = pytest.mark.scenario
@@ -39,7 +41,7 @@ def engine(name: str) -> dict[str, Any]:
     m = mission.load(MISSIONS / f"{name}.yaml")
     run = sim.run(m)
     start = run.plan_log.law_start_step if run.plan_log and m.plan.law_start is not LawStart.AT_ONCE else None
-    return {**metrics.evaluate(run.trajectory, m, law_start_step=start), **sim.plan_summary(run)}
+    return {**metrics.evaluate(run.trajectory, m.task, law_start_step=start), **sim.plan_summary(run)}
 
 
 @pytest.mark.parametrize("name", ["u_valley", "u_valley_auto"])

@@ -1,4 +1,4 @@
-"""Coverage of valleys that turn back (polygons), overlap ratio and deployment (swarm/metrics.py)."""
+"""Coverage of valleys that turn back (polygons), overlap ratio and deployment (swarm/core/metrics.py)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from swarm import expr, metrics
-from swarm.geometry import FunctionBorder, Valley, _inside_polygon, cross_sections, polyline_from
-from swarm.metrics import Trajectory
+from swarm.core import expr, metrics
+from swarm.core.geometry import FunctionBorder, Valley, _inside_polygon, cross_sections, polyline_from
+from swarm.core.metrics import Trajectory
 
 # A U: the hill (upper) from (0, 10) east, round x = 60, back west at y = 20; the outer border around.
 HILL = [(0.0, 10.0), (60.0, 10.0), (60.0, 20.0), (0.0, 20.0)]

@@ -1,4 +1,4 @@
-"""Back into the valley (swarm/containment.py): a crossing is told from a bend of the border, and the way
+"""Back into the valley (swarm/core/containment.py): a crossing is told from a bend of the border, and the way
 back leads across the crossed border again."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from swarm import containment
-from swarm.containment import Containment
+from swarm.core import containment
+from swarm.core.containment import Containment
 
 
 def test_a_uav_inside_stays_inside() -> None:

@@ -1,5 +1,5 @@
 """A copter, not model (3): the velocity loop (dynamics.fly) and its ArduPilot preset, the GPS noise
-(autopilot_stub.gps), their mission keys, the world flying them, and the fit tool on the recorded response."""
+(swarm.core.gps), their mission keys, the world flying them, and the fit tool on the recorded response."""
 
 from __future__ import annotations
 
@@ -16,15 +16,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot_stub import dynamics, gps
-from autopilot_stub.dynamics import ARDUCOPTER, Limits, Motion, Setpoint, State, VelocityLoop
-from autopilot_stub.gps import GpsNoise
 from autopilot_stub.truth import TruthLog
 from autopilot_stub.vehicle import CopterMode
 from autopilot_stub.world import World, WorldConfig
-from swarm import frames, mission
-from swarm.mission import Mission, MissionError
-from swarm.wind import Wind
+from swarm.core import dynamics, frames, gps
+from swarm.core.dynamics import ARDUCOPTER, Limits, Motion, Setpoint, State, VelocityLoop
+from swarm.core.gps import GpsNoise
+from swarm.core.wind import Wind
+from swarm.mission import loader as mission
+from swarm.mission.loader import Mission, MissionError
 from tests.conftest import MISSIONS, ROOT
 
 sys.path.insert(0, str(ROOT / "tools"))

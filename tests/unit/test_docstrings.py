@@ -15,14 +15,14 @@ import pytest
 # The pure core: the law, geometry, border expressions, the heading frame, the plan, the border guard, the
 # measures of a flight, the safety filter.
 CORE_MODULES = (
-    "swarm.law",
-    "swarm.geometry",
-    "swarm.expr",
-    "swarm.heading",
-    "swarm.plan",
-    "swarm.guard",
-    "swarm.metrics",
-    "swarm.safety",
+    "swarm.core.law",
+    "swarm.core.geometry",
+    "swarm.core.expr",
+    "swarm.core.heading",
+    "swarm.core.plan",
+    "swarm.core.guard",
+    "swarm.core.metrics",
+    "swarm.core.safety",
 )
 
 

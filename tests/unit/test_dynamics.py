@@ -1,4 +1,4 @@
-"""Model (3) as the autopilot stub flies it: limits, exactness against advance() and swarm.sim, hold,
+"""Model (3) as the autopilot stub flies it: limits, exactness against advance() and swarm.run.sim, hold,
 braking, takeoff, landing and the return flight."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot_stub import dynamics
-from autopilot_stub.dynamics import Limits, Motion, Setpoint, State
-from swarm import sim
-from swarm.geometry import wrap
-from swarm.mission import Mission
+from swarm.core import dynamics
+from swarm.core.dynamics import Limits, Motion, Setpoint, State
+from swarm.core.geometry import wrap
+from swarm.mission.loader import Mission
+from swarm.run import sim
 
 LIM = Limits(speed_min_m_s=0.5, speed_max_m_s=2.5, max_turn_rad=math.pi / 4, period_s=0.5)
 T = LIM.period_s
@@ -91,7 +91,7 @@ def test_a_command_within_the_limits_is_flown_as_advance_flies_it(
 
 
 def test_the_stub_dynamics_reproduce_the_in_process_engine(regular: Mission) -> None:
-    """Feed swarm.sim's commands to step() as velocity vectors: the same flight, to rounding."""
+    """Feed swarm.run.sim's commands to step() as velocity vectors: the same flight, to rounding."""
     run = sim.run(regular, steps=200)
     traj = run.trajectory
     p = regular.law

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarm import expr
+from swarm.core import expr
 
 
 @pytest.mark.parametrize(

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm.faults import FaultyChannel, LinkFaults
+from swarm.net.faults import FaultyChannel, LinkFaults
 
 
 def run(faults: LinkFaults, n: int = 4000, seed: int = 1) -> tuple[list[tuple[float, bytes]], FaultyChannel]:

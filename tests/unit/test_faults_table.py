@@ -14,7 +14,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import faults  # noqa: E402
 
-from swarm import frames, mission  # noqa: E402
+from swarm.core import frames  # noqa: E402
+from swarm.mission import loader as mission  # noqa: E402
 
 
 def fake_run(seed: int = 1, row: str = "r", **kw: Any) -> dict[str, Any]:
@@ -194,7 +195,7 @@ def test_safety_figures_nested_dotted_per_uav_or_absent() -> None:
 
 
 def test_safety_figures_of_the_filters_summary() -> None:
-    from swarm import safety
+    from swarm.core import safety
 
     summary = safety.summary({1: safety.Tally(), 2: safety.Tally()}, True)
     got = faults.safety_figures({"safety": summary})  # result.json["safety"], as swarm sim writes it

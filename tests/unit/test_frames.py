@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarm import frames
-from swarm.frames import Site
+from swarm.core import frames
+from swarm.core.frames import Site
 
 NORTH = Site(bearing_deg=0.0)
 EAST = Site(bearing_deg=90.0)

@@ -3,11 +3,11 @@ comes out, and what does decode is well formed. Seeded (a failure names the inpu
 Hypothesis where a generator of structure finds more than bytes do. The stub's MAVLink input is fuzzed
 through its real socket in tests/integration/test_stub_fuzz.py.
 
-- the peer decoder (swarm/protocol.py): random bytes and mutated valid messages of both kinds, with random
+- the peer decoder (swarm/net/protocol.py): random bytes and mutated valid messages of both kinds, with random
   fields, with and without a key; mutated messages are also re-MACed so the checks behind the MAC run;
 - the controller's MAVLink input: pymavlink's parser on mutated frames, every message into the telemetry
-  cache (swarm/link.py), then the cache into the barrier sensor (swarm/sensing.py), as a controller does;
-- the mission loader (swarm/mission.py): mutated mission trees and mutated YAML text give a Mission or a
+  cache (swarm/mavlink/link.py), then the cache into the barrier sensor (swarm/core/sensing.py), as a controller does;
+- the mission loader (swarm/mission/loader.py): mutated mission trees and mutated YAML text give a Mission or a
   MissionError, nothing else, and nested YAML aliases do not make it take exponential time.
 """
 
@@ -27,14 +27,15 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm import mission, protocol
-from swarm.controller import beams_in_valley_frame
-from swarm.heading import HeadingEpoch
-from swarm.link import Telemetry, mavlink
-from swarm.plan import Beacon
-from swarm.protocol import DecodeError, PeerState, StateFlags
-from swarm.sensing import borders_from_beams
-from swarm.virtual import BorderSample
+from swarm.core.heading import HeadingEpoch
+from swarm.core.plan import Beacon
+from swarm.core.sensing import borders_from_beams
+from swarm.core.virtual import BorderSample
+from swarm.mavlink.link import Telemetry, mavlink
+from swarm.mission import loader as mission
+from swarm.net import protocol
+from swarm.net.protocol import DecodeError, PeerState, StateFlags
+from swarm.node.controller import beams_in_valley_frame
 from tests.conftest import MISSIONS
 
 N = 100_000

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import expr
-from swarm.geometry import (
+from swarm.core import expr
+from swarm.core.geometry import (
     FunctionBorder,
     OffsetBorder,
     PolylineBorder,

@@ -1,4 +1,4 @@
-"""The border guard (swarm/guard.py)."""
+"""The border guard (swarm/core/guard.py)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import guard
-from swarm.law import Command
+from swarm.core import guard
+from swarm.core.law import Command
 
 P = guard.GuardParams(clearance_m=1.5, max_turn_rad=math.pi / 4, speed_min_m_s=0.5, period_s=0.5)
 
@@ -87,8 +87,8 @@ def test_the_guard_keeps_clear_or_keeps_the_most_room(
 
 
 def test_a_hovering_vehicle_ahead_is_passed_outside_2_r_p() -> None:
-    from swarm.guard import avoid_stopped
-    from swarm.law import LawParams
+    from swarm.core.guard import avoid_stopped
+    from swarm.core.law import LawParams
 
     law = LawParams(5.0, 3.5, 0.5, 2.5, 1.2, math.pi / 4)
     before = Command(np.array([0.0]), np.array([2.5]))

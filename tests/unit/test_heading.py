@@ -1,4 +1,4 @@
-"""The heading frame and the agreement on a main heading (swarm/heading.py)."""
+"""The heading frame and the agreement on a main heading (swarm/core/heading.py)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import heading, law, sim
-from swarm.geometry import wrap
-from swarm.heading import HeadingEpoch, HeadingMode, HeadingPlan, ScheduledHeading
-from swarm.law import Role
-from swarm.mission import Mission
+from swarm.core import heading, law
+from swarm.core.geometry import wrap
+from swarm.core.heading import HeadingEpoch, HeadingMode, HeadingPlan, ScheduledHeading
+from swarm.core.law import Role
+from swarm.mission.loader import Mission
+from swarm.run import sim
 
 
 @settings(max_examples=50, deadline=None)

@@ -11,9 +11,11 @@ import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_stub.world import World, WorldConfig
-from swarm import keys, mission, provision, signing
-from swarm.keys import KeyFileError
-from swarm.mission import Mission, MissionError
+from swarm.mavlink import provision
+from swarm.mission import loader as mission
+from swarm.mission.loader import Mission, MissionError
+from swarm.net import keys, signing
+from swarm.net.keys import KeyFileError
 from tests.conftest import MISSIONS
 
 M = mavlink

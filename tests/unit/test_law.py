@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from swarm import law
-from swarm.law import Command, CruiseDirection, LawParams, OwnBorderTerm, Role, Timing
+from swarm.core import law
+from swarm.core.law import Command, CruiseDirection, LawParams, OwnBorderTerm, Role, Timing
 
 P = LawParams(
     spacing_m=5.0,

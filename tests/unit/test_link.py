@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from swarm import controller, frames, law
-from swarm.law import Command, Role
-from swarm.link import Telemetry, beam_yaw_offset, mavlink
-from swarm.sensing import Beam, BorderPoints
+from swarm.core import frames, law
+from swarm.core.law import Command, Role
+from swarm.core.sensing import Beam, BorderPoints
+from swarm.mavlink.link import Telemetry, beam_yaw_offset, mavlink
+from swarm.node import controller
 from tests.conftest import MISSIONS
 
 MAV = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
@@ -130,7 +131,7 @@ def test_observation_matches_what_the_engine_builds() -> None:
 
 
 def test_map_borders_are_the_ideal_sensor() -> None:
-    from swarm import mission
+    from swarm.mission import loader as mission
 
     m = mission.load(MISSIONS / "regular.yaml")
     got = controller.map_borders(m, 0.0, 23.5)

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from swarm import expr, metrics
-from swarm.geometry import FunctionBorder, Valley
-from swarm.metrics import Trajectory
+from swarm.core import expr, metrics
+from swarm.core.geometry import FunctionBorder, Valley
+from swarm.core.metrics import Trajectory
 
 
 def corridor(half_width: float = 10.0) -> Valley:

@@ -9,9 +9,9 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import mission
-from swarm.geometry import FunctionBorder, OffsetBorder, PolylineBorder
-from swarm.law import CruiseDirection, OwnBorderTerm, Timing
+from swarm.core.geometry import FunctionBorder, OffsetBorder, PolylineBorder
+from swarm.core.law import CruiseDirection, OwnBorderTerm, Timing
+from swarm.mission import loader as mission
 from tests.conftest import MISSIONS
 
 BASE = yaml.safe_load((MISSIONS / "regular.yaml").read_text())

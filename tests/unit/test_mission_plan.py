@@ -9,10 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import mission
-from swarm.heading import HeadingMode
-from swarm.mission import CoverageOf, Formation
-from swarm.plan import LawStart
+from swarm.core.heading import HeadingMode
+from swarm.core.metrics import CoverageOf
+from swarm.core.plan import LawStart
+from swarm.mission import loader as mission
+from swarm.mission.loader import Formation
 from tests.unit.test_mission import error_of, variant
 
 SCHEDULE = {

@@ -1,4 +1,4 @@
-"""The planned period shared by the engine and the controllers (swarm/planned.py): how a controller's
+"""The planned period shared by the engine and the controllers (swarm/node/planned.py): how a controller's
 sensed border points are assigned to the borders UAV 1 and UAV n follow, and that one UAV alone gets the
 command the engine gives it in a batch."""
 
@@ -9,7 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from swarm import mission, plan, planned, sim
+from swarm.core import plan
+from swarm.mission import loader as mission
+from swarm.node import planned
+from swarm.run import sim
 from tests.conftest import MISSIONS
 
 

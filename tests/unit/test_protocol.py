@@ -8,12 +8,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import protocol
-from swarm.heading import HeadingEpoch
-from swarm.peers import PeerTable, Verdict
-from swarm.plan import Beacon
-from swarm.protocol import DecodeError, PeerState, StateFlags
-from swarm.virtual import BorderSample
+from swarm.core.heading import HeadingEpoch
+from swarm.core.plan import Beacon
+from swarm.core.virtual import BorderSample
+from swarm.net import protocol
+from swarm.net.peers import PeerTable, Verdict
+from swarm.net.protocol import DecodeError, PeerState, StateFlags
 
 KEY = bytes(range(32))
 

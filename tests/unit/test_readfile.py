@@ -1,4 +1,4 @@
-"""swarm.readfile: a byte limit and a time limit that hold for devices, FIFOs and sockets too."""
+"""swarm.io.readfile: a byte limit and a time limit that hold for devices, FIFOs and sockets too."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from swarm import keys, readfile
+from swarm.io import readfile
+from swarm.net import keys
 
 
 def test_a_regular_file_is_read_up_to_its_limit(tmp_path: Path) -> None:

@@ -6,9 +6,9 @@ from typing import Any
 
 import pytest
 
-from swarm.faults import LinkFaults
-from swarm.link import mavlink
-from swarm.relay import AutopilotClock, Cut, FaultyLink, Way, position_time_ms, setpoint_timeout_s
+from swarm.mavlink.link import mavlink
+from swarm.mavlink.relay import AutopilotClock, Cut, FaultyLink, Way, position_time_ms, setpoint_timeout_s
+from swarm.net.faults import LinkFaults
 
 AP = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)

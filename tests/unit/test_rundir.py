@@ -1,4 +1,4 @@
-"""swarm.rundir: unique default run directories, and --out that never mixes two runs."""
+"""swarm.io.rundir: unique default run directories, and --out that never mixes two runs."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm import rundir
+from swarm.io import rundir
 
 NOON = dt.datetime(2026, 12, 14, 12, 0, 0)
 

@@ -1,4 +1,4 @@
-"""The safety filter (swarm/safety.py) as a pure function."""
+"""The safety filter (swarm/core/safety.py) as a pure function."""
 
 from __future__ import annotations
 
@@ -10,9 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot_stub import dynamics
-from swarm import safety
-from swarm.law import Command
+from swarm.core import dynamics, safety
+from swarm.core.law import Command
 
 T = 0.5
 R_P = 1.0

@@ -1,4 +1,4 @@
-"""swarm.sampling: extremes of a function of x in bounded memory, refined where the grid is coarse."""
+"""swarm.core.sampling: extremes of a function of x in bounded memory, refined where the grid is coarse."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from swarm import sampling
+from swarm.core import sampling
 
 
 def test_the_fine_grid_is_numpy_linspace() -> None:

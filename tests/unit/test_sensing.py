@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarm.sensing import Beam, border_points, borders_from_beams, side_of
+from swarm.core.sensing import Beam, border_points, borders_from_beams, side_of
 
 
 def ring(

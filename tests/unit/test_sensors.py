@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot_stub import sensors
-from swarm import expr
-from swarm.geometry import FunctionBorder, OffsetBorder, Valley, polyline_from
-from swarm.mission import Mission
+from swarm.core import expr
+from swarm.core.geometry import FunctionBorder, OffsetBorder, Valley, polyline_from
+from swarm.mission.loader import Mission
 
 
 def straight(y: float) -> FunctionBorder:

@@ -16,9 +16,10 @@ from autopilot_stub import sensors
 from autopilot_stub.codec import DistanceSensorPacker
 from autopilot_stub.vehicle import CopterMode
 from autopilot_stub.world import World, WorldConfig
-from swarm import link, signing
-from swarm.mission import Mission
-from swarm.signing import BAD_SIGNATURE, REPLAYED, STALE, UNSIGNED, Verifier
+from swarm.mavlink import link
+from swarm.mission.loader import Mission
+from swarm.net import signing
+from swarm.net.signing import BAD_SIGNATURE, REPLAYED, STALE, UNSIGNED, Verifier
 
 M = mavlink
 KEY = bytes(range(32))

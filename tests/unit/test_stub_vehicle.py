@@ -17,9 +17,10 @@ from autopilot_stub.codec import DistanceSensorPacker
 from autopilot_stub.truth import CollisionTracker, TruthLog
 from autopilot_stub.vehicle import US, CopterMode
 from autopilot_stub.world import Scheduler, World, WorldConfig, tick_for
-from swarm import frames, results
-from swarm.geometry import Valley
-from swarm.mission import Mission
+from swarm.core import frames
+from swarm.core.geometry import Valley
+from swarm.io import results
+from swarm.mission.loader import Mission
 
 M = mavlink
 LINK = 7

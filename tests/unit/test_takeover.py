@@ -1,5 +1,5 @@
-"""The pilot always wins (swarm.takeover), the peers' stamp window (swarm.peers.stamp_verdict) and the stub's RC
-stand-in (autopilot_stub.rc, Vehicle.rc_switch): pure code, no sockets."""
+"""The pilot always wins (swarm.mavlink.takeover), the peers' stamp window (swarm.net.peers.stamp_verdict) and the
+stub's RC stand-in (autopilot_stub.rc, Vehicle.rc_switch): pure code, no sockets."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import pytest
 
 from autopilot_stub import rc
 from autopilot_stub.vehicle import ARDUPILOT, PX4, CopterMode, Vehicle
-from swarm import takeover
-from swarm.frames import Site
-from swarm.peers import STAMP_FUTURE, STAMP_PAST, STAMP_UNJUDGED, stamp_verdict
-from swarm.takeover import Custody, Reason, watch
+from swarm.core.frames import Site
+from swarm.mavlink import takeover
+from swarm.mavlink.takeover import Custody, Reason, watch
+from swarm.net.peers import STAMP_FUTURE, STAMP_PAST, STAMP_UNJUDGED, stamp_verdict
 
 GUIDED = 4
 LOITER = 5

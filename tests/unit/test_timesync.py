@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from swarm.timesync import Stat, TimeSync
+from swarm.mavlink.timesync import Stat, TimeSync
 
 
 def exchange(ts: TimeSync, sent_s: float, up_s: float, down_s: float, offset_s: float, rate: float) -> TimeSync:

@@ -1,4 +1,4 @@
-"""Virtual borders built from UAV n's border samples, and who follows what (swarm/virtual.py)."""
+"""Virtual borders built from UAV n's border samples, and who follows what (swarm/core/virtual.py)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from swarm import expr, plan, virtual
-from swarm.geometry import FunctionBorder, PolylineBorder, Valley
-from swarm.heading import HeadingEpoch
-from swarm.law import Role
-from swarm.plan import Beacon, LawStart, Plan
-from swarm.virtual import BorderSample, VirtualPlan
+from swarm.core import expr, plan, virtual
+from swarm.core.geometry import FunctionBorder, PolylineBorder, Valley
+from swarm.core.heading import HeadingEpoch
+from swarm.core.law import Role
+from swarm.core.plan import Beacon, LawStart, Plan
+from swarm.core.virtual import BorderSample, VirtualPlan
 
 Q = 15.0
 

@@ -12,13 +12,13 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot_stub import dynamics
 from autopilot_stub.truth import TruthLog
 from autopilot_stub.vehicle import CopterMode
 from autopilot_stub.world import World, WorldConfig
-from swarm import mission
-from swarm.mission import Mission, MissionError
-from swarm.wind import Wind, seed_sequence
+from swarm.core import dynamics
+from swarm.core.wind import Wind, seed_sequence
+from swarm.mission import loader as mission
+from swarm.mission.loader import Mission, MissionError
 from tests.conftest import MISSIONS
 
 M = mavlink

@@ -1,0 +1,1711 @@
+"""One UAV's controller process: MAVLink link + peer table + the law, on a clock passed in.
+
+Every control period it builds the law's observation from its autopilot's telemetry (position, the
+DISTANCE_SENSOR ring, ADSB_VEHICLE traffic) and its peers' states, runs the same ``law.step`` as the
+in-process engine, and sends a SET_POSITION_TARGET_LOCAL_NED velocity + yaw setpoint.
+
+Before that it brings its vehicle up the way the autopilot wants it:
+- ArduPilot (the HEARTBEAT says so): ask for the messages it needs, wait until armable, GUIDED, arm
+  (retrying), take off to the mission altitude;
+- PX4: ask for the messages, stream setpoints for more than 1 s at 10 Hz, OFFBOARD, arm, climb.
+Then it hovers (zero-velocity setpoints) until every UAV of the swarm says it is airborne, and all
+start the law at the same step: the latest "airborne since" step of any UAV plus a small margin.
+
+Clocks: in lockstep the autopilot's ``time_boot_ms`` is the clock: a step is due when a new position
+(and, with distance sensors, the whole ring) of a new time arrives, and the setpoint echoes that time.
+On the wall clock a step is due every ``period_s / speedup`` seconds. Timeouts and retries always use
+the wall clock passed in.
+
+Timing (the wall clock; in lockstep every figure is 0 by construction: the world waits for the step's
+setpoint, which acts from the step's position): TIMESYNC maps the autopilot's boot clock onto the
+controller's (swarm/mavlink/timesync.py), so each step knows how old its telemetry is when it answers and the
+latency until its setpoint acts (that age plus the one-way delay to the autopilot). A state sent to the
+peers is stamped with the instant its position is for, on a clock all UAVs share: the autopilot's GPS
+time (SYSTEM_TIME) where there is one, else the controller's wall clock. A peer's age is then how much
+older its position is than ours (negative for a position ahead of our fix). With ``safety.prediction`` the
+law and the safety filter see every UAV where it will be when the setpoint acts: this UAV carried along the
+commands on their way to its autopilot over the latency, each neighbour along its own command over its age
+plus that latency. A UAV flying on the wall clock broadcasts where it will be when its own setpoint acts
+(stamped for then): its commands in flight, which no peer knows, carry it there (with a latency of periods
+a peer would otherwise be placed along the wrong command). In lockstep the position is the step's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import enum
+import json
+import math
+import select
+import socket
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from swarm.core import baseline, containment, estimate, frames, guard, law, plan, safety
+from swarm.core.heading import turned_toward, wrap_angle
+from swarm.core.law import Command, Role
+from swarm.core.plan import Beacon, PlannerState
+from swarm.core.sensing import Beam, BorderPoints, border_points, split
+from swarm.mavlink import takeover
+from swarm.mavlink.link import (
+    COPTER_MODES,
+    PX4_MAIN_MODE_OFFBOARD,
+    WANTED,
+    WANTED_EACH_SECOND,
+    MavLink,
+    Telemetry,
+    Traffic,
+    mavlink,
+)
+from swarm.mavlink.timesync import Stat, TimeSync
+from swarm.mission.loader import BorderSource, Mission
+from swarm.net import protocol
+from swarm.net.faults import FaultyChannel, LinkFaults
+from swarm.net.peers import PeerTable, stamp_verdict
+from swarm.net.protocol import PeerState, StateFlags
+from swarm.node import margins, planned
+
+START_MARGIN_STEPS = 4
+HEARTBEAT_PERIOD_S = 1.0
+RETRY_S = 1.0
+CONNECT_TIMEOUT_S = 60.0
+AUTOPILOT_LOST_S = 3.0
+# Positions reach the controller rounded: GLOBAL_POSITION_INT and ADS-B in 1e-7 degrees (1.1 cm of latitude),
+# along any direction up to sqrt(2) of that. Kept by every UAV, so by both of a pair.
+TELEMETRY_RESOLUTION_M = 0.016
+SENT_KEPT = 16  # setpoints remembered for prediction: far more than a latency of a few periods needs
+HOLD_MEMORY_S = 10.0  # a gap in the steps answered is forgotten over this time
+# How long an autopilot flies the last velocity setpoint before it brakes, by dialect (is_px4): ArduPilot Copter's
+# GUID_TIMEOUT and PX4's COM_OF_LOSS_T, at their defaults (../shared/MAVLINK.md): planned for when the autopilot
+# does not say its own.
+SETPOINT_TIMEOUT_S = {False: 3.0, True: 1.0}
+SETPOINT_TIMEOUT_PARAM = {False: "GUID_TIMEOUT", True: "COM_OF_LOSS_T"}
+PARAM_WAIT_S = 10.0  # bring-up goes on without the setpoint timeout read or set after this long (counted)
+SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
+# A peer state older than this many periods missed a step: its controller did not answer it (or its message was
+# lost on the way); its vehicle may brake for lost setpoints (swarm.node.controller's view).
+MISSED_STEP_PERIODS = 1.5
+SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
+RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
+# PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
+# autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
+PX4_STREAM_PERIOD_S = 0.1
+# The recent steps whose latencies bound what prediction cannot remove (their spread: max - min).
+# Wall clock, hovering or flying: the share of a period after a report in which the controller sleeps.
+QUIET_SHARE = 0.8
+TIMESYNC_WINDOW = 8
+# The coarsest autopilot clock we answer to: the stub's TIMESYNC answer carries the time of its last fine tick
+# (at most 50 ms back); ArduPilot's and PX4's are microseconds.
+TIMESYNC_RESOLUTION_S = 0.05  # exchanges: one per period while flying, so a few seconds of the autopilot's clock
+
+
+class Phase(enum.StrEnum):
+    CONNECTING = "connecting"
+    CONFIGURING = "configuring"
+    WAIT_ARMABLE = "wait_armable"
+    MODE = "mode"
+    STREAMING = "streaming"  # PX4: setpoints before OFFBOARD
+    ARMING = "arming"
+    TAKEOFF = "takeoff"
+    CLIMBING = "climbing"
+    HOVER = "hover"
+    FLYING = "flying"
+    RELEASED = "released"  # someone else took the vehicle (swarm.mavlink.takeover): watched and shared, never commanded
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    mission: Mission
+    uav: int  # 1-based, as in the paper
+    mavlink_url: str
+    peer_bind: tuple[str, int]
+    peers: tuple[tuple[str, int], ...]  # every other UAV's peer address
+    lockstep: bool = False
+    speedup: float = 1.0
+    tlog: Path | None = None
+    peer_key: bytes | None = None
+    peer_wait_s: float = 0.25  # lockstep: how long to wait for the chain neighbours' state of a step
+    source_system: int = 255
+    start_step: int | None = None  # start the law at this step instead of agreeing on one
+    peer_max_age_s: float | None = None  # peer states older than this are stale (default max(3 T, 1 s))
+    trace: Path | None = None  # a JSON line per flown step: belief, margins, the law's and the filter's command
+
+    @property
+    def role(self) -> Role:
+        return Role(int(law.roles(self.mission.n)[self.uav - 1]))
+
+
+@dataclass(frozen=True)
+class Near:
+    """A vehicle within R_s (valley frame, where it will be when this step's setpoint acts, with prediction)."""
+
+    x_m: float
+    y_m: float
+    vel_x_m_s: float
+    vel_y_m_s: float
+    age_s: float  # how much older what we know of its position is than our own (0: the sensor's, this burst)
+    speed_m_s: float
+    cooperating: bool  # it flies the law (and the filter): a fresh state, FLYING_LAW, its autopilot not lost
+
+
+@dataclass(frozen=True)
+class StepTiming:
+    """One step's timing, in the autopilot's seconds (all 0 in lockstep)."""
+
+    telemetry_age_s: float = 0.0  # now minus when the position answered was measured
+    latency_s: float = 0.0  # until the setpoint acts: the age plus the one-way delay to the autopilot
+    sample_gps_s: float | None = None  # when the position was measured, in GPS time (None without GPS time)
+    sample_wall_s: float = 0.0  # the same on this controller's wall clock
+
+
+@dataclass(frozen=True)
+class View:
+    """One UAV's picture of the world at one step, in the valley frame."""
+
+    x_m: float
+    y_m: float
+    borders: BorderPoints
+    uavs: list[tuple[float, float]]  # other UAVs it senses
+    prev: tuple[float, float] | None  # chain neighbours, as heard
+    next: tuple[float, float] | None
+    partner: tuple[float, float] | None  # the other extreme UAV, while linked
+    border_feet: list[tuple[float, float]] = field(default_factory=list)  # every sensed border point, nearest first
+    stopped: list[tuple[float, float]] = field(default_factory=list)  # sensed vehicles that hover: obstacles
+    near: list[Near] = field(default_factory=list)  # the vehicles of ``uavs``, as the safety filter takes them
+    measured: tuple[float, float] | None = None  # where the telemetry put the UAV (x_m, y_m: predicted), if not there
+
+    @property
+    def measured_m(self) -> tuple[float, float]:
+        return self.measured if self.measured is not None else (self.x_m, self.y_m)
+
+    @property
+    def partner_x_m(self) -> float | None:
+        return None if self.partner is None else self.partner[0]
+
+
+def observation_for(view: View, role: Role, previous: Command) -> law.Observation:
+    """The law's observation of one UAV (a batch of one)."""
+    nan = math.nan
+    up = view.borders.upper or (nan, nan)
+    low = view.borders.lower or (nan, nan)
+    prev = view.prev or (nan, nan)
+    nxt = view.next or (nan, nan)
+    return law.observe(
+        x_m=[view.x_m],
+        y_m=[view.y_m],
+        heading_rad=previous.heading_rad,
+        speed_m_s=previous.speed_m_s,
+        role=[int(role)],
+        upper_x_m=[up[0]],
+        upper_y_m=[up[1]],
+        lower_x_m=[low[0]],
+        lower_y_m=[low[1]],
+        prev_x_m=[prev[0]],
+        prev_y_m=[prev[1]],
+        next_x_m=[nxt[0]],
+        next_y_m=[nxt[1]],
+        partner_x_m=[nan if view.partner_x_m is None else view.partner_x_m],
+        uav_owner=np.zeros(len(view.uavs), dtype=np.intp),
+        uav_x_m=[u[0] for u in view.uavs],
+        uav_y_m=[u[1] for u in view.uavs],
+    )
+
+
+def predicted(st: PeerState, age_s: float) -> tuple[float, float]:
+    """A peer's position carried forward along its last command (dead reckoning) over ``age_s``: a late
+    or lost message then costs an extrapolation error, not a whole step of stale position."""
+    return (
+        st.x_m + st.speed_m_s * age_s * math.cos(st.heading_rad),
+        st.y_m + st.speed_m_s * age_s * math.sin(st.heading_rad),
+    )
+
+
+def traffic_velocity(site: frames.Site, tr: Traffic) -> tuple[float, float, float]:
+    """A traffic report's velocity in the valley frame and its speed; 0 where the report has none."""
+    if not (math.isfinite(tr.speed_m_s) and math.isfinite(tr.yaw_rad)):
+        return 0.0, 0.0, 0.0
+    vn, ve = tr.speed_m_s * math.cos(tr.yaw_rad), tr.speed_m_s * math.sin(tr.yaw_rad)
+    vx, vy = frames.ned_to_valley(site, vn, ve)
+    return float(vx), float(vy), tr.speed_m_s
+
+
+def _fix_at(fixes: dict[int, tuple[float, float]], time_ms: int) -> tuple[float, float] | None:
+    """Where the UAV was at ``time_ms``: its fix then, or between the fixes before and after (a position report
+    that came but was not answered, a newer one already in)."""
+    if time_ms in fixes:
+        return fixes[time_ms]
+    before = max((k for k in fixes if k < time_ms), default=None)
+    after = min((k for k in fixes if k > time_ms), default=None)
+    if before is None or after is None:
+        return None
+    w = (time_ms - before) / (after - before)
+    (x0, y0), (x1, y1) = fixes[before], fixes[after]
+    return x0 + w * (x1 - x0), y0 + w * (y1 - y0)
+
+
+# A beam lost since (its datagram lost, a burst or two in a row) is still seen for this long from where it was
+# taken: the border it hit has not moved, and the UAV's estimate of its own motion over it is good to decimetres.
+RING_MEMORY_S = 2.0
+
+
+def beams_in_valley_frame(
+    tel: Telemetry,
+    heading_rad: float,
+    within_ms: float | None = None,
+    site: frames.Site | None = None,
+    fixes: dict[int, tuple[float, float]] | None = None,
+    velocity: tuple[float, float] | None = None,
+) -> list[Beam]:
+    """The ring in beam-id order, each beam's direction turned into the valley frame.
+
+    With ``within_ms`` and the ``site``, each beam is placed by the yaw of its own time (the messages of a burst
+    come in any order, and a beam turned by another time's yaw shows a border below as one ahead); a beam
+    measured further than ``within_ms`` from the position reads as unknown, unless ``fixes`` (where the UAV was
+    at each position time, valley frame) has where it was taken from, up to RING_MEMORY_S back: its hit, a point
+    of the border, is then seen from where the UAV is now (the position's own time:
+    ``fixes[tel.position_time_ms]``), and the ring is put in the order of the bearings. Where that position
+    report was lost, the UAV was where its ``velocity`` (valley frame) brings it back to from here."""
+    t = tel.position_time_ms
+    here = None if fixes is None or t is None else fixes.get(t)
+    out = []
+    moved = False
+    placed: dict[int, tuple[float, float] | None] = {}
+    for _, b in sorted(tel.beams.items()):
+        # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
+        if within_ms is None or site is None or t is None:
+            out.append(Beam(heading_rad - b.yaw_offset_rad, b.distance_m))
+            continue
+        # The yaw may not have come yet (a burst read as it arrives): the last one, a period old, carried on at
+        # its yaw rate.
+        yaw = tel.yaw_at(b.time_boot_ms, 3.0 * within_ms)
+        if yaw is None:
+            out.append(Beam(heading_rad - b.yaw_offset_rad, None))
+            continue
+        direction = float(frames.yaw_to_heading(site, yaw)) - b.yaw_offset_rad
+        if b.time_boot_ms == t or (abs(b.time_boot_ms - t) <= within_ms and here is None):
+            out.append(Beam(direction, b.distance_m))
+            continue
+        age_ms = t - b.time_boot_ms
+        if fixes is None or age_ms > RING_MEMORY_S * 1000.0:
+            then = None
+        else:
+            if b.time_boot_ms not in placed:  # a burst's beams share their time: one look-up each
+                placed[b.time_boot_ms] = _fix_at(fixes, b.time_boot_ms)
+            then = placed[b.time_boot_ms]
+        if then is None and here is not None and velocity is not None and abs(age_ms) <= 3.0 * within_ms:
+            back_s = age_ms / 1000.0
+            then = (here[0] - velocity[0] * back_s, here[1] - velocity[1] * back_s)
+        if here is None or then is None or b.distance_m is None:
+            # Taken from somewhere else, unknown where: it would show a border where there is none.
+            out.append(Beam(direction, None))
+            continue
+        hx = then[0] + b.distance_m * math.cos(direction) - here[0]
+        hy = then[1] + b.distance_m * math.sin(direction) - here[1]
+        out.append(Beam(math.atan2(hy, hx), math.hypot(hx, hy)))
+        moved = True
+    if moved:
+        # Hits seen from elsewhere are in another order around the UAV: the ring in the order of their bearings.
+        out.sort(key=lambda b: b.direction_rad % (2.0 * math.pi))
+    return out
+
+
+def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
+    """Barrier-sensor readings synthesised from borders known in advance (``sensing.borders: map``)."""
+    r = mission.sensing_radius_m
+    pts = []
+    for border in (mission.valley.upper, mission.valley.lower):
+        near = border.nearest(np.array([x_m]), np.array([y_m]), r)
+        ok = bool(np.isfinite(near.distance_m[0]))
+        pts.append((float(near.x_m[0]), float(near.y_m[0])) if ok else None)
+    return BorderPoints(pts[0], pts[1])
+
+
+class PeerSocket:
+    """The UDP adapter for peer states: a bound socket, send to every peer, decode what arrives.
+
+    With ``faults``, what arrives passes through a seeded :class:`~swarm.net.faults.FaultyChannel` per sender
+    before the controller sees it; ``arrived`` still records every state that really arrived (by sender,
+    its newest step), which is what a lockstep controller waits for. In lockstep (``lockstep``) a state's
+    delay counts from the step it was sent at (its sender's stamp, simulated time) and its burst slot is that
+    step, not from when it happened to reach the socket: the same seed then gives the same faults however
+    the processes are scheduled.
+    """
+
+    def __init__(
+        self,
+        bind: tuple[str, int],
+        peers: Sequence[tuple[str, int]],
+        key: bytes | None,
+        faults: LinkFaults | None = None,
+        seed: int = 0,
+        own: int = 0,
+        lockstep: bool = False,
+    ) -> None:
+        self.lockstep = lockstep
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.peers = list(peers)
+        self.key = key
+        self.bad: dict[str, int] = {}
+        self.faults = faults if faults is not None and faults.active else None
+        self.seed, self.own = seed, own
+        self.channels: dict[int, FaultyChannel] = {}
+        self.arrived: dict[int, int] = {}
+        # Why a decoded state is refused before anything sees it (None: taken); the controller's stamp window.
+        self.screen: Callable[[PeerState], str | None] | None = None
+
+    def send(self, state: PeerState) -> None:
+        data = state.to_bytes(self.key)
+        for addr in self.peers:
+            try:
+                self.sock.sendto(data, addr)
+            except OSError:
+                self.bad["send"] = self.bad.get("send", 0) + 1
+
+    def receive(self, now_s: float) -> list[tuple[PeerState, float]]:
+        """What the controller gets now (``now_s`` on the clock the faults' delays are counted in), each
+        state with the time it counts as received: ``now_s``; in lockstep the simulated time it was due
+        (sent, plus its fault delay), so that its age does not depend on when the process got to it."""
+        out: list[tuple[PeerState, float]] = []
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(protocol.MAX_DATAGRAM + 1)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self.bad["recv"] = self.bad.get("recv", 0) + 1
+                break
+            try:
+                msg = protocol.decode(data, self.key)
+            except protocol.DecodeError as exc:
+                self.bad[exc.reason] = self.bad.get(exc.reason, 0) + 1
+                continue
+            refused = None if self.screen is None else self.screen(msg)
+            if refused is not None:  # before ``arrived``: a stamp far ahead must not count as every step's state
+                self.bad[refused] = self.bad.get(refused, 0) + 1
+                continue
+            self.arrived[msg.sender] = max(self.arrived.get(msg.sender, -1), msg.step)
+            # Faults strike the flight: from the sender's first state flying the law. Its bring-up lasts as
+            # long as the wall clock makes it, and faults drawn from the first message on would fall on
+            # different steps of the flight in two runs of one seed.
+            if self.faults is None or not (msg.flags & StateFlags.FLYING_LAW or msg.sender in self.channels):
+                out.append((msg, min(msg.time_s, now_s) if self.lockstep else now_s))
+                continue
+            channel = self.channels.get(msg.sender)
+            if channel is None:
+                # One generator per (receiver, sender) link: the same seed gives the same faults.
+                rng = np.random.default_rng([self.seed, self.own, msg.sender])
+                channel = self.channels[msg.sender] = FaultyChannel(self.faults, rng)
+            if self.lockstep:
+                channel.push(data, msg.time_s, slot=msg.step)
+            else:
+                channel.push(data, now_s)
+        for channel in self.channels.values():
+            for due_s, d in channel.pop_due_timed(now_s):
+                out.append((protocol.decode(d, self.key), due_s if self.lockstep else now_s))
+        return out
+
+    def fault_counts(self) -> dict[str, int]:
+        total: dict[str, int] = {}
+        for channel in self.channels.values():
+            for k, v in channel.counts.items():
+                total[f"fault_{k}"] = total.get(f"fault_{k}", 0) + v
+        return total
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@dataclass
+class Controller:
+    cfg: ControllerConfig
+    link: MavLink
+    peer_io: PeerSocket
+    clock: Callable[[], float] = time.monotonic
+    events: TextIO = sys.stdout
+    phase: Phase = Phase.CONNECTING
+    table: PeerTable = field(init=False)
+    command: Command = field(init=False)
+    seq: int = 0
+    last_step_ms: int | None = None
+    pending_ms: int | None = None  # a lockstep step waiting for the neighbours' states
+    pending_deadline_s: float = 0.0
+    next_tick_s: float = 0.0
+    # Wall clock, hovering or flying: when the next position report is due (the last one's arrival + T).
+    report_due_s: float | None = None
+    woke_s: float | None = None  # when data woke us after the quiet part of the period
+    next_heartbeat_s: float = 0.0
+    next_retry_s: float = 0.0
+    phase_since_s: float = 0.0
+    airborne_since: dict[int, int] = field(default_factory=dict)
+    start_step: int | None = None
+    steps_flown: int = 0
+    law_step0: int | None = None  # the autopilot step the law started at
+    lost: bool = False
+    links: tuple[int | None, int | None] = (None, None)  # the chain neighbours the law used last
+    vanished_after_s: float = 5.0
+    planner: PlannerState | None = None  # missions with a plan: this UAV's share of it
+    beacon: Beacon | None = None  # what it decided last period, sent with its next states
+    inbox: list[Beacon] = field(default_factory=list)  # peers' beacons not taken in yet
+    heard_steps: dict[int, deque[int]] = field(default_factory=dict)  # each peer's last accepted steps
+    contained: containment.Containment = field(default_factory=containment.Containment)
+    wall_clock: Callable[[], float] = time.time  # peers' stamps without GPS time, and the events' wall_time
+    timing: StepTiming = field(default_factory=StepTiming)  # this step's
+    telemetry_age: Stat = field(default_factory=Stat)
+    latency: Stat = field(default_factory=Stat)
+    peer_age: Stat = field(default_factory=Stat)
+    tally: safety.Tally = field(default_factory=safety.Tally)
+    estimate: estimate.Estimate | None = None  # own position, with GPS noise declared (swarm.core.estimate)
+    estimate_time_ms: int | None = None  # the position time of the fix it took in last
+    last_velocity: tuple[float, float] | None = None  # the flown velocity at the last step (valley frame)
+    answered_step: int | None = None  # the step last answered
+    hold_periods: float = 1.0  # how many periods a command has lately had to fly before the next acted (decaying)
+    lossy_until_step: int | None = None  # the link lost telemetry lately: until this step, plan for lost setpoints
+    timeout_was_s: float | None = None  # the autopilot's setpoint timeout before bring-up set it (put back after)
+    timeout_reported: bool = False  # the setpoint timeout is settled (the "setpoint_timeout" event is out)
+    hover_step: int | None = None  # the first step answered hovering, before the law
+    # The last step's predicted position, the velocity sent from it and when it acts (the autopilot's clock): where
+    # the UAV should find itself next (the prediction error, a margin).
+    expected: tuple[float, float, float, float, float] | None = None
+    residual_m: float = 0.0  # the bound on how far off that has been (swarm.core.safety.residual_bound_m)
+    # The setpoints on their way: (when each acts, on the autopilot's clock; its velocity, valley frame).
+    sent: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=SENT_KEPT))
+    timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
+    timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
+    custody: takeover.Custody = field(
+        default_factory=takeover.Custody
+    )  # the pilot always wins (swarm.mavlink.takeover)
+    custody_heartbeat_s: float | None = None  # the heartbeat the custody was last judged on
+    released_at: dict[int, int] = field(default_factory=dict)  # peers whose controller let go: their first such step
+    trace_out: TextIO | None = None  # cfg.trace, open
+    fixes: dict[int, tuple[float, float]] = field(default_factory=dict)  # own position at each position time
+    traced: dict[str, Any] = field(default_factory=dict)  # this step's trace line, filled as the step goes
+
+    def __post_init__(self) -> None:
+        m = self.cfg.mission
+        age = self.cfg.peer_max_age_s if self.cfg.peer_max_age_s is not None else max(2 * m.period_s, 1.0)
+        # Silent this long, a peer has vanished (its neighbours re-link); shorter gaps are dead-reckoned.
+        self.vanished_after_s = max(10 * m.period_s, 2.5 * age)
+        self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=age)
+        self.peer_io.screen = self.screen_stamp
+        start = m.uavs[self.cfg.uav - 1]
+        self.command = Command(np.array([start.heading_rad]), np.array([start.speed_m_s]))
+        self.start_step = self.cfg.start_step
+        if not m.plan.plain:
+            self.planner = plan.initial_state(m.plan)
+            self.beacon = Beacon(self.cfg.uav, -1, self.planner.heading.agreed, self.planner.law_on)
+        # The autopilot's clock runs at the simulator's speed-up against ours (1 in the field).
+        self.tel.timesync = TimeSync(rate=self.cfg.speedup, window=TIMESYNC_WINDOW, resolution_s=TIMESYNC_RESOLUTION_S)
+        if self.cfg.trace is not None:
+            self.trace_out = self.cfg.trace.open("w", encoding="utf-8")
+
+    # -- helpers --------------------------------------------------------------------------------
+
+    @property
+    def tel(self) -> Telemetry:
+        return self.link.telemetry
+
+    def emit(self, event: str, **data: Any) -> None:
+        self.events.write(json.dumps({"event": event, "uav": self.cfg.uav, **data}) + "\n")
+        self.events.flush()
+
+    def set_phase(self, phase: Phase, now_s: float) -> None:
+        if phase is not self.phase:
+            self.phase = phase
+            self.phase_since_s = now_s
+            self.next_retry_s = now_s
+            self.emit("phase", phase=phase.value)
+
+    def step_index(self, time_ms: int) -> int:
+        return round(time_ms / 1000.0 / self.cfg.mission.period_s)
+
+    def position(self) -> tuple[float, float]:
+        """Own position in the valley frame: the fix (:meth:`fix`), or with GPS noise declared this step's
+        estimate from the fixes and the known motion (swarm.core.estimate)."""
+        if self.estimate is not None:
+            return float(self.estimate.x_m[0]), float(self.estimate.y_m[0])
+        return self.fix()
+
+    def update_estimate(self) -> None:
+        """Once a step, with GPS/EKF noise declared (``faults.gps``): carry the estimate along the motion since
+        the last step (the velocity telemetry's mean over the period for a copter, the command flown for model
+        (3)) and move it a share of the way to the new fix."""
+        m = self.cfg.mission
+        if m.gps is None:
+            return
+        fx, fy = self.fix()
+        now_ms = self.tel.position_time_ms
+        # The motion since the fix last taken in, over the time between the two: a step whose report was lost
+        # is two periods of motion, and a report answered again (its successor late) is none. Counted a period
+        # each, a 10 % lossy link left the estimate metres behind.
+        if now_ms is not None and self.estimate_time_ms is not None:
+            dt_s = (now_ms - self.estimate_time_ms) / 1000.0
+            if dt_s <= 0.0:
+                return
+        else:
+            dt_s = m.period_s
+        vel = self.flown_velocity()
+        if margins.vehicle_loop(m) is not None and vel is not None:
+            last = self.last_velocity if self.last_velocity is not None else vel
+            mx, my = 0.5 * dt_s * (last[0] + vel[0]), 0.5 * dt_s * (last[1] + vel[1])
+        else:
+            h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+            mx, my = dt_s * v * math.cos(h), dt_s * v * math.sin(h)
+        self.last_velocity = vel
+        self.estimate_time_ms = now_ms
+        self.estimate = estimate.update(
+            self.estimate,
+            np.array([fx]),
+            np.array([fy]),
+            np.array([mx]),
+            np.array([my]),
+            # The motion's error grows with the time it is carried over (a lost report: two periods of it).
+            estimate.gain(m.gps.sigma_m, estimate.MOTION_ERROR_M * max(1.0, dt_s / m.period_s)),
+        )
+
+    def flown_velocity(self) -> tuple[float, float] | None:
+        """The velocity the vehicle flies now, as its telemetry says, in the valley frame: LOCAL_POSITION_NED's
+        (float m/s) when it is of the position's time, else the one that came with the position
+        (GLOBAL_POSITION_INT's, in cm/s): a lost LOCAL_POSITION_NED left a period-old velocity, which the estimate
+        carried for seconds."""
+        tel = self.tel
+        fresh = tel.local_time_ms is not None and tel.local_time_ms == tel.position_time_ms
+        vn, ve = (
+            tel.vel_ned_m_s[:2]
+            if fresh or not math.isfinite(tel.position_vel_ned_m_s[0])
+            else tel.position_vel_ned_m_s[:2]
+        )
+        if not (math.isfinite(vn) and math.isfinite(ve)):
+            return None
+        vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
+        return float(vx), float(vy)
+
+    def mark_lossy(self, step: int) -> None:
+        """The link lost something at this step: plan for lost setpoints until it has been clean for HOLD_MEMORY_S."""
+        self.lossy_until_step = step + math.ceil(HOLD_MEMORY_S / self.cfg.mission.period_s)
+
+    def setpoint_missed(self) -> bool:
+        """Did the setpoint that should fly by now not reach the vehicle? Model (3) takes a setpoint's speed at
+        once, so a vehicle measured at another speed than the last one sent that acts before this position was
+        measured flies an older one (the link lost it, or the autopilot timed out to a hover). A vehicle whose
+        velocity lags its setpoints (a velocity loop) tells nothing this way."""
+        m = self.cfg.mission
+        if margins.vehicle_loop(m) is not None or self.tel.position_time_ms is None:
+            return False
+        sample_s = self.tel.position_time_ms / 1000.0
+        # The setpoints that act within the last period and a half before the fix: on the wall clock one sent
+        # late may act only after it (the older one still flies, which is no loss), so any of them will do.
+        lo_s, hi_s = sample_s - 1.5 * m.period_s, sample_s - SETPOINT_TAKES_S * m.period_s
+        acting = [c for c in self.sent if lo_s < c[0] <= hi_s]
+        flown = self.flown_velocity()
+        if not acting or flown is None:
+            return False
+        speed = math.hypot(*flown)
+        return all(abs(speed - math.hypot(vx, vy)) > SPEED_MATCH_M_S for _, vx, vy in acting)
+
+    def fix(self) -> tuple[float, float]:
+        """The position the autopilot reports, in the valley frame: LOCAL_POSITION_NED (float metres) placed on
+        the site by HOME_POSITION when both are fresh, else GLOBAL_POSITION_INT (whose 1e-7 degrees are ~1 cm)."""
+        site, tel = self.cfg.mission.site, self.tel
+        if tel.home is not None and tel.local_time_ms == tel.position_time_ms:
+            home_lat, home_lon, home_n, home_e = tel.home
+            hn, he = frames.geodetic_to_ned(site, home_lat, home_lon)
+            n = float(hn) + tel.local_ned_m[0] - home_n
+            e = float(he) + tel.local_ned_m[1] - home_e
+        else:
+            n_a, e_a = frames.geodetic_to_ned(site, tel.lat_deg, tel.lon_deg)
+            n, e = float(n_a), float(e_a)
+        x, y = frames.ned_to_valley(site, n, e)
+        return float(x), float(y)
+
+    def heading(self) -> float:
+        if math.isfinite(self.tel.yaw_rad):
+            return float(frames.yaw_to_heading(self.cfg.mission.site, self.tel.yaw_rad))
+        return float(self.command.heading_rad[0])
+
+    def airborne(self) -> bool:
+        target = self.cfg.mission.site.altitude_m
+        return self.tel.armed and self.tel.relative_alt_m >= 0.9 * target
+
+    # -- the loop -------------------------------------------------------------------------------
+
+    def run(self, stop: Callable[[], bool] = lambda: False) -> int:
+        start = self.clock()
+        self.phase_since_s = start
+        self.emit("phase", phase=self.phase.value)
+        while self.phase is not Phase.DONE and not stop():
+            now = self.clock()
+            if self.phase is Phase.CONNECTING and now - start > CONNECT_TIMEOUT_S:
+                self.emit(
+                    "error", reason=f"no autopilot heartbeat on {self.cfg.mavlink_url} in {CONNECT_TIMEOUT_S:g} s"
+                )
+                return 3
+            self.wait(now)
+            self.tick(self.clock())
+        self.restore_setpoint_timeout()
+        self.link.flush_log()
+        if self.trace_out is not None:
+            self.trace_out.close()
+        return 0
+
+    def wait(self, now_s: float) -> None:
+        fds = [self.peer_io.sock.fileno()]
+        fd = self.link.fileno()
+        if fd is not None:
+            fds.append(fd)
+        # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
+        # on two cores must not spin).
+        deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
+        # The phases in which control() ticks: an ArduPilot controller does not tick while it arms or
+        # climbs (its next tick would stay in the past and we would spin).
+        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED, Phase.STREAMING) or (
+            self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
+        )
+        if not self.cfg.lockstep and ticking:
+            deadlines.append(self.next_tick_s)
+        if self.pending_ms is not None:
+            deadlines.append(self.pending_deadline_s)
+        timeout = max(0.0, min(deadlines) - now_s)
+        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
+            # On the wall clock a flying controller answers each position report as it comes; until shortly
+            # before the next is due the socket buffers hold what arrives (waking for each of a burst's forty
+            # datagrams would cost a hundred controllers more CPU than the law does), then it waits for it.
+            period = self.cfg.mission.period_s / self.cfg.speedup
+            quiet_until = None if self.report_due_s is None else self.report_due_s - (1 - QUIET_SHARE) * period
+            if quiet_until is not None and now_s < quiet_until:
+                time.sleep(min(timeout, quiet_until - now_s))
+                return
+            with contextlib.suppress(InterruptedError):
+                ready, _, _ = select.select(fds, [], [], timeout)
+            if ready:
+                if self.woke_s is None:
+                    self.woke_s = self.clock()
+                # The rest of the burst, read in one go; but a TIMESYNC answer is timed by when it is read.
+                if self.timesync_waiting_ns not in self.tel.timesync_asked:
+                    time.sleep(min(0.002, 0.05 * period))
+            return
+        if fd is None:  # a serial port: poll
+            timeout = min(timeout, 0.005)
+        with contextlib.suppress(InterruptedError):
+            select.select(fds, [], [], timeout)
+
+    def tick(self, now_s: float) -> None:
+        self.link.poll(now_s)
+        clock = self.peer_clock(now_s)
+        for msg, received_s in self.peer_io.receive(clock):
+            if self.table.ingest(msg, received_s).value != "accepted":
+                continue
+            if msg.flags & StateFlags.NOT_COOPERATING:
+                self.released_at.setdefault(msg.sender, msg.step)
+            self.heard_steps.setdefault(msg.sender, deque(maxlen=4)).append(msg.step)
+            if msg.flags & StateFlags.AIRBORNE:
+                self.airborne_since.setdefault(msg.sender, msg.step)
+            if msg.beacon is not None and self.planner is not None:
+                self.inbox.append(msg.beacon)
+        if now_s >= self.next_heartbeat_s:
+            self.link.heartbeat()
+            self.next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+            if not self.cfg.lockstep and self.phase is not Phase.CONNECTING:
+                self.link.timesync(now_s)
+        if self.timesync_due_s is not None and now_s >= self.timesync_due_s:
+            # Asked as the quiet part of the period ends, so that its answer finds the controller awake
+            # (waiting for the next report) and its arrival is timed right.
+            self.timesync_due_s = None
+            self.timesync_waiting_ns = self.link.timesync(now_s)
+        self.watch_autopilot(now_s)
+        self.watch_custody(now_s)
+        self.bring_up(now_s)
+        # ArduPilot climbs on its own after NAV_TAKEOFF (a velocity setpoint would cut the takeoff short);
+        # PX4 climbs on our setpoints, and needs them while it arms too (or OFFBOARD is lost).
+        climbing_by_setpoints = self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
+        if self.phase in (Phase.STREAMING, Phase.HOVER, Phase.FLYING, Phase.RELEASED) or climbing_by_setpoints:
+            self.control(now_s)
+
+    def watch_autopilot(self, now_s: float) -> None:
+        hb = self.tel.heartbeat_s
+        lost = hb is not None and now_s - hb > AUTOPILOT_LOST_S
+        if lost != self.lost:
+            self.lost = lost
+            self.emit("autopilot_lost" if lost else "autopilot_back", after_s=round(now_s - (hb or now_s), 2))
+
+    def watch_custody(self, now_s: float) -> None:
+        """The pilot always wins (swarm.mavlink.takeover): from the first heartbeat that shows the vehicle taken from
+        the controller (another mode, or disarmed, once the controller had it in GUIDED, armed, in the air), the
+        vehicle is watched and its state shared, and never commanded again."""
+        tel = self.tel
+        if tel.heartbeat_s is None or tel.heartbeat_s == self.custody_heartbeat_s:
+            return
+        self.custody_heartbeat_s = tel.heartbeat_s
+        if self.phase not in (Phase.CLIMBING, Phase.HOVER, Phase.FLYING):
+            return
+        was = self.custody
+        self.custody = takeover.watch(
+            was, custom_mode=tel.custom_mode, armed=tel.armed, airborne=self.airborne(), px4=tel.is_px4
+        )
+        lost = self.custody.lost
+        if lost is None or was.lost is not None:
+            return
+        m = self.cfg.mission
+        k = self.step_index(tel.position_time_ms or 0)
+        x, y = self.fix()
+        north, east = frames.geodetic_to_ned(m.site, tel.lat_deg, tel.lon_deg)
+        boot_s = (tel.position_time_ms or 0) / 1000.0
+        self.emit(
+            lost.value,
+            mode=self.custody.mode,
+            armed=tel.armed,
+            step=k,
+            time_s=None if self.law_step0 is None else round(boot_s - self.law_step0 * m.period_s, 3),
+            autopilot_time_s=round(boot_s, 3),
+            x=round(x, 2),
+            y=round(y, 2),
+            north=round(float(north), 2),
+            east=round(float(east), 2),
+            alt_m=round(tel.relative_alt_m, 2),
+            text=tel.statustext,
+            phase=self.phase.value,
+            wall_time=self.wall_clock(),
+        )
+        self.pending_ms = None  # a lockstep step waiting for the neighbours is not answered either
+        self.set_phase(Phase.RELEASED, now_s)
+        self.link.flush_log()
+
+    def watch_step(self, time_ms: int, now_s: float) -> None:
+        """A step of a released vehicle: nothing is sent to it (its state went to the peers already). Its flight
+        ends when the mission's does, so its figures still reach the runner."""
+        m = self.cfg.mission
+        if self.law_step0 is None:
+            return
+        self.steps_flown += 1
+        k = self.step_index(time_ms)
+        if self.steps_flown % 20 == 0:
+            self.link.flush_log()
+            x, y = self.fix()
+            self.emit("progress", step=k, flown=self.steps_flown, x=round(x, 2), y=round(y, 2))
+        if self.steps_flown >= m.steps or (self.cfg.lockstep and k - self.law_step0 + 1 >= m.steps):
+            self.link.flush_log()
+            self.emit_done(released=None if self.custody.lost is None else self.custody.lost.value)
+            self.set_phase(Phase.DONE, now_s)
+
+    def released(self, j: int) -> bool:
+        """Has peer j's controller let go of its vehicle (its states say NOT_COOPERATING)? In lockstep from the
+        step after its first such state: whether that state of this very step is in yet is a race."""
+        first = self.released_at.get(j)
+        if first is None:
+            return False
+        return not self.cfg.lockstep or first < self.step_index(self.tel.position_time_ms or 0)
+
+    def out_of_swarm(self, j: int) -> bool:
+        """Not in the chain any more: its controller vanished, or let go of its vehicle (which the filter still
+        keeps clear of, as a vehicle that does not cooperate)."""
+        return self.vanished(j) or self.released(j)
+
+    def stamp_clock(self, st: PeerState) -> float | None:
+        """Now on the clock a peer's stamp is on (the protocol's time_s: simulated time in lockstep, GPS time,
+        the sender's wall clock); None while this controller cannot read that clock."""
+        tel = self.tel
+        if self.cfg.lockstep:
+            return None if tel.position_time_ms is None else tel.position_time_ms / 1000.0
+        if st.flags & StateFlags.GPS_TIME:
+            if tel.gps_offset_us is None or tel.position_time_ms is None or tel.position_received_s is None:
+                return None
+            since_s = (self.clock() - tel.position_received_s) * self.cfg.speedup
+            return (tel.position_time_ms * 1000 + tel.gps_offset_us) * 1e-6 + since_s
+        return self.wall_clock()
+
+    def screen_stamp(self, st: PeerState) -> str | None:
+        """The peer socket's screen: a stamp outside the window around our clock is refused (swarm.net.peers)."""
+        return stamp_verdict(st.time_s, self.stamp_clock(st))
+
+    def rejected_counts(self) -> dict[str, dict[str, int]]:
+        """The messages refused, by why (result.json's ``rejected``): peer datagrams that did not decode, were
+        not signed with the swarm's key, had a stamp outside the window, or were older than what was taken;
+        MAVLink frames that failed the signature check."""
+        peer = {k: v for k, v in self.peer_io.bad.items() if k not in ("send", "recv")}
+        for verdict in ("old", "unknown"):
+            if self.table.counts[verdict]:
+                peer[verdict] = self.table.counts[verdict]
+        mav = {k: v for k, v in self.tel.counts.items() if k.startswith("signing_") and k != "signing_rejected"}
+        return {"peer": dict(sorted(peer.items())), "mavlink": dict(sorted(mav.items()))}
+
+    # -- bring-up -------------------------------------------------------------------------------
+
+    def bring_up(self, now_s: float) -> None:
+        tel, link, m = self.tel, self.link, self.cfg.mission
+        retry = now_s >= self.next_retry_s
+        if retry:
+            self.next_retry_s = now_s + RETRY_S
+        if self.phase is Phase.CONNECTING:
+            if tel.heartbeat_s is not None:
+                self.emit("connected", system_id=tel.system_id, autopilot="px4" if tel.is_px4 else "ardupilot")
+                self.set_phase(Phase.CONFIGURING, now_s)
+        elif self.phase is Phase.CONFIGURING:
+            if retry:
+                for msg_id in WANTED:
+                    link.request_interval(msg_id, m.period_s)
+                for msg_id in WANTED_EACH_SECOND:
+                    link.request_interval(msg_id, 1.0)
+            timeout_settled = self.configure_setpoint_timeout(now_s, retry)
+            if (
+                timeout_settled
+                and tel.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) is not None
+                and tel.position_time_ms is not None
+            ):
+                self.set_phase(Phase.STREAMING if tel.is_px4 else Phase.WAIT_ARMABLE, now_s)
+        elif self.phase is Phase.WAIT_ARMABLE:
+            if tel.armable:
+                self.set_phase(Phase.MODE, now_s)
+        elif self.phase is Phase.MODE:
+            if tel.custom_mode == COPTER_MODES["GUIDED"]:
+                self.set_phase(Phase.ARMING, now_s)
+            elif retry:
+                link.set_mode(COPTER_MODES["GUIDED"])
+        elif self.phase is Phase.STREAMING:
+            # PX4 refuses OFFBOARD until setpoints have streamed for a while; control() streams them.
+            position = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+            if retry and self.cfg.lockstep:
+                link.request_interval(position, min(m.period_s, PX4_STREAM_PERIOD_S))
+            if now_s - self.phase_since_s > 1.2:
+                if (tel.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD:
+                    if self.cfg.lockstep:
+                        link.request_interval(position, m.period_s)  # one report a step again
+                    self.set_phase(Phase.ARMING, now_s)
+                elif retry:
+                    link.set_mode(PX4_MAIN_MODE_OFFBOARD)
+        elif self.phase is Phase.ARMING:
+            if tel.armed:
+                self.set_phase(Phase.CLIMBING if tel.is_px4 else Phase.TAKEOFF, now_s)
+            elif retry:
+                link.arm()
+        elif self.phase is Phase.TAKEOFF:
+            if tel.relative_alt_m > 0.2 or tel.acks.get(mavlink.MAV_CMD_NAV_TAKEOFF) == mavlink.MAV_RESULT_ACCEPTED:
+                self.set_phase(Phase.CLIMBING, now_s)
+            elif retry:
+                link.takeoff(m.site.altitude_m)
+        elif self.phase is Phase.CLIMBING and self.airborne():
+            self.set_phase(Phase.HOVER, now_s)
+
+    def configure_setpoint_timeout(self, now_s: float, retry: bool) -> bool:
+        """Read the autopilot's setpoint timeout and set it as the mission asks (swarm.core.safety's
+        setpoint_timeout_target_s); True once done, or once PARAM_WAIT_S have gone by without (an autopilot
+        that does not answer, or refuses the value: the value planned for is then what it said, or its default)."""
+        tel, m = self.tel, self.cfg.mission
+        name = SETPOINT_TIMEOUT_PARAM[tel.is_px4]
+        current = tel.params.get(name)
+        auto_s = safety.auto_setpoint_timeout_s(
+            period_s=m.period_s,
+            cruise_speed_m_s=m.law.cruise_speed_x_m_s,
+            sensing_radius_m=m.sensing_radius_m,
+            safety_radius_m=m.safety_radius_m,
+            params=margins.safety_params(m),
+        )
+        setting = m.safety.setpoint_timeout
+        target = None if current is None else safety.setpoint_timeout_target_s(setting, current, auto_s)
+        if self.timeout_reported:
+            return True
+        if current is not None and target is None:
+            if self.timeout_was_s is None:
+                self.timeout_was_s = current
+            self.timeout_reported = True
+            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=True)
+            return True
+        if now_s - self.phase_since_s > PARAM_WAIT_S:
+            self.timeout_reported = True
+            self.table.counts["setpoint_timeout_unsettled"] += 1
+            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=False)
+            return True
+        if retry:
+            if target is None:
+                self.link.param_read(name)
+            else:
+                if self.timeout_was_s is None:
+                    self.timeout_was_s = current
+                self.link.param_set(name, target)
+        return False
+
+    def setpoint_timeout_s(self) -> float:
+        """How long the autopilot flies a setpoint before it brakes: what it said, else its dialect's default."""
+        value = self.tel.params.get(SETPOINT_TIMEOUT_PARAM[self.tel.is_px4])
+        return SETPOINT_TIMEOUT_S[self.tel.is_px4] if value is None or value <= 0.0 else value
+
+    def restore_setpoint_timeout(self) -> None:
+        """Put back the setpoint timeout bring-up changed (ArduPilot keeps parameters over a reboot)."""
+        name = SETPOINT_TIMEOUT_PARAM[self.tel.is_px4]
+        now = self.tel.params.get(name)
+        if self.timeout_was_s is not None and now is not None and abs(now - self.timeout_was_s) > 1e-3:
+            with contextlib.suppress(OSError):  # an autopilot already gone keeps what it has
+                self.link.param_set(name, self.timeout_was_s)
+                self.emit("setpoint_timeout_restored", param=name, now_s=self.timeout_was_s)
+
+    # -- control --------------------------------------------------------------------------------
+
+    def due(self, now_s: float) -> int | None:
+        """The telemetry time (ms) of a step to answer now, or None."""
+        t = self.tel.position_time_ms
+        if t is None:
+            return None
+        if self.cfg.lockstep:
+            if t == self.last_step_ms:
+                return None
+            ring = self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR
+            if ring and self.phase is not Phase.STREAMING and not self.tel.ring_complete(t):
+                return None
+            return t
+        period = self.cfg.mission.period_s / self.cfg.speedup
+        if self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
+            return self.report_due(t, now_s, period)
+        if now_s < self.next_tick_s:
+            return None
+        if self.phase is Phase.STREAMING:
+            period = min(period, PX4_STREAM_PERIOD_S / self.cfg.speedup)
+        self.next_tick_s = max(self.next_tick_s + period, now_s)
+        return t
+
+    def report_due(self, t: int, now_s: float, period: float) -> int | None:
+        """Wall clock, hovering or flying: answer each new position report at once, so the setpoint acts
+        from the autopilot's next tick (as in model (3), the step's command from the step's position); a
+        free-running tick would answer it up to a period late, at a phase of its own. Without a new report
+        for 1.5 periods, the last known one is answered again (the setpoint stream must not stop)."""
+        fresh = t != self.last_step_ms
+        if not fresh and now_s < self.next_tick_s:
+            return None
+        if self.phase is Phase.FLYING:
+            self.table.counts["ticks"] += 1
+            if not fresh:
+                self.table.counts["stale_ticks"] += 1
+            # Answered more than a tenth of a period after it came: the autopilot flew the old setpoint
+            # that much longer (a report later than due is the autopilot's lateness, not ours).
+            else:
+                delay_s = now_s - (self.woke_s if self.woke_s is not None else now_s)
+                self.table.counts["answer_delay_us"] += round(delay_s * 1e6 * self.cfg.speedup)  # autopilot time
+                self.table.counts["late_ticks"] += delay_s > 0.1 * period
+        if fresh:
+            self.report_due_s = now_s + period
+            self.woke_s = None
+            self.timesync_due_s = now_s + QUIET_SHARE * period
+        self.next_tick_s = now_s + 1.5 * period
+        return t
+
+    def control(self, now_s: float) -> None:
+        if self.pending_ms is not None:
+            if self.neighbours_in(self.pending_ms) or now_s >= self.pending_deadline_s:
+                if not self.neighbours_in(self.pending_ms):
+                    self.table.counts["neighbour_wait_timeout"] += 1
+                waited, self.pending_ms = self.pending_ms, None
+                self.act(waited, now_s)
+            return
+        t = self.due(now_s)
+        if t is None:
+            return
+        if self.lost:
+            # No heartbeat from the autopilot: do not steer a vehicle we cannot see; its own failsafe
+            # (GUIDED timeout) holds it, and we resume when it is back.
+            self.table.counts["skipped_autopilot_lost"] += 1
+            return
+        self.last_step_ms = t
+        k = self.step_index(t)
+        if self.phase is Phase.FLYING and self.answered_step is not None and k > self.answered_step:
+            # A step whose telemetry never came: the setpoint before was held (by the autopilot, or by a relay
+            # answering for us) for every period in between. The filter plans each command for as long.
+            gap = float(k - self.answered_step)
+            self.hold_periods = max(
+                gap, 1.0 + (self.hold_periods - 1.0) * math.exp(-self.cfg.mission.period_s / HOLD_MEMORY_S)
+            )
+            if gap >= 2.0:
+                self.mark_lossy(k)
+        self.answered_step = k
+        self.timing = self.measure(now_s)
+        self.update_estimate()
+        if self.phase is Phase.FLYING and self.setpoint_missed():
+            self.table.counts["setpoints_missed"] += 1
+            self.mark_lossy(k)
+        self.broadcast(k, now_s)
+        agreeing = self.phase in (Phase.HOVER, Phase.RELEASED)  # a released UAV still knows when the flight ends
+        if agreeing and self.start_step is None and len(self.airborne_since) == self.cfg.mission.n:
+            self.start_step = max(self.airborne_since.values()) + START_MARGIN_STEPS
+            self.emit("law_start_agreed", step=self.start_step)
+        if self.phase is Phase.HOVER and self.hover_step is None:
+            self.hover_step = k
+        # In lockstep the law's first command answers a step of a vehicle already lockstepped by a hover
+        # setpoint: the autopilot then flies it for that whole step, however late the bring-up brought it.
+        joined = not self.cfg.lockstep or (self.hover_step is not None and k > self.hover_step)
+        if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step and joined:
+            self.set_phase(Phase.FLYING, now_s)
+            self.law_step0 = k
+            self.emit("law_start", step=k, time_ms=t, wall_time=self.wall_clock())
+        if self.phase is Phase.RELEASED and self.law_step0 is None and k >= (self.start_step or math.inf):
+            self.law_step0 = k  # released before the law started: its flight still ends with the others'
+        if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
+            self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
+            return
+        self.act(t, now_s)
+
+    def neighbours_in(self, time_ms: int) -> bool:
+        """Has the state of this step arrived from every UAV the law waits for: the chain neighbours, and
+        with a plan every UAV that has not vanished (their beacons carry the main heading and UAV n's
+        border samples; in lockstep the run is then the same whatever the packets' timing)."""
+        k = self.step_index(time_ms)
+        return all(self.peer_io.arrived.get(j, -1) >= k for j in self.waited_for())
+
+    def waited_for(self) -> list[int]:
+        if self.planner is None:
+            return self.chain_neighbours()
+        return [j for j in range(1, self.cfg.mission.n + 1) if j != self.cfg.uav and not self.out_of_swarm(j)]
+
+    def vanished(self, j: int) -> bool:
+        """Heard once, silent for ``vanished_after_s`` now. In lockstep counted in steps from its newest
+        state of an earlier step: whether its state of this very step is in yet is a race, and deciding on
+        it would make the chain (and the run) depend on process timing."""
+        if self.cfg.lockstep:
+            steps = self.heard_steps.get(j)
+            if not steps:
+                return False
+            k = self.step_index(self.tel.position_time_ms or 0)
+            before = [s for s in steps if s < k]
+            if not before:
+                return False  # only this step's state so far: heard just now
+            return (k - max(before)) * self.cfg.mission.period_s > self.vanished_after_s
+        if self.table.newest(j) is None:
+            return False
+        return self.table.age(j, self.peer_clock(self.clock())) > self.vanished_after_s
+
+    def chain_neighbours(self) -> list[int]:
+        if self.cfg.role is not Role.MIDDLE:
+            return []
+        return [j for j in (self.linked(-1), self.linked(+1)) if j is not None]
+
+    def linked(self, direction: int) -> int | None:
+        """This UAV's chain neighbour on one side: UAV i -/+ 1, or, when that one has vanished (heard once,
+        stale now), the next one along the chain that has not, so the line closes again. The paper keeps
+        a fixed chain; a UAV whose controller died would otherwise leave its neighbours unlinked."""
+        j = self.cfg.uav + direction
+        while 1 <= j <= self.cfg.mission.n:
+            if not self.out_of_swarm(j):
+                return j
+            j += direction
+        return None
+
+    def broadcast(self, step: int, now_s: float) -> None:
+        released = self.phase is Phase.RELEASED
+        # A released vehicle: where it is and what it flies as measured (no command of ours moves it).
+        x, y = self.fix() if released else self.position()
+        heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+        if released:
+            vel = self.flown_velocity() or (0.0, 0.0)
+            heading, speed = math.atan2(vel[1], vel[0]), math.hypot(vel[0], vel[1])
+        flags = StateFlags.NONE
+        if self.airborne() and self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
+            flags |= StateFlags.AIRBORNE
+            self.airborne_since.setdefault(self.cfg.uav, step)
+        if self.phase is Phase.FLYING:
+            flags |= StateFlags.FLYING_LAW
+        if released:
+            flags |= StateFlags.NOT_COOPERATING
+        if self.lost:
+            flags |= StateFlags.AUTOPILOT_LOST
+        # Flying on the wall clock, where the vehicle will be when this step's setpoint acts (and the vehicle has
+        # followed it): its commands in flight carry it there, which no peer knows; from that instant it flies
+        # the command sent. A peer with a latency of periods would otherwise be placed along the wrong command.
+        m = self.cfg.mission
+        ahead_s = 0.0
+        if self.phase is Phase.FLYING and not self.cfg.lockstep and m.safety.prediction:
+            ahead_s = self.timing.latency_s
+            response_s = margins.response_time_s(m)
+            x, y = self.predicted_self(x, y, ahead_s, response_s)
+            ahead_s += response_s
+        # The instant the position is for, on the clock the swarm shares (the module's docstring): when it was
+        # measured, or that much later.
+        if self.cfg.lockstep:
+            stamp = step * m.period_s
+        elif self.timing.sample_gps_s is not None:
+            stamp = self.timing.sample_gps_s + ahead_s
+            flags |= StateFlags.GPS_TIME
+        else:
+            stamp = self.timing.sample_wall_s + ahead_s / self.cfg.speedup
+        self.peer_io.send(
+            PeerState(
+                self.cfg.uav,
+                self.seq,
+                step,
+                stamp,
+                x,
+                y,
+                heading,
+                speed,
+                flags,
+                self.tel.system_id or 0,
+                self.beacon,
+            )
+        )
+        self.seq += 1
+
+    def view(self, now_s: float) -> View:
+        m = self.cfg.mission
+        mx, my = self.position()
+        if m.border_source is BorderSource.MAP:
+            borders = map_borders(m, mx, my)
+            feet = [p for p in (borders.upper, borders.lower) if p is not None]
+            feet.sort(key=lambda p: math.hypot(p[0] - mx, p[1] - my))
+        else:
+            if self.tel.position_time_ms is not None:
+                self.fixes[self.tel.position_time_ms] = (mx, my)
+                for old in [k for k in self.fixes if k < self.tel.position_time_ms - 1000.0 * RING_MEMORY_S]:
+                    del self.fixes[old]
+            ring = beams_in_valley_frame(
+                self.tel,
+                self.heading(),
+                within_ms=500.0 * m.period_s,
+                site=m.site,
+                fixes=self.fixes,
+                velocity=self.flown_velocity(),
+            )
+            feet = border_points(mx, my, ring, m.sensing_radius_m)
+            # With a plan the borders are told apart by where they lie from the main heading (planned.py).
+            borders = split(mx, my, feet)
+        # The instant this step's setpoint will act, counted from when the position was measured, and how long
+        # the vehicle then takes to follow it: where the law and the filter see every UAV.
+        lead = self.timing.latency_s if m.safety.prediction else 0.0
+        response = margins.response_time_s(m) if m.safety.prediction else 0.0
+        x, y = self.predicted_self(mx, my, lead, response)
+        lead += response  # the neighbours: along what they fly, all the way
+        site = m.site
+        k = self.step_index(self.tel.position_time_ms or 0)
+        newest = {j: st for j in range(1, m.n + 1) if j != self.cfg.uav and (st := self.table.newest(j)) is not None}
+        ages = {j: self.peer_age_s(st, k) for j, st in newest.items()}
+        if self.cfg.lockstep:
+            # By the steps the states are of, not by when they came: a lockstep run must not depend on timing.
+            fresh = {j: st for j, st in newest.items() if ages[j] <= self.table.max_age_s}
+        else:
+            fresh = {j: st for j in newest if (st := self.table.fresh(j, self.peer_clock(now_s))) is not None}
+        by_sysid = {st.autopilot_sysid: j for j, st in newest.items() if st.autopilot_sysid}
+        # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
+        # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
+        sensed: list[tuple[float, float]] = []
+        near: list[Near] = []
+        seen: dict[int, tuple[float, float]] = {}  # moving vehicles, by ICAO address (its system id)
+        stopped: list[tuple[float, float]] = []
+        for icao, tr in self.tel.traffic.items():
+            if icao == self.tel.system_id or tr.position_seq < self.tel.position_seq - 1:
+                continue
+            n, e = frames.geodetic_to_ned(site, tr.lat_deg, tr.lon_deg)
+            tx, ty = (float(v) for v in frames.ned_to_valley(site, n, e))
+            if math.hypot(tx - mx, ty - my) > m.sensing_radius_m:
+                continue
+            # A vehicle flying the law never goes slower than v_min; one that hovers has lost its
+            # controller and is an obstacle, not a neighbour.
+            if tr.speed_m_s < 0.5 * m.law.speed_min_m_s:
+                stopped.append((tx, ty))
+                near.append(Near(tx, ty, 0.0, 0.0, 0.0, 0.0, False))
+                sensed.append((tx, ty))
+                continue
+            j = by_sysid.get(icao)
+            st = None if j is None else fresh.get(j)
+            if st is not None and not self.cfg.lockstep:  # a peer: it says what it flies
+                vx, vy = st.speed_m_s * math.cos(st.heading_rad), st.speed_m_s * math.sin(st.heading_rad)
+                speed = st.speed_m_s
+            else:
+                # Only the sensor sees it, or lockstep: what the sensor says it flies, from this burst like its
+                # position (whether the peer's state of this very step is in yet is a race).
+                vx, vy, speed = traffic_velocity(site, tr)
+            # A peer whose last state is older than a step did not answer it: its vehicle flies a setpoint not
+            # planned for now, and once none has reached it for the autopilot's timeout it brakes where it is.
+            # Not our partner in the barrier then, and kept clear of where it is as well as of where it goes.
+            missed = j is not None and j in ages and ages[j] > MISSED_STEP_PERIODS * m.period_s
+            if missed:
+                self.table.counts["peer_missed_step"] += 1
+                near.append(Near(tx, ty, 0.0, 0.0, 0.0, 0.0, False))
+            if st is not None and j is not None and not self.cfg.lockstep and ages[j] <= 0.0:
+                # Its state is for an instant no earlier than this burst (where it will be once its own setpoint
+                # acts, broadcast): that, carried along the command it sends, beats the sensor's fix carried
+                # along it, which misses the commands still on their way to its autopilot.
+                tx, ty = predicted(st, ages[j] + lead)
+            elif lead != 0.0:
+                tx, ty = tx + vx * lead, ty + vy * lead
+            seen[icao] = (tx, ty)
+            sensed.append((tx, ty))
+            near.append(Near(tx, ty, vx, vy, 0.0, speed, st is not None and self.cooperating(st) and not missed))
+        heard: dict[int, tuple[float, float]] = {}
+        for j, last in newest.items():
+            if ages[j] > 0 and last.autopilot_sysid in seen:
+                # Its message of this step is late or lost (or it fell silent), but the sensor shows its
+                # vehicle now (peers say their autopilot's system id): the sensor's position, not a guess.
+                heard[j] = seen[last.autopilot_sysid]
+                continue
+            st = fresh.get(j)
+            if st is not None:
+                heard[j] = predicted(st, ages[j] + lead)
+                if self.phase is Phase.FLYING:
+                    self.peer_age = self.peer_age.add(ages[j])
+        # Then the network: peers within R_s that the sensor does not show (no ADS-B on board, say).
+        for j, pos in heard.items():
+            close = math.hypot(pos[0] - x, pos[1] - y) <= m.sensing_radius_m
+            if close and all(math.hypot(pos[0] - s[0], pos[1] - s[1]) > 1.0 for s in sensed):
+                sensed.append(pos)
+                st = fresh[j]  # a sensor position is in ``sensed`` already: this one came from the state
+                vx, vy = st.speed_m_s * math.cos(st.heading_rad), st.speed_m_s * math.sin(st.heading_rad)
+                near.append(Near(pos[0], pos[1], vx, vy, ages[j], st.speed_m_s, self.cooperating(st)))
+        partner = None
+        if self.cfg.role is not Role.MIDDLE:
+            other = m.n if self.cfg.uav == 1 else 1
+            close = other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m
+            if close and not self.released(other):
+                partner = heard[other]
+        prev_j, next_j = (self.linked(-1), self.linked(+1)) if self.cfg.role is Role.MIDDLE else (None, None)
+        if (prev_j, next_j) != self.links:
+            if self.links != (None, None) or (prev_j, next_j) != (self.cfg.uav - 1, self.cfg.uav + 1):
+                self.emit("relinked", prev=prev_j, next=next_j)
+            self.links = (prev_j, next_j)
+        return View(
+            x,
+            y,
+            borders,
+            sensed,
+            None if prev_j is None else heard.get(prev_j),
+            None if next_j is None else heard.get(next_j),
+            partner,
+            feet,
+            stopped,
+            near,
+            None if (x, y) == (mx, my) else (mx, my),
+        )
+
+    def cooperating(self, st: PeerState) -> bool:
+        """A peer (its state fresh) that flies the law, and so runs the safety filter too. Its state of the
+        agreed start step was sent just before it began to fly: it counts."""
+        if st.flags & (StateFlags.AUTOPILOT_LOST | StateFlags.NOT_COOPERATING):
+            return False
+        starting = self.start_step is not None and st.step >= self.start_step and st.flags & StateFlags.AIRBORNE
+        return bool(st.flags & StateFlags.FLYING_LAW or starting)
+
+    def predicted_self(self, x_m: float, y_m: float, lead_s: float, response_s: float) -> tuple[float, float]:
+        """Where this UAV will be when this step's setpoint acts: carried along the command it flies until
+        then over ``lead_s``, and, a vehicle being slow to follow a new setpoint, along its measured velocity
+        for its response time."""
+        if lead_s != 0.0:
+            sample_s = (self.tel.position_time_ms or 0) / 1000.0
+            dx, dy = self.motion_s(sample_s, sample_s + lead_s)
+            x_m, y_m = x_m + dx, y_m + dy
+        vn, ve = self.tel.vel_ned_m_s[0], self.tel.vel_ned_m_s[1]
+        if response_s > 0.0 and math.isfinite(vn) and math.isfinite(ve):
+            vx, vy = frames.ned_to_valley(self.cfg.mission.site, vn, ve)
+            x_m, y_m = x_m + float(vx) * response_s, y_m + float(vy) * response_s
+        return x_m, y_m
+
+    def motion_s(self, start_s: float, end_s: float) -> tuple[float, float]:
+        """How far the commands sent will have moved the vehicle between two instants of the autopilot's clock:
+        each flies from when it acts (its position's measurement time plus its latency, as measured when it was
+        sent) until the next acts. With a latency longer than a period, more than one command is on its way."""
+        h, v = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+        sent = list(self.sent) or [(start_s, v * math.cos(h), v * math.sin(h))]
+        dx = dy = 0.0
+        for k, (acts_s, vx, vy) in enumerate(sent):
+            lo = start_s if k == 0 else max(start_s, acts_s)
+            hi = end_s if k + 1 == len(sent) else min(end_s, sent[k + 1][0])
+            if hi > lo:
+                dx, dy = dx + vx * (hi - lo), dy + vy * (hi - lo)
+        return dx, dy
+
+    def measure(self, now_s: float) -> StepTiming:
+        """This step's timing (the module's docstring says what each figure is). Without a TIMESYNC answer
+        yet the position counts as measured when it arrived (the downlink's delay is then missed)."""
+        if self.cfg.lockstep:
+            return StepTiming()
+        tel = self.tel
+        sample_boot_s = (tel.position_time_ms or 0) / 1000.0
+        now_boot_s = tel.timesync.remote_at(now_s)
+        sample_local_s = tel.timesync.local_at(sample_boot_s)
+        if now_boot_s is None or sample_local_s is None:
+            self.table.counts["steps_without_timesync"] += 1
+            sample_local_s = tel.position_received_s if tel.position_received_s is not None else now_s
+            age_s = (now_s - sample_local_s) * self.cfg.speedup
+        else:
+            age_s = now_boot_s - sample_boot_s
+        latency_s = age_s + (tel.timesync.one_way_s or 0.0)
+        gps_s = None
+        if tel.gps_offset_us is not None and tel.position_time_ms is not None:
+            gps_s = (tel.position_time_ms * 1000 + tel.gps_offset_us) * 1e-6
+        return StepTiming(
+            age_s,
+            latency_s,
+            gps_s,
+            self.wall_clock() - (now_s - sample_local_s),
+        )
+
+    def peer_clock(self, now_s: float) -> float:
+        """The clock peer states age on, in the autopilot's seconds (what the ages and fault delays are
+        stated in): simulated time in lockstep (a wall second is many steps there), the wall clock times the
+        simulator's speed-up otherwise (1 in the field)."""
+        return (self.tel.position_time_ms or 0) / 1000.0 if self.cfg.lockstep else now_s * self.cfg.speedup
+
+    def peer_age_s(self, st: PeerState, step: int) -> float:
+        """How much older a peer's position is than ours (this step's; negative for one it broadcast ahead, for
+        when its setpoint acts), in the autopilot's seconds: in steps
+        of the shared clock in lockstep; in the field by the measurement times both stamp, on GPS time or,
+        without it, on the controllers' wall clocks (as well synchronised as those are). A peer on GPS time
+        while we have none: how long ago its state came."""
+        if self.cfg.lockstep:
+            return max(0.0, (step - st.step) * self.cfg.mission.period_s)
+        t = self.timing
+        if not st.flags & StateFlags.GPS_TIME:
+            age_s = (t.sample_wall_s - st.time_s) * self.cfg.speedup
+        elif t.sample_gps_s is not None:
+            age_s = t.sample_gps_s - st.time_s
+        else:
+            self.table.counts["peer_age_by_arrival"] += 1
+            age_s = self.table.age(st.sender, self.peer_clock(self.clock()))
+        return min(max(age_s, -5.0), 5.0)
+
+    def steer(self, step: int, now_s: float) -> View:
+        """This period's command (into ``self.command``), and the view it came from."""
+        m = self.cfg.mission
+        if self.planner is not None:
+            # As the engine: the peers' beacons of the last period first, then sense in the frame that gives.
+            self.planner = plan.receive(self.planner, m.plan, self.inbox, step)
+            self.inbox = []
+        v = self.view(now_s)
+        if m.baseline is not None:
+            self.command = baseline.command(1, m.plan.heading.initial_rad, m.baseline.speed_m_s)
+        elif self.planner is None:
+            self.command = law.step(observation_for(v, self.cfg.role, self.command), m.law)
+        else:
+            self.command = self.planned_command(v, step)
+        return v
+
+    def planned_command(self, v: View, step: int) -> Command:
+        m = self.cfg.mission
+        assert self.planner is not None
+        was = self.planner
+        bv = planned.border_view(m, was, uav=self.cfg.uav, x_m=v.x_m, y_m=v.y_m, sensed=v.border_feet)
+        nan = (math.nan, math.nan)
+        prev, nxt, partner = v.prev or nan, v.next or nan, v.partner or nan
+        nb = planned.Neighbours(
+            np.array([prev[0]]),
+            np.array([prev[1]]),
+            np.array([nxt[0]]),
+            np.array([nxt[1]]),
+            np.array([partner[0]]),
+            np.array([partner[1]]),
+            np.zeros(len(v.uavs), dtype=np.intp),
+            np.array([u[0] for u in v.uavs], dtype=float),
+            np.array([u[1] for u in v.uavs], dtype=float),
+        )
+        (self.planner,), (self.beacon,), command, guarded = planned.period(
+            [was],
+            m,
+            step=step,
+            uav=[self.cfg.uav],
+            x_m=np.array([v.x_m]),
+            y_m=np.array([v.y_m]),
+            heading_rad=self.command.heading_rad,
+            speed_m_s=self.command.speed_m_s,
+            view=bv,
+            neighbours=nb,
+        )
+        now = self.planner
+        if now.heading.agreed != was.heading.agreed:
+            h = now.heading.agreed
+            self.emit("main_heading", step=step, epoch=h.epoch, heading_rad=h.heading_rad, proposer=h.proposer)
+        if now.law_on and not was.law_on:
+            self.emit("plan_law_on", step=step)
+        if bool(guarded[0]):
+            self.table.counts["guarded"] += 1
+        return command
+
+    def contain(self, v: View, frame_rad: float) -> None:
+        """Whether the UAV is outside the valley now, from where it was measured (swarm/core/containment.py)."""
+        m = self.cfg.mission
+        was = self.contained.outside
+        x, y = v.measured_m
+        # A crossed border out of sight is flown back to for as long as crossing the sensor's range at the
+        # way-back speed takes.
+        memory = math.ceil(m.sensing_radius_m / (m.law.cruise_speed_x_m_s * m.period_s))
+        self.contained = containment.update(self.contained, x, y, v.border_feet, frame_rad, memory)
+        if self.contained.outside != was:
+            self.emit("outside" if self.contained.outside else "back_inside", x=round(x, 2), y=round(y, 2))
+
+    def way_back(self, before: Command) -> Command:
+        """The command, or while the UAV is outside the valley the way back in."""
+        m = self.cfg.mission
+        back = containment.way_back_rad(self.contained)
+        if back is None:
+            return self.command
+        self.table.counts["steps_outside"] += 1
+        h0 = float(before.heading_rad[0])
+        turn = max(-m.law.max_turn_rad, min(m.law.max_turn_rad, wrap_angle(back - h0)))
+        speed = min(m.law.speed_max_m_s, max(m.law.speed_min_m_s, m.law.cruise_speed_x_m_s))
+        return Command(np.array([wrap_angle(h0 + turn)]), np.array([speed]))
+
+    def safe(self, v: View, before: Command, frame_rad: float) -> Command:
+        """The law's command through the safety filter (swarm/core/safety.py), a batch of one: every vehicle within
+        R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
+        m = self.cfg.mission
+        params = per_period = margins.safety_params(m)
+        hold = self.hold_periods
+        k = self.step_index(self.tel.position_time_ms or 0)
+        blind_cap_m_s = math.inf
+        if self.lossy_until_step is not None and k <= self.lossy_until_step:
+            # A link that loses telemetry loses setpoints too, unseen: the last one that got through flies on
+            # until the next does, or until the autopilot's setpoint timeout brakes the vehicle. Any command may
+            # be that one; each is planned to keep its share of the room for as long, and no faster than what it
+            # cannot see allows (safety.blind_speed_m_s).
+            timeout_s = self.setpoint_timeout_s()
+            hold = max(hold, timeout_s / m.period_s)
+            blind_cap_m_s = safety.blind_speed_m_s(
+                sensing_radius_m=m.sensing_radius_m, safety_radius_m=m.safety_radius_m, blind_s=timeout_s, params=params
+            )
+        if hold > 1.0:
+            # A command may fly for hold periods before the next one acts: the same share of the room over that
+            # whole time.
+            params = dataclasses.replace(params, gain_per_s=params.gain_per_s / hold)
+        declared = margins.declared(m)  # what the mission says it does not know (the same for every UAV)
+        # What this UAV measures it does not know: how far its own prediction (the command flown for T from
+        # where it saw itself) was off lately; it covers the latency's spread, lag, wind, noise. Without
+        # prediction, the whole latency as well.
+        acts_s = (self.tel.position_time_ms or 0) / 1000.0 + self.timing.latency_s
+        if self.expected is not None and acts_s > self.expected[4]:
+            # Where the last command should have carried the UAV's predicted position by now (a step whose
+            # telemetry was lost is two periods on, not one).
+            ex, ey, evx, evy, then_s = self.expected
+            gone = acts_s - then_s
+            off = math.hypot(v.x_m - ex - evx * gone, v.y_m - ey - evy * gone) - RESIDUAL_RESOLUTION_M
+            # Against a border sensed at both steps the same error is measured by range, free of the position's
+            # noise (which own_margin_m covers apart): the clearance the prediction expected against the one
+            # seen now. That is what the motion did that the prediction left out.
+            by_range = [
+                abs(
+                    (ex + evx * gone - b.line[0]) * b.line[2]
+                    + (ey + evy * gone - b.line[1]) * b.line[3]
+                    - ((v.x_m - s.line[0]) * s.line[2] + (v.y_m - s.line[1]) * s.line[3])
+                )
+                for s in self.contained.current_seen
+                if (b := s.before) is not None and b.steps_ago == 0 and math.isfinite(b.line[2] + s.line[2])
+            ]
+            if by_range:
+                off = max(by_range) - RESIDUAL_RESOLUTION_M
+            self.residual_m = float(
+                safety.residual_bound_m(np.array([self.residual_m]), np.array([max(0.0, off)]), m.period_s)[0]
+            )
+        unpredicted_s = 0.0 if m.safety.prediction else self.timing.latency_s
+        own = safety.own_margin_m(
+            position_uncertainty_m=declared.position_m,
+            latency_s=unpredicted_s,
+            speed_m_s=m.law.speed_max_m_s,
+            gain_per_s=params.gain_per_s,
+            extra_m=declared.disturbance_m
+            + declared.extra_m
+            + TELEMETRY_RESOLUTION_M
+            # The residual is measured over the time a command really flew (a lost step's two periods), over
+            # which the barrier gives back gamma T of the room: the per-period gain, not the held one.
+            + float(safety.residual_margin_m(np.array(self.residual_m), per_period)),
+        )
+        # Borders are sensed by range from where the UAV is: none of its position's error is in where they are.
+        border_own = max(0.0, float(own) - declared.position_m)
+        near = v.near
+        peers = safety.Neighbours(
+            np.zeros(len(near), dtype=np.intp),
+            np.array([u.x_m for u in near], dtype=float),
+            np.array([u.y_m for u in near], dtype=float),
+            np.array([u.vel_x_m_s for u in near], dtype=float),
+            np.array([u.vel_y_m_s for u in near], dtype=float),
+            safety.peer_margin_m(
+                position_uncertainty_m=declared.position_m,
+                # How much older what we know of it is than our own fix (a state broadcast ahead, for when its
+                # setpoint acts, is not old).
+                age_s=np.array([max(0.0, u.age_s) + unpredicted_s for u in near], dtype=float),
+                speed_m_s=np.array([u.speed_m_s for u in near], dtype=float),
+            ),
+            np.array([u.cooperating for u in near], dtype=bool),
+        )
+        # Each border point with the inward normal that containment keeps for it (swarm/core/containment.py): seen
+        # from just outside, the direction from the border to the UAV would point further out.
+        lines = list(self.contained.barrier_lines)
+        crossed = self.contained.crossed
+        if crossed is not None and crossed not in lines:
+            lines.append(crossed)  # out of sight: still the way back
+        feet = [(q[0], q[1]) for q in lines]
+        normals = [(q[2], q[3]) for q in lines]
+        borders = safety.BorderPoints(
+            np.zeros(len(feet), dtype=np.intp),
+            np.array([f[0] for f in feet], dtype=float),
+            np.array([f[1] for f in feet], dtype=float),
+            np.array([q[0] for q in normals], dtype=float),
+            np.array([q[1] for q in normals], dtype=float),
+        )
+        # The velocity flown now, as measured (a vehicle that cannot stop at once keeps its stopping point clear):
+        # of this position's time, not a LOCAL_POSITION_NED that a lost frame left behind.
+        measured = self.flown_velocity()
+        flown = None if measured is None else (np.array([measured[0]]), np.array([measured[1]]))
+        command, heading_before = self.command, np.asarray(before.heading_rad, dtype=float)
+        if not self.cfg.lockstep and margins.vehicle_loop(m) is None:
+            # Model (3) turns at a limited rate from where it points, not from the command before: with a latency
+            # it still points short of that when this command acts, and flies this one turned from there. A
+            # hover (no velocity, no direction) turns it not at all. The filter judges (and sends) the command as
+            # it will be flown.
+            share = min(1.0, self.timing.latency_s / m.period_s) if float(before.speed_m_s[0]) > 0.0 else 0.0
+            h_act = turned_toward(self.heading(), float(heading_before[0]), m.law.max_turn_rad * share)
+            h_new = turned_toward(h_act, float(self.command.heading_rad[0]), m.law.max_turn_rad)
+            command = Command(np.array([h_new]), np.asarray(self.command.speed_m_s, dtype=float))
+            heading_before = np.array([h_act])
+        capped_m_s = max(0.0, float(command.speed_m_s[0]) - blind_cap_m_s)
+        if capped_m_s > 0.0:
+            command = Command(np.asarray(command.heading_rad, dtype=float), np.array([blind_cap_m_s]))
+        out = safety.filter_command(
+            x_m=np.array([v.x_m]),
+            y_m=np.array([v.y_m]),
+            command=command,
+            heading_before_rad=heading_before,
+            speed_before_m_s=np.asarray(before.speed_m_s, dtype=float),
+            frame_rad=np.array([frame_rad]),
+            own_margin=np.atleast_1d(own),
+            neighbours=peers,
+            borders=borders,
+            params=params,
+            vel_x_m_s=None if flown is None else flown[0],
+            vel_y_m_s=None if flown is None else flown[1],
+            border_margin=np.array([border_own]),
+        )
+        speed = float(out.command.speed_m_s[0])
+        # The filter's change, or the blind cap's before it (the turn is the autopilot's, flown either way).
+        correction_m_s = max(float(out.correction_m_s[0]), capped_m_s)
+        corrected = bool(out.corrected[0]) or capped_m_s > 0.0
+        if self.trace_out is not None:
+            self.traced.update(
+                own_margin_m=round(float(own), 4),
+                border_margin_m=round(border_own, 4),
+                residual_m=round(self.residual_m, 4),
+                hold_periods=round(hold, 3),
+                law=[round(float(self.command.heading_rad[0]), 4), round(float(self.command.speed_m_s[0]), 4)],
+                flown_vel=None if flown is None else [round(float(flown[0][0]), 3), round(float(flown[1][0]), 3)],
+                borders=[[round(q, 3) for q in line] for line in lines],
+                outside=self.contained.outside,
+                near=[[round(u.x_m, 3), round(u.y_m, 3), round(u.age_s, 3), u.cooperating] for u in near],
+                infeasible=bool(out.infeasible[0]),
+            )
+        self.tally = self.tally.add(corrected, correction_m_s, bool(out.infeasible[0]), speed < m.law.speed_min_m_s)
+        self.table.counts["safety"] += corrected
+        return out.command
+
+    def act(self, time_ms: int, now_s: float) -> None:
+        m = self.cfg.mission
+        if self.phase is Phase.RELEASED:
+            self.watch_step(time_ms, now_s)
+            return
+        if self.phase is Phase.FLYING:
+            before = self.command
+            self.telemetry_age = self.telemetry_age.add(self.timing.telemetry_age_s)
+            self.latency = self.latency.add(self.timing.latency_s)
+            v = self.steer(self.step_index(time_ms), now_s)
+            frame = m.plan.heading.initial_rad if self.planner is None else self.planner.frame_rad
+            self.contain(v, frame)
+            law_flies = m.baseline is None and (self.planner is None or self.planner.law_on)
+            if m.safety.filter and law_flies:
+                self.command = self.safe(v, before, frame)
+            elif v.stopped and not m.safety.filter:
+                self.command, avoided = guard.avoid_stopped(
+                    x_m=v.x_m,
+                    y_m=v.y_m,
+                    before=before,
+                    command=self.command,
+                    frame_rad=frame,
+                    stopped=v.stopped,
+                    law=m.law,
+                    safety_radius_m=m.safety_radius_m,
+                    period_s=m.period_s,
+                )
+                if avoided:
+                    self.table.counts["avoided_stopped"] += 1
+            self.command = self.way_back(before)
+            heading, speed = float(self.command.heading_rad[0]), float(self.command.speed_m_s[0])
+            vn, ve = frames.velocity_ned(m.site, heading, speed)
+            yaw = float(frames.heading_to_yaw(m.site, heading))
+            self.link.velocity((float(vn), float(ve), self.climb_rate()), yaw, time_ms)
+            acts_s = time_ms / 1000.0 + self.timing.latency_s
+            self.sent.append((acts_s, speed * math.cos(heading), speed * math.sin(heading)))
+            self.expected = (v.x_m, v.y_m, speed * math.cos(heading), speed * math.sin(heading), acts_s)
+            self.steps_flown += 1
+            if self.trace_out is not None:
+                mx, my = v.measured_m
+                self.trace_out.write(
+                    json.dumps(
+                        {
+                            "step": self.step_index(time_ms),
+                            "time_ms": time_ms,
+                            "x": round(v.x_m, 3),
+                            "y": round(v.y_m, 3),
+                            "measured": [round(mx, 3), round(my, 3)],
+                            "latency_s": round(self.timing.latency_s, 4),
+                            "telemetry_age_s": round(self.timing.telemetry_age_s, 4),
+                            "command": [round(heading, 4), round(speed, 4)],
+                            **self.traced,
+                        }
+                    )
+                    + "\n"
+                )
+                self.traced = {}
+            if self.steps_flown % 20 == 0 or self.steps_flown == 1:
+                self.link.flush_log()  # a killed controller leaves a tlog up to the last 20 steps
+                if self.trace_out is not None:
+                    self.trace_out.flush()
+                x, y = v.measured_m
+                k = self.step_index(time_ms)
+                self.emit("progress", step=k, flown=self.steps_flown, x=round(x, 2), y=round(y, 2))
+            # In lockstep the mission lasts its steps of the autopilot's clock, however many of them reached
+            # us (a lossy link drops some); on the wall clock every tick is a step.
+            last = self.law_step0 is not None and self.step_index(time_ms) - self.law_step0 + 1 >= m.steps
+            if self.steps_flown >= m.steps or (self.cfg.lockstep and last):
+                self.link.flush_log()
+                extra: dict[str, Any] = {}
+                if self.planner is not None:
+                    walls = plan.virtual_walls(self.planner, m.plan)
+                    extra["virtual_borders"] = [[list(p) for p in getattr(w, "points", ())] for w in walls]
+                self.emit_done(**extra)
+                self.set_phase(Phase.DONE, now_s)
+            return
+        # Hold: zero horizontal velocity, the current yaw; PX4 climbs to the mission altitude this way.
+        yaw = self.tel.yaw_rad if math.isfinite(self.tel.yaw_rad) else 0.0
+        vd = self.climb_rate() if self.phase not in (Phase.STREAMING, Phase.ARMING) else 0.0
+        self.link.velocity((0.0, 0.0, vd), yaw, time_ms)
+
+    def emit_done(self, **extra: Any) -> None:
+        """The "done" event: steps flown, counters, timing, the filter's tally, what was rejected."""
+        self.emit(
+            "done",
+            flown=self.steps_flown,
+            counts={**self.table.counts, **self.peer_io.bad, **self.peer_io.fault_counts()},
+            link=dict(self.tel.counts),
+            timing=self.timing_figures(),
+            safety=self.tally.as_dict(),
+            rejected=self.rejected_counts(),
+            **extra,
+        )
+
+    def timing_figures(self) -> dict[str, Any]:
+        """The "done" event's ``timing`` (result.json's ``timing.per_uav``), in the autopilot's seconds."""
+        ts = self.tel.timesync
+        clock = "gps" if self.tel.gps_offset_us is not None else "wall"
+        return {
+            "clock": "lockstep" if self.cfg.lockstep else clock,
+            "telemetry_age_s": self.telemetry_age.as_dict(),
+            "latency_s": self.latency.as_dict(),
+            "peer_age_s": self.peer_age.as_dict(),
+            "one_way_s": None if ts.one_way_s is None else round(ts.one_way_s, 6),
+            "round_trip_min_s": None if ts.round_trip_s is None else round(ts.round_trip_s, 6),
+            "timesync_exchanges": len(ts.exchanges),
+        }
+
+    def climb_rate(self) -> float:
+        """Down-velocity that holds the mission altitude (a gentle P loop; zero on the stub)."""
+        err = self.cfg.mission.site.altitude_m - self.tel.relative_alt_m
+        if not math.isfinite(err):
+            return 0.0
+        return float(-np.clip(0.8 * err, -1.5, 1.5)) if abs(err) > 0.05 else 0.0
