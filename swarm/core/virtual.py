@@ -90,6 +90,7 @@ class VirtualState:
 
 
 def initial_state(lane_heading_rad: float) -> VirtualState:
+    """Nothing of f_n sensed yet, the first lane flown along ``lane_heading_rad``."""
     return VirtualState(lane_heading_rad)
 
 

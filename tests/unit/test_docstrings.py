@@ -1,29 +1,23 @@
 """Every public function of the pure core has a docstring: the API reference (docs/api/) is made from them.
 
 Public: a name without a leading underscore, defined in the module itself (an imported function is documented
-where it is defined). When the core moves into packages, repoint CORE_MODULES and nothing else.
+where it is defined). CORE_MODULES is every module of the swarm.core package, found at the start.
 """
 
 from __future__ import annotations
 
 import importlib
 import inspect
+import pkgutil
 import types
 
 import pytest
 
-# The pure core: the law, geometry, border expressions, the heading frame, the plan, the border guard, the
-# measures of a flight, the safety filter.
-CORE_MODULES = (
-    "swarm.core.law",
-    "swarm.core.geometry",
-    "swarm.core.expr",
-    "swarm.core.heading",
-    "swarm.core.plan",
-    "swarm.core.guard",
-    "swarm.core.metrics",
-    "swarm.core.safety",
-)
+import swarm.core
+
+# The pure core: every module of swarm.core (the law, geometry, border expressions, the heading frame, the
+# plan, the border guard, the measures of a flight, the safety filter, ...).
+CORE_MODULES = tuple(sorted(f"swarm.core.{m.name}" for m in pkgutil.iter_modules(swarm.core.__path__)))
 
 
 def undocumented(module: types.ModuleType) -> list[str]:
