@@ -5,14 +5,16 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from swarm.core.metrics import Trajectory
 
 TRAJECTORY_HEADER = "step,t,uav,x,y,heading,speed"
+FloatArray = npt.NDArray[np.float64]
 
 
 def _plain(value: object) -> object:
@@ -60,18 +62,32 @@ def trajectory_csv(traj: Trajectory) -> str:
     return "\n".join(lines) + "\n"
 
 
+def trajectory_rows(lines: Sequence[str]) -> FloatArray:
+    """The rows of a trajectory CSV (:func:`trajectory_csv`'s, the stub's truth.csv) as an (m, 7) array of
+    ``step, t, uav, x, y, heading, speed``, each line a whole row; the header and blank lines are left out.
+    The one parser of these files: :func:`read_trajectory_csv` reads a whole file with it, ``swarm run``'s
+    progress the rows the stub has added since it last looked."""
+    body = [line for line in lines if line.strip() and line != TRAJECTORY_HEADER]
+    if not body:
+        return np.zeros((0, 7))
+    data = np.loadtxt(body, delimiter=",", ndmin=2)
+    if data.shape[1] != 7:
+        raise ValueError(f"expected the columns {TRAJECTORY_HEADER}, got {data.shape[1]} columns")
+    return data
+
+
 def read_trajectory_csv(path: Path) -> Trajectory:
     """The inverse of :func:`trajectory_csv` (for `swarm plot`, the runner and the tests); also reads
     the stub's truth.csv as it grows. A writer stopped mid-write (killed, a full disk) leaves a last row
     without its newline, or a last step short of some UAVs: both are left out."""
     text = path.read_text(encoding="utf-8", errors="replace")
-    rows = text.split("\n")[1:-1]  # after the header; the piece after the last newline is never whole
-    if not rows:
+    try:
+        data = trajectory_rows(text.split("\n")[:-1])  # the piece after the last newline is never whole
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    if not data.shape[0]:
         empty = np.zeros((0, 0))
         return Trajectory(np.zeros(0), empty, empty, empty, empty)
-    data = np.loadtxt(rows, delimiter=",", ndmin=2)
-    if data.shape[1] != 7:
-        raise ValueError(f"{path}: expected the columns {TRAJECTORY_HEADER}, got {data.shape[1]} columns")
     last = data[:, 0] == data[-1, 0]
     if np.any(~last) and np.count_nonzero(last) < np.count_nonzero(data[:, 0] == data[0, 0]):
         data = data[~last]  # the last step was being written when the writer stopped

@@ -482,12 +482,12 @@ class Runner:
             return
         self._truth_pos += len(data[: cut + 1].encode("utf-8"))
         start = min(self.law_start.values()) if self.law_start else None
-        for row in data[: cut + 1].splitlines():
-            parts = row.split(",")
-            if len(parts) < 5 or not parts[0].isdigit():
-                continue
-            step, uav = int(parts[0]), int(parts[2])
-            self._truth_rows.setdefault(step, {})[uav] = tuple(float(v) for v in parts[1:7] if v)
+        try:
+            new = results.trajectory_rows(data[: cut + 1].splitlines()).tolist()
+        except ValueError:
+            new = []  # a torn row (a full disk cut a write short): the progress skips it, the result does not
+        for row in new:
+            self._truth_rows.setdefault(int(row[0]), {})[int(row[2])] = tuple(row[1:7])
         for step in sorted(self._truth_rows):
             rows = self._truth_rows[step]
             if len(rows) < self.m.n:
