@@ -591,10 +591,23 @@ def _vehicle(top: _Reader) -> VehicleModel | None:
     return None if loop is None else VehicleModel(loop)
 
 
-def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind | None, GpsNoise | None]:
-    """The optional ``faults:`` section: seeded fault injection on the peer links, wind and GPS noise."""
+@dataclass(frozen=True)
+class _Faults:
+    """What the ``faults:`` section holds, typed (nothing: no faults, seed 0)."""
+
+    peer: LinkFaults | None = None
+    seed: int = 0
+    wind: Wind | None = None
+    gps: GpsNoise | None = None
+    mavlink: LinkFaults | None = None
+    mavlink_uavs: tuple[int, ...] = ()
+
+
+def _faults(top: _Reader, period_s: float, n: int) -> _Faults:
+    """The optional ``faults:`` section: seeded fault injection on the peer and MAVLink links, wind and GPS
+    noise."""
     if top.raw("faults", None) is None:
-        return None, 0, None, None
+        return _Faults()
     f = top.section("faults")
     seed = f.number("seed", 0, check=lambda s: s == int(s) and s >= 0, expected="a whole number >= 0")
     faults = None
@@ -602,11 +615,15 @@ def _faults(top: _Reader, period_s: float) -> tuple[LinkFaults | None, int, Wind
         p = f.section("peer")
         faults = _link_faults(p, period_s)
         p.done()
-    f.raw("mavlink", None)  # read by _mavlink_faults
+    mavlink, mavlink_uavs = (
+        _mavlink_faults(f.section("mavlink"), period_s, n) if f.raw("mavlink", None) is not None else (None, ())
+    )
     wind = _wind(f)
     gps = _gps(f)
     f.done()
-    return (faults if faults is not None and faults.active else None), int(seed), wind, gps
+    return _Faults(
+        faults if faults is not None and faults.active else None, int(seed), wind, gps, mavlink, mavlink_uavs
+    )
 
 
 def _link_faults(p: _Reader, period_s: float) -> LinkFaults:
@@ -629,12 +646,8 @@ def _link_faults(p: _Reader, period_s: float) -> LinkFaults:
     )
 
 
-def _mavlink_faults(file: str, data: object, period_s: float, n: int) -> tuple[LinkFaults | None, tuple[int, ...]]:
+def _mavlink_faults(r: _Reader, period_s: float, n: int) -> tuple[LinkFaults | None, tuple[int, ...]]:
     """``faults.mavlink``: the keys of ``faults.peer`` and ``uavs``, the UAVs whose link is faulted (all)."""
-    section = data.get("mavlink") if isinstance(data, dict) else None
-    if section is None:
-        return None, ()
-    r = _Reader(file, "faults.mavlink", section)
     faults = _link_faults(r, period_s)
     uavs = r.raw("uavs", [])
     expected = f"a list of UAV numbers from 1 to {n}"
@@ -829,8 +842,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         if _host_port(addr) is None:
             raise net.error(f"{net.sub('peers')}[{k}]", "a peer address HOST:PORT", addr)
     net.done()
-    mavlink_faults, mavlink_uavs = _mavlink_faults(file, top.data.get("faults"), period, len(uavs))
-    peer_faults, fault_seed, wind, gps = _faults(top, period)
+    faults = _faults(top, period, len(uavs))
     duration = top.positive("duration_s")
     if duration / period > 10_000_000:
         raise top.error("duration_s", "at most 10,000,000 control periods", duration)
@@ -895,12 +907,12 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         border_source=border_source,
         vehicles=vehicles,
         peers=peers,
-        mavlink_faults=mavlink_faults,
-        mavlink_fault_uavs=mavlink_uavs,
-        peer_faults=peer_faults,
-        fault_seed=fault_seed,
-        wind=wind,
-        gps=gps,
+        mavlink_faults=faults.mavlink,
+        mavlink_fault_uavs=faults.mavlink_uavs,
+        peer_faults=faults.peer,
+        fault_seed=faults.seed,
+        wind=faults.wind,
+        gps=faults.gps,
         vehicle=vehicle,
         beams=int(beams),
         site=site,
