@@ -23,7 +23,7 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from swarm.core import heading, virtual
-from swarm.core.geometry import Border, Valley
+from swarm.core.geometry import PolylineBorder, Valley
 from swarm.core.heading import HeadingEpoch, HeadingPlan, HeadingState
 from swarm.core.law import Role
 from swarm.core.virtual import BorderSample, Sides, VirtualPlan, VirtualState
@@ -134,7 +134,7 @@ def receive(state: PlannerState, plan: Plan, beacons: Iterable[Beacon], step: in
     return _next_lane(_close_if_turned(replace(state, heading=hs, virtual=v, law_on=on)))
 
 
-def virtual_walls(state: PlannerState, plan: Plan) -> tuple[Border, ...]:
+def virtual_walls(state: PlannerState, plan: Plan) -> tuple[PolylineBorder, ...]:
     """The virtual borders this UAV knows now."""
     if plan.virtual is None:
         return ()

@@ -1667,7 +1667,7 @@ class Controller:
                 extra: dict[str, Any] = {}
                 if self.planner is not None:
                     walls = plan.virtual_walls(self.planner, m.plan)
-                    extra["virtual_borders"] = [[list(p) for p in getattr(w, "points", ())] for w in walls]
+                    extra["virtual_borders"] = [[list(p) for p in w.points] for w in walls]
                 self.emit_done(**extra)
                 self.set_phase(Phase.DONE, now_s)
             return

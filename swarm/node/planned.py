@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from swarm.core import guard, heading, law, plan, sensing
-from swarm.core.geometry import Border
+from swarm.core.geometry import PolylineBorder
 from swarm.core.law import Command, Role
 from swarm.core.plan import Beacon, PlannerState
 from swarm.mission.loader import Mission
@@ -122,7 +122,7 @@ def border_view(
     )
 
 
-def known_walls(planner: PlannerState, mission: Mission) -> tuple[Border, ...]:
+def known_walls(planner: PlannerState, mission: Mission) -> tuple[PolylineBorder, ...]:
     """The virtual borders a UAV knows now (for recording and figures)."""
     return plan.virtual_walls(planner, mission.plan)
 

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from swarm.core import baseline, dynamics, estimate, frames, gps, law, plan, safety
 from swarm.core import wind as wind_streams
-from swarm.core.geometry import Border, Nearest, PolylineBorder, Valley, nearest_each, pairs_within
+from swarm.core.geometry import Nearest, PolylineBorder, Valley, nearest_each, pairs_within
 from swarm.core.law import Command, Observation, Role
 from swarm.core.metrics import Trajectory
 from swarm.core.plan import Beacon, PlannerState
@@ -620,7 +620,7 @@ class PlanLog:
     epoch: npt.NDArray[np.int64]
     law_on: BoolArray
     guarded: BoolArray
-    virtual_borders: tuple[Border, ...]
+    virtual_borders: tuple[PolylineBorder, ...]
 
     @property
     def law_start_step(self) -> int | None:
@@ -785,7 +785,7 @@ def plan_summary(run: SimRun, extent_m: tuple[float, float, float, float] | None
         return {}
     walls = []
     for w in log.virtual_borders:
-        pts = np.asarray(getattr(w, "points", ()), dtype=float)
+        pts = np.asarray(w.points, dtype=float)
         if pts.size and extent_m is not None:
             pts = clip_polyline(pts, extent_m)
         walls.append(pts.tolist())
