@@ -30,7 +30,8 @@ autopilot would brake. Frames other than telemetry and setpoints (the
 controller's heartbeats) pass unfaulted in lockstep: they are paced by the wall clock, and drawing faults
 for them would make the draws for the step's exchange depend on wall-clock timing.
 
-:class:`FaultyLink` is pure (datagrams and the wall time in, datagrams and their directions out);
+:class:`FaultyLink` is pure (datagrams and the wall time in, datagrams and their directions out; it reads no
+clock: the Unix time of its signed answers is the wall time given plus ``unix_minus_wall_s``);
 :class:`Relay` is the thin socket adapter, driven by the runner's loop (``fileno``s to select on, ``pump``
 when readable, ``flush`` when ``wait_s`` says something is due).
 """
@@ -174,6 +175,7 @@ class FaultyLink:
     speedup: float = 1.0  # the wall clock: the simulator's speed-up (extrapolates the autopilot's clock)
     setpoint_timeout_s: float = 3.0  # the autopilot's (GUID_TIMEOUT's default, until a PARAM_VALUE says otherwise)
     signing_key: bytes | None = None  # a signed run: the relay signs its answers (its own signing stream)
+    unix_minus_wall_s: float = 0.0  # the Unix time less the wall time given: its signing timestamps follow real time
     cut: Cut | None = None
     counts: Counter[str] = field(default_factory=Counter)
     autopilot_time_ms: int | None = None  # the newest position's time_boot_ms
@@ -229,7 +231,7 @@ class FaultyLink:
         if not fate:
             self.counts["dropped_down"] += len(group)
             # The controller will not answer a step it never saw: answer it for the vehicle.
-            return [] if t is None else self._answer(t)
+            return [] if t is None else self._answer(t, wall_s)
         return [(Way.DOWN, d) for _ in fate for d in group]
 
     def from_controller(self, data: bytes, wall_s: float) -> Out:
@@ -251,7 +253,7 @@ class FaultyLink:
         fate = self._channels[Way.UP].model.fate(self._slot(stamp))
         if not fate:
             self.counts["dropped_up"] += 1
-            return self._answer(stamp)
+            return self._answer(stamp, wall_s)
         self._delivered(setpoints)
         return [(Way.UP, data)] * len(fate)
 
@@ -313,7 +315,7 @@ class FaultyLink:
             self._last_setpoint = setpoints[-1]
             self._last_real_ms = int(setpoints[-1].time_boot_ms)
 
-    def _answer(self, step_ms: int) -> Out:
+    def _answer(self, step_ms: int, wall_s: float) -> Out:
         """The relay's answer to a lockstep step the controller's answer will not reach: the last setpoint
         delivered, restamped; a hold once none has got through for the autopilot's setpoint timeout."""
         last = self._last_setpoint
@@ -329,7 +331,7 @@ class FaultyLink:
                 self._encoder.signing.secret_key = self.signing_key
                 self._encoder.signing.sign_outgoing = True
                 self._encoder.signing.link_id = _LINK_ID
-                self._encoder.signing.timestamp = timestamp_now()
+                self._encoder.signing.timestamp = timestamp_now(wall_s + self.unix_minus_wall_s)
         frame = mavlink.MAVLink_set_position_target_local_ned_message(
             step_ms & 0xFFFFFFFF,
             last.target_system,

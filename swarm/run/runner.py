@@ -267,6 +267,7 @@ class Runner:
                     lockstep=self.opt.lockstep and not self.m.vehicles,
                     speedup=1.0 if self.m.vehicles else self.opt.speedup,
                     signing_key=self.signing_key,
+                    unix_minus_wall_s=time.time() - self.clock(),  # the runner reads the clocks, not the link
                 )
                 self.relays[i] = Relay((host, int(port)), link=link, clock=self.clock)
                 url = self.relays[i].url

@@ -9,6 +9,7 @@ import pytest
 from swarm.mavlink.link import mavlink
 from swarm.mavlink.relay import AutopilotClock, Cut, FaultyLink, Way, position_time_ms, setpoint_timeout_s
 from swarm.net.faults import LinkFaults
+from swarm.net.signing import is_signed, timestamp_now
 
 AP = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
@@ -251,3 +252,34 @@ def test_wall_clock_bursts_last_burst_s_of_the_autopilots_time() -> None:
             n = 0
     assert sum(lost) / len(lost) == pytest.approx(0.3, abs=0.05)
     assert sum(runs) / len(runs) * 0.05 == pytest.approx(2.0, rel=0.3)  # seconds per burst
+
+
+def test_a_signed_answer_is_stamped_from_the_time_given_not_read_from_a_clock() -> None:
+    def answers(unix_minus_wall_s: float) -> list[bytes]:
+        """The frames the relay made itself (signed; the test's controller signs nothing) in a lossy flight."""
+        link = FaultyLink(
+            LinkFaults(loss=0.5, period_s=0.5),
+            seed=4,
+            uav=1,
+            signing_key=bytes(32),
+            unix_minus_wall_s=unix_minus_wall_s,
+        )
+        out: list[bytes] = []
+        for k in range(60):
+            t, wall = k * T_MS, 100.0 + k
+            got = [o for d in burst(t) for o in link.from_autopilot(d, wall)]
+            if any(m.get_type() == "GLOBAL_POSITION_INT" for m in decoded(got, Way.DOWN)):
+                got += link.from_controller(setpoint(t, 0.0 if k < 5 else 1.0), wall)
+            out += [d for w, d in got if w is Way.UP and is_signed(d)]
+        return out
+
+    def stamp(frame: bytes) -> int:  # the signature's 48-bit timestamp: after the link id, 13 bytes from the end
+        return int.from_bytes(frame[-12:-6], "little")
+
+    first = answers(1.7e9)
+    assert first, "the relay answered no step"
+    # The same datagrams at the same given times: the same signed answers, byte for byte (a clock read inside
+    # would stamp them differently on every run), stamped at the Unix time of the wall time given.
+    assert answers(1.7e9) == first
+    assert timestamp_now(1.7e9 + 100.0) <= stamp(first[0]) < timestamp_now(1.7e9 + 160.0)
+    assert stamp(answers(1.7e9 + 3600)[0]) - stamp(first[0]) == 3600 * 100_000
