@@ -129,11 +129,18 @@ def _parser() -> argparse.ArgumentParser:
         "...) or DISARM, T simulated seconds after it began to fly on velocity setpoints",
     )
     ap.add_argument(
+        "--fault-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="seed of the stub's faults, the gusts and the GPS noise (default: the mission's faults.seed)",
+    )
+    ap.add_argument(
         "--wind-seed",
         type=int,
         default=None,
         metavar="N",
-        help="seed of the gusts (default: the mission's faults.seed)",
+        help="seed of the gusts alone (default: --fault-seed, else the mission's faults.seed)",
     )
     ap.add_argument(
         "--watchdog",
@@ -194,7 +201,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         wind = dataclasses.replace(wind, sigma_m_s=args.wind_sigma)
     if (problem := wind.problem()) is not None:
         return fail(f"--wind-sigma: {problem}")
-    wind_seed = mission.fault_seed if args.wind_seed is None else args.wind_seed
+    if args.fault_seed is not None and args.fault_seed < 0:
+        return fail(f"--fault-seed: expected a whole number >= 0, got {args.fault_seed}")
+    seed = mission.fault_seed if args.fault_seed is None else args.fault_seed
+    wind_seed = seed if args.wind_seed is None else args.wind_seed
     if wind_seed < 0:
         return fail(f"--wind-seed: expected a whole number >= 0, got {wind_seed}")
     try:
@@ -248,6 +258,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         autopilot=args.autopilot,
         wind=wind if wind.active else None,
         wind_seed=wind_seed,
+        gps_seed=seed,
         signing_key=signing_key,
         rc_switches=switches,
     )

@@ -44,6 +44,7 @@ class StubConfig:
     autopilot: str = "ardupilot"  # the vehicles' personality ("ardupilot", "px4")
     wind: Wind | None = None  # the world's wind (None: none)
     wind_seed: int = 0
+    gps_seed: int | None = None  # the seed of the GPS noise; None: the mission's faults.seed
     signing_key: bytes | None = None  # MAVLink 2 signing on every link
     rc_switches: tuple[RcSwitch, ...] = ()  # the pilots' RC stand-in (autopilot_stub.rc)
 
@@ -76,6 +77,7 @@ class Stub:
                 "autopilot": config.autopilot,
                 "wind": None if config.wind is None or not config.wind.active else vars(config.wind),
                 "wind_seed": config.wind_seed,
+                "gps_seed": mission.fault_seed if config.gps_seed is None else config.gps_seed,
                 "velocity_loop": None if mission.vehicle is None else vars(mission.vehicle.velocity_loop),
                 "gps": None if mission.gps is None else vars(mission.gps),
                 "signing": config.signing_key is not None,  # never the key itself
@@ -93,6 +95,7 @@ class Stub:
                 autopilot=config.autopilot,
                 wind=config.wind,
                 wind_seed=config.wind_seed,
+                gps_seed=config.gps_seed,
                 signing_key=config.signing_key,
                 rc_switches=config.rc_switches,
             ),

@@ -94,6 +94,7 @@ class WorldConfig:
     autopilot: str = "ardupilot"  # the vehicles' personality: "ardupilot" or "px4"
     wind: Wind | None = None  # None or inactive: no wind
     wind_seed: int = 0
+    gps_seed: int | None = None  # the seed of the GPS noise; None: the mission's faults.seed
     signing_key: bytes | None = None  # MAVLink 2 signing: sign everything sent, accept only signed frames
     rc_switches: tuple[RcSwitch, ...] = ()  # the pilots' RC stand-in (autopilot_stub.rc), each done once
 
@@ -153,7 +154,8 @@ class World:
         if self.loop is not None:
             self.state = replace(self.state, copter=dynamics.copter_of(self.state, self.loop))
         self.gps_noise = mission.gps
-        self._gps_rngs = [np.random.default_rng(gps.seed_sequence(mission.fault_seed, i)) for i in range(n)]
+        gps_seed = mission.fault_seed if config.gps_seed is None else config.gps_seed
+        self._gps_rngs = [np.random.default_rng(gps.seed_sequence(gps_seed, i)) for i in range(n)]
         self.gps_error = gps.no_error(n)
         # The barrier sensors' ranges are the mission's (one vehicle of a bigger mission sees R_s).
         ranges = np.array(mission.barrier_ranges_m if n == mission.n else (mission.sensing_radius_m,) * n)

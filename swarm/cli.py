@@ -195,7 +195,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         link_cut=_cut(args.cut_link),
         mavlink_faults=mav_faults,
         mavlink_fault_uavs=mav_uavs,
-        fault_seed=args.fault_seed if args.fault_seed is not None else m.fault_seed,
+        fault_seed=fault_seed(args, m),
         signing_key=(given := keys.resolve(args.signing_key_file, args.peer_key_file, m.secrets_file)).signing_key,
         peer_key=given.peer_key,  # None: the run makes a fresh key of its own (nobody in by default)
     )
@@ -248,7 +248,10 @@ def _add_fault_flags(p: argparse.ArgumentParser) -> None:
     for flag, (field, help_text) in FAULT_FLAGS.items():
         g.add_argument(flag, type=_fault_type(field), default=0.0, help=help_text)
     g.add_argument(
-        "--fault-seed", type=SEED, default=None, help="seed of the fault generators (default 0, or the mission's)"
+        "--fault-seed",
+        type=SEED,
+        default=None,
+        help="seed of every fault generator of the run (default: the mission's faults.seed, else 0)",
     )
 
 
@@ -305,7 +308,14 @@ def _fault_argv(args: argparse.Namespace) -> list[str]:
         value = getattr(args, flag[2:].replace("-", "_"))
         if value:
             out += [flag, f"{value:g}"]
-    return [*out, "--fault-seed", str(args.fault_seed or 0)] if out else out
+    # The run's seed goes to every controller, whichever peer faults they fly (the flags' or the mission's).
+    return [*out, "--fault-seed", str(args.fault_seed)] if args.fault_seed is not None else out
+
+
+def fault_seed(args: argparse.Namespace, m: mission.Mission) -> int:
+    """The one seed of a run's fault generators (peer links, MAVLink relays, the stub's wind and GPS noise):
+    ``--fault-seed``, else the mission's ``faults.seed``."""
+    return int(args.fault_seed) if args.fault_seed is not None else m.fault_seed
 
 
 def _stub_argv(args: argparse.Namespace) -> list[str]:
@@ -316,7 +326,7 @@ def _stub_argv(args: argparse.Namespace) -> list[str]:
             raise mission.MissionError(f"--wind: expected a gust sigma >= 0 (m/s), got {args.wind}")
         out += ["--wind-sigma", repr(args.wind)]
     if args.fault_seed is not None:
-        out += ["--wind-seed", str(args.fault_seed)]
+        out += ["--fault-seed", str(args.fault_seed)]  # the stub's wind and GPS noise: the run's seed
     if getattr(args, "signing_key_file", None):
         out += ["--signing-key-file", str(Path(args.signing_key_file).resolve())]
     for text in getattr(args, "rc_switch", None) or []:
@@ -447,9 +457,9 @@ def cmd_controller(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    seed = args.fault_seed or 0
-    if faults is None:  # the command line overrides the mission's faults section
-        faults, seed = m.peer_faults, m.fault_seed
+    seed = fault_seed(args, m)
+    if faults is None:  # the command line's faults override the mission's faults.peer
+        faults = m.peer_faults
     try:
         peer_io = controller.PeerSocket(
             bind, peers, key, faults=faults, seed=seed, own=args.uav, lockstep=args.lockstep

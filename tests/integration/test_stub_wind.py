@@ -63,3 +63,5 @@ def test_bad_wind_options_are_refused(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "--wind-sigma" in proc.stderr
     proc = run("--wind-seed", "-1")
     assert proc.returncode == 2 and "--wind-seed: expected a whole number >= 0" in proc.stderr
+    proc = run("--fault-seed", "-1")
+    assert proc.returncode == 2 and "--fault-seed: expected a whole number >= 0" in proc.stderr
