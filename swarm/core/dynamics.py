@@ -46,6 +46,8 @@ from enum import IntEnum
 import numpy as np
 import numpy.typing as npt
 
+from swarm.core.geometry import wrap
+
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int8]
 
@@ -162,14 +164,12 @@ def velocity_setpoint(vel_x_m_s: FloatArray, vel_y_m_s: FloatArray, climb_m_s: F
 
 
 def _wrap(a: FloatArray) -> FloatArray:
-    """An angle in (-pi, pi]; angles already there are returned unchanged, bit for bit (adding and
-    subtracting pi would round them)."""
-    inside = (a > -math.pi) & (a <= math.pi)
+    """An angle in [-pi, pi) (:func:`swarm.core.geometry.wrap`'s convention); angles already there are
+    returned unchanged, bit for bit (adding and subtracting pi would round them)."""
+    inside = (a >= -math.pi) & (a < math.pi)
     if bool(np.all(inside)):
         return a
-    w = np.remainder(a + math.pi, 2.0 * math.pi) - math.pi
-    w = np.where(w == -math.pi, math.pi, w)
-    return np.where(inside, a, w)
+    return np.where(inside, a, wrap(a))
 
 
 def _finite(a: FloatArray, default: float | FloatArray) -> FloatArray:

@@ -55,12 +55,12 @@ def ned_to_valley(site: Site, north_m: FloatArray | float, east_m: FloatArray | 
 
 
 def heading_to_yaw(site: Site, heading_rad: FloatArray | float) -> FloatArray:
-    """Valley heading (CCW from +x) to NED yaw (CW from north), in (-pi, pi]."""
+    """Valley heading (CCW from +x) to NED yaw (CW from north), in [-pi, pi)."""
     return wrap(math.radians(site.bearing_deg) - np.asarray(heading_rad, dtype=float))
 
 
 def yaw_to_heading(site: Site, yaw_rad: FloatArray | float) -> FloatArray:
-    """NED yaw (CW from north) to valley heading (CCW from +x), in (-pi, pi]."""
+    """NED yaw (CW from north) to valley heading (CCW from +x), in [-pi, pi)."""
     return wrap(math.radians(site.bearing_deg) - np.asarray(yaw_rad, dtype=float))
 
 

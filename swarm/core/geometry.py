@@ -37,7 +37,7 @@ _NEWTON_ITERATIONS = 8
 _NEWTON_TOLERANCE_M = 1e-6
 _STEPS = np.linspace(-1.0, 1.0, _GRID_SAMPLES)[None, :]
 _ZERO, _ONE, _TINY, _INF, _NAN = (constant(v) for v in (0.0, 1.0, 1e-12, math.inf, math.nan))
-_PI, _MINUS_PI, _TWO_PI = constant(math.pi), constant(-math.pi), constant(2.0 * math.pi)
+_PI, _TWO_PI = constant(math.pi), constant(2.0 * math.pi)
 _TOLERANCE = constant(_NEWTON_TOLERANCE_M)
 
 
@@ -467,10 +467,11 @@ def pairs_within(x_m: FloatArray, y_m: FloatArray, radius_m: float) -> Pairs:
     return Pairs(np.concatenate([ia, ib]), np.concatenate([ib, ia]), np.concatenate([d, d]))
 
 
-def wrap(a: FloatArray) -> FloatArray:
-    """An angle in (-pi, pi]."""
-    w = np.remainder(np.asarray(a, dtype=float) + _PI, _TWO_PI) - _PI
-    return np.where(w == _MINUS_PI, _PI, w)
+def wrap(a: npt.ArrayLike) -> FloatArray:
+    """An angle in [-pi, pi): the one wrap of the code (heading.wrap_angle is it for one float; a heading of
+    exactly pi is -pi everywhere)."""
+    w: FloatArray = np.remainder(np.asarray(a, dtype=float) + _PI, _TWO_PI) - _PI
+    return w
 
 
 def polyline_from(points: Sequence[Sequence[float]]) -> PolylineBorder:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from swarm.core.geometry import wrap
 from swarm.core.law import Command, LawParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -93,12 +94,12 @@ def guard(
     # Candidate headings: the law's own first, then a fan within the turn limit and the frame.
     fan = np.linspace(-params.max_turn_rad, params.max_turn_rad, params.candidates)
     cand = np.concatenate([h_cmd[:, None], heading_rad[:, None] + fan[None, :]], axis=1)
-    rel = np.remainder(cand - frame_rad[:, None] + math.pi, 2 * math.pi) - math.pi
+    rel = wrap(cand - frame_rad[:, None])
     cand = frame_rad[:, None] + np.clip(rel, -math.pi / 2, math.pi / 2)
     b = bound(cand)
     v_min = params.speed_min_m_s
     feasible = b >= v_min
-    dev = np.abs(np.remainder(cand - h_cmd[:, None] + math.pi, 2 * math.pi) - math.pi)
+    dev = np.abs(wrap(cand - h_cmd[:, None]))
     score = np.where(feasible, dev, math.inf)
     best = np.argmin(score, axis=1)
     rows = np.arange(n)
@@ -114,8 +115,7 @@ def guard(
     h_new = np.where(unsafe, cand[rows, best], h_cmd)
     v_new = np.where(unsafe, np.clip(np.minimum(v_cmd, b[rows, best]), v_min, None), v_cmd)
     changed = unsafe
-    wrapped = np.remainder(h_new + math.pi, 2 * math.pi) - math.pi
-    return Command(np.where(unsafe, wrapped, h_cmd), v_new), changed
+    return Command(np.where(unsafe, wrap(h_new), h_cmd), v_new), changed
 
 
 def avoid_stopped(

@@ -46,14 +46,15 @@ import numpy as np
 import numpy.typing as npt
 
 from swarm.core import law
+from swarm.core.geometry import wrap
 from swarm.core.law import Command, Observation, Role
 
 FloatArray = npt.NDArray[np.float64]
 
 
 def wrap_angle(a_rad: float) -> float:
-    """An angle in [-pi, pi)."""
-    return (a_rad + math.pi) % (2.0 * math.pi) - math.pi
+    """An angle in [-pi, pi): :func:`swarm.core.geometry.wrap`, the one convention, for one float."""
+    return float(wrap(a_rad))
 
 
 # -- the heading frame ------------------------------------------------------------------------------
@@ -135,7 +136,7 @@ def observe_in_frame(
     return law.observe(
         x_m=fx,
         y_m=fy,
-        heading_rad=np.remainder(np.asarray(heading_rad, dtype=float) - psi + math.pi, 2.0 * math.pi) - math.pi,
+        heading_rad=wrap(np.asarray(heading_rad, dtype=float) - psi),
         speed_m_s=speed_m_s,
         role=role,
         upper_x_m=ux,
@@ -157,7 +158,7 @@ def command_from_frame(command: Command, psi_rad: npt.ArrayLike) -> Command:
     """The law's command (heading in the heading frame) as a valley-frame heading, wrapped to
     [-pi, pi)."""
     h = command.heading_rad + np.asarray(psi_rad, dtype=float)
-    return Command(np.remainder(h + math.pi, 2.0 * math.pi) - math.pi, command.speed_m_s)
+    return Command(wrap(h), command.speed_m_s)
 
 
 # -- agreeing on a main heading ---------------------------------------------------------------------

@@ -70,7 +70,7 @@ def test_velocity_command_stays_within_the_limits(
     # Model (3): the whole step along the new heading at the new speed.
     assert math.isclose(out.x_m[0], x + v * dt * math.cos(out.heading_rad[0]), abs_tol=1e-9)
     assert math.isclose(out.y_m[0], y + v * dt * math.sin(out.heading_rad[0]), abs_tol=1e-9)
-    assert -math.pi < out.heading_rad[0] <= math.pi
+    assert -math.pi <= out.heading_rad[0] < math.pi  # [-pi, pi), the one wrap convention
 
 
 @settings(max_examples=300, deadline=None)

@@ -149,8 +149,9 @@ def test_pairs_within_equals_brute_force(n: int, radius: float, seed: int) -> No
 
 
 def test_wrap() -> None:
+    # [-pi, pi), the one convention (it was (-pi, pi] here and [-pi, pi) elsewhere): pi is -pi.
     got = wrap(np.array([0.0, math.pi, -math.pi, 3 * math.pi, -0.5, 7.0]))
-    np.testing.assert_allclose(got, [0.0, math.pi, math.pi, math.pi, -0.5, 7.0 - 2 * math.pi])
+    np.testing.assert_allclose(got, [0.0, -math.pi, -math.pi, -math.pi, -0.5, 7.0 - 2 * math.pi])
 
 
 def test_nearest_each_is_each_border_on_its_own() -> None:

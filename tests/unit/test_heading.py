@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from swarm.core import heading, law
 from swarm.core.geometry import wrap
 from swarm.core.heading import HeadingEpoch, HeadingMode, HeadingPlan, ScheduledHeading
-from swarm.core.law import Role
+from swarm.core.law import Command, Role
 from swarm.mission.loader import Mission
 from swarm.run import sim
 
@@ -183,3 +183,14 @@ def test_a_vehicle_turns_toward_a_heading_by_at_most_its_limit_the_short_way() -
     # Across +-pi the short way: from 3.0 to -3.0 is +0.28 rad, not -6.
     assert heading.turned_toward(3.0, -3.0, 0.1) == pytest.approx(heading.wrap_angle(3.1))
     assert heading.turned_toward(1.0, 2.0, 0.0) == pytest.approx(1.0)
+
+
+def test_one_wrap_convention_everywhere_minus_pi_in_pi_out() -> None:
+    # [-pi, pi): geometry.wrap for arrays, heading.wrap_angle for one float, the same numbers bit for bit.
+    angles = np.array([math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 0.0, 1.0, -1.0, 7.5, -7.5, 1e-17])
+    wrapped = wrap(angles)
+    assert wrapped[0] == -math.pi and wrapped[1] == -math.pi and np.all((wrapped >= -math.pi) & (wrapped < math.pi))
+    assert [heading.wrap_angle(float(a)) for a in angles] == wrapped.tolist()
+    # The frame's commands too: a heading of pi is flown as -pi.
+    cmd = heading.command_from_frame(Command(np.array([math.pi / 2]), np.array([1.0])), np.array([math.pi / 2]))
+    assert cmd.heading_rad[0] == -math.pi
