@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 import struct
 import sys
 import time
@@ -26,16 +25,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: it picks the protocol then
-
 from pymavlink import mavutil
+from pymavlink.dialects.v10 import ardupilotmega as mavlink1
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm.mavlink.timesync import TimeSync
 from swarm.net.signing import Verifier, timestamp_now
 
-__all__ = ["COPTER_MODES", "VELOCITY_YAW_MASK", "WANTED", "MavLink", "Telemetry", "mavlink", "mavutil"]
+__all__ = ["COPTER_MODES", "VELOCITY_YAW_MASK", "WANTED", "MavLink", "Telemetry", "connection", "mavlink"]
 
-mavlink = mavutil.mavlink
+# The message definitions, MAVLink 2's (SETUP_SIGNING, the extensions), whatever the environment says.
+DIALECTS = {1: mavlink1, 2: mavlink}
 
 # type_mask for velocity + yaw in SET_POSITION_TARGET_LOCAL_NED: ignore position, acceleration, yaw rate.
 VELOCITY_YAW_MASK = 2503
@@ -240,6 +240,22 @@ class Telemetry:
         return bool(self.beams) and all(b.time_boot_ms == time_ms for b in self.beams.values())
 
 
+def connection(url: str, *, mavlink_version: int = 2, **options: Any) -> Any:
+    """A pymavlink connection (any URL and option of ``mavutil.mavlink_connection``, a .tlog included) that
+    speaks MAVLink ``mavlink_version`` (1 or 2). pymavlink chooses the protocol from the MAVLINK20 environment
+    variable when it is imported and builds each connection's encoder from that choice; here the caller
+    chooses, per connection, and nothing reads or sets the variable (pymavlink still moves a version 1
+    connection to 2 by itself when a MAVLink 2 frame arrives, as it always does)."""
+    dialect = DIALECTS[mavlink_version]
+    conn = mavutil.mavlink_connection(url, dialect="ardupilotmega", **options)
+    if conn.WIRE_PROTOCOL_VERSION != dialect.WIRE_PROTOCOL_VERSION:
+        robust = conn.mav.robust_parsing
+        conn.mav = dialect.MAVLink(conn, srcSystem=conn.source_system, srcComponent=conn.source_component)
+        conn.mav.robust_parsing = robust
+        conn.WIRE_PROTOCOL_VERSION = dialect.WIRE_PROTOCOL_VERSION
+    return conn
+
+
 class MavLink:
     """One controller's link to its autopilot."""
 
@@ -253,14 +269,15 @@ class MavLink:
         target_system: int | None = None,
         tlog: Path | None = None,
         signing_key: bytes | None = None,
+        mavlink_version: int = 2,  # MAVLink 2 signs and carries the extensions this controller reads
     ) -> None:
         self.url = url
-        self.conn = mavutil.mavlink_connection(
+        self.conn = connection(
             url,
+            mavlink_version=mavlink_version,
             baud=baud,
             source_system=source_system,
             source_component=source_component,
-            dialect="ardupilotmega",
             autoreconnect=True,
         )
         self.telemetry = Telemetry(system_id=target_system)

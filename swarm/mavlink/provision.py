@@ -14,20 +14,16 @@ The decisions are pure functions of what arrived (:func:`autopilot_heartbeat`, :
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: SETUP_SIGNING exists in MAVLink 2 only
-
-from pymavlink import mavutil
-
+from swarm.mavlink import link
 from swarm.mission import loader as mission
 from swarm.net.signing import BAD_SIGNATURE, KEY_LEN, UNSIGNED, Verifier, is_signed, timestamp_now
 
-M = mavutil.mavlink
+M = link.mavlink
 AUTOPILOT_VERSION_ID = 148  # what the check asks for: every autopilot answers REQUEST_MESSAGE for it
 RETRY_S = 0.5  # SETUP_SIGNING and the check are sent again this often (a datagram may be lost)
 HEARTBEAT_S = 1.0  # our GCS heartbeat: it also tells a UDP server (udpout:) where to answer
@@ -119,12 +115,12 @@ class _Session:
 
     def __init__(self, url: str, baud: int, clock: Callable[[], float]) -> None:
         self.clock = clock
-        self.conn = mavutil.mavlink_connection(
+        self.conn = link.connection(
             url,
+            mavlink_version=2,  # SETUP_SIGNING exists in MAVLink 2 only
             baud=baud,
             source_system=255,
             source_component=M.MAV_COMP_ID_MISSIONPLANNER,
-            dialect="ardupilotmega",
             retries=0,  # tcp: refused is an answer (pymavlink would retry, printing to our stdout, and sleep)
         )
         self.conn.mav.robust_parsing = True  # broken input comes back as BAD_DATA, never as an exception

@@ -193,7 +193,7 @@ class Runner:
     # -- processes ------------------------------------------------------------------------------
 
     def _spawn(self, name: str, argv: list[str], log: Path, events: Path | None) -> Proc:
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")  # each child picks its MAVLink version itself (link.connection)
         # The child dies with us (swarm.io.lifecycle): the parent-death signal, checked against our pid, and
         # its watchdog on the stdin pipe that our heartbeat thread writes to.
         env[lifecycle.RUNNER_PID_ENV] = str(os.getpid())
@@ -685,8 +685,6 @@ def trajectory_from_tlogs(mission: Mission, tlogs: list[Path], t0_wall_s: float)
     from swarm.core import frames
     from swarm.mavlink import link
 
-    mavutil = link.mavutil
-
     steps = mission.steps + 1
     times = t0_wall_s + np.arange(steps, dtype=np.float64) * mission.period_s
     shape = (steps, mission.n)
@@ -694,7 +692,7 @@ def trajectory_from_tlogs(mission: Mission, tlogs: list[Path], t0_wall_s: float)
     for i, path in enumerate(tlogs):
         if not path.exists():
             continue
-        log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+        log = link.connection(str(path))
         pos: list[tuple[float, float, float]] = []
         yaw: list[tuple[float, float]] = []
         vel: list[tuple[float, float]] = []

@@ -17,7 +17,7 @@ from typing import Any
 import yaml
 
 from swarm.io import results
-from swarm.mavlink.link import mavlink, mavutil  # swarm.mavlink.link first: MAVLink 2 before pymavlink loads
+from swarm.mavlink.link import connection, mavlink
 from swarm.net import keys
 from tests.conftest import MISSIONS
 
@@ -81,9 +81,7 @@ def ground_station(out: Path, uav: int) -> Any:
     while not (out / "join.json").exists():
         time.sleep(0.02)
     join = json.loads((out / "join.json").read_text())
-    conn = mavutil.mavlink_connection(
-        join["mavlink"][str(uav)], source_system=255, source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER
-    )
+    conn = connection(join["mavlink"][str(uav)], source_system=255, source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
     assert join["signed"] and join["signing_key_file"] == "signing.key"
     assert (out / "signing.key").stat().st_mode & 0o777 == 0o600 and (out / "peer.key").stat().st_mode & 0o777 == 0o600
     conn.setup_signing(keys.read_signing_key(out / join["signing_key_file"]), sign_outgoing=True)

@@ -13,12 +13,12 @@ from typing import Any
 
 import yaml
 
-from swarm.mavlink.link import mavutil
+from swarm.mavlink.link import mavlink
 from swarm.net import keys, signing
 from tests.conftest import MISSIONS
 from tests.integration.test_stub import REGULAR, bring_up, command, connect, stub, wait
 
-M = mavutil.mavlink
+M = mavlink
 SWARM = str(Path(sys.executable).with_name("swarm"))
 STUB = [sys.executable, "-m", "autopilot_stub"]
 READY = ("--lockstep", "--param", "STUB_READY_S=1")

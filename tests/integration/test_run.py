@@ -110,10 +110,10 @@ def test_bring_up_reads_the_setpoint_timeout_and_leaves_it(regular_run: tuple[di
 
 
 def test_tlog_reads_back_with_pymavlink(regular_run: tuple[dict[str, object], Path]) -> None:
-    from swarm.mavlink.link import mavutil
+    from swarm.mavlink.link import connection
 
     _, out = regular_run
-    log = mavutil.mavlink_connection(str(out / "uav-3.tlog"), dialect="ardupilotmega")
+    log = connection(str(out / "uav-3.tlog"))
     kinds: dict[str, int] = {}
     while (msg := log.recv_match(blocking=False)) is not None:
         kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
@@ -376,9 +376,9 @@ def test_a_controller_killed_with_sigkill_loses_nothing_and_its_vehicle_is_avoid
     ]
     assert {(e["uav"], e.get("prev"), e.get("next")) for e in relinked} >= {(2, 1, 4), (4, 2, 5)}
     # The dead controller's tlog up to its last flush still reads back.
-    from swarm.mavlink.link import mavutil
+    from swarm.mavlink.link import connection
 
-    log = mavutil.mavlink_connection(str(out / "uav-3.tlog"), dialect="ardupilotmega")
+    log = connection(str(out / "uav-3.tlog"))
     positions = 0
     while (msg := log.recv_match(blocking=False)) is not None:
         positions += msg.get_type() == "GLOBAL_POSITION_INT"

@@ -15,13 +15,13 @@ from typing import Any
 import yaml
 
 from swarm.core import frames
-from swarm.mavlink.link import mavutil
+from swarm.mavlink.link import connection, mavlink
 from swarm.mission import loader as mission
 from swarm.net import signing
 from tests.conftest import MISSIONS
 from tests.integration.test_stub import REGULAR, bring_up, stub, wait
 
-M = mavutil.mavlink
+M = mavlink
 KEY = bytes(range(7, 39))
 SWARM = str(Path(sys.executable).with_name("swarm"))
 
@@ -29,7 +29,7 @@ SWARM = str(Path(sys.executable).with_name("swarm"))
 def signed_client(url: str, key: bytes) -> Any:
     """A pymavlink ground station that signs with ``key`` and, as pymavlink does with a key, takes only
     frames signed with it."""
-    conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="ardupilotmega")
+    conn = connection(url, source_system=255, source_component=190)
     conn.setup_signing(key, sign_outgoing=True)
     conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
     return conn
