@@ -1194,6 +1194,7 @@ class Controller:
         near: list[Near] = []
         seen: dict[int, tuple[float, float]] = {}  # moving vehicles, by ICAO address (its system id)
         stopped: list[tuple[float, float]] = []
+        waited = set(self.waited_for())
         for icao, tr in self.tel.traffic.items():
             if icao == self.tel.system_id or tr.position_seq < self.tel.position_seq - 1:
                 continue
@@ -1220,7 +1221,14 @@ class Controller:
             # A peer whose last state is older than a step did not answer it: its vehicle flies a setpoint not
             # planned for now, and once none has reached it for the autopilot's timeout it brakes where it is.
             # Not our partner in the barrier then, and kept clear of where it is as well as of where it goes.
-            missed = j is not None and j in ages and ages[j] > MISSED_STEP_PERIODS * m.period_s
+            # In lockstep only the peers waited for have a state of each step for certain (or its wait timed
+            # out): another's may merely not have been read yet, and a run must not depend on that.
+            missed = (
+                j is not None
+                and j in ages
+                and ages[j] > MISSED_STEP_PERIODS * m.period_s
+                and (not self.cfg.lockstep or j in waited)
+            )
             if missed:
                 self.table.counts["peer_missed_step"] += 1
                 near.append(Near(tx, ty, 0.0, 0.0, 0.0, 0.0, False))
