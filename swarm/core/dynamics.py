@@ -176,8 +176,9 @@ def _finite(a: FloatArray, default: float | FloatArray) -> FloatArray:
     return np.where(np.isfinite(a), a, default)
 
 
-def _turned(heading: FloatArray, desired: FloatArray, max_turn: float | FloatArray) -> FloatArray:
-    """``heading`` turned towards ``desired`` by at most ``max_turn``, the short way round."""
+def turned(heading: FloatArray, desired: FloatArray, max_turn: float | FloatArray) -> FloatArray:
+    """``heading`` turned towards ``desired`` by at most ``max_turn``, the short way round: where a vehicle that
+    turns at a limited rate points after that much turning (model (3), a copter's yaw)."""
     turn = _wrap(desired - heading)
     within = np.abs(turn) <= max_turn
     # Within the limit the heading *is* the command (not heading + turn, which would round).
@@ -205,8 +206,8 @@ def _step(s: State, sp: Setpoint, dt: float, lim: Limits) -> State:
     moving = velocity | goto
 
     desired = np.where(velocity, np.arctan2(vy, vx), np.where(goto, np.arctan2(ty - y, tx - x), heading))
-    turned = _turned(heading, desired, lim.max_turn_rad * dt / lim.period_s)
-    new_heading = np.where(moving, turned, heading)
+    turned_rad = turned(heading, desired, lim.max_turn_rad * dt / lim.period_s)
+    new_heading = np.where(moving, turned_rad, heading)
 
     # [0, v_max], not [v_min, v_max]: v_min is the law's, and the safety filter may slow a UAV below it.
     v_cmd = np.minimum(cmd_speed, lim.speed_max_m_s)
@@ -435,7 +436,7 @@ def _fly(s: State, sp: Setpoint, wx: FloatArray, wy: FloatArray, dt: float, lim:
         moved = moved + step_moved
 
     desired = np.where(flying, np.arctan2(vy, vx), s.heading_rad)
-    yaw = _turned(s.heading_rad, desired, np.asarray(loop.yaw_rate_max_rad_s, dtype=float) * dt)
+    yaw = turned(s.heading_rad, desired, np.asarray(loop.yaw_rate_max_rad_s, dtype=float) * dt)
     out = State(
         x_m=np.where(looped, s.x_m + moved[:, 0], base.x_m),
         y_m=np.where(looped, s.y_m + moved[:, 1], base.y_m),

@@ -45,7 +45,7 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
-from swarm.core import law
+from swarm.core import dynamics, law
 from swarm.core.geometry import wrap
 from swarm.core.law import Command, Observation, Role
 
@@ -62,11 +62,9 @@ def wrap_angle(a_rad: float) -> float:
 
 def turned_toward(heading_rad: float, desired_rad: float, max_turn_rad: float) -> float:
     """``heading_rad`` turned towards ``desired_rad`` by at most ``max_turn_rad``, the short way round: where a
-    vehicle of model (3), which turns at a limited rate, points after that much turning."""
-    turn = wrap_angle(desired_rad - heading_rad)
-    if abs(turn) <= max_turn_rad:
-        return wrap_angle(desired_rad)
-    return wrap_angle(heading_rad + math.copysign(max_turn_rad, turn))
+    vehicle of model (3), which turns at a limited rate, points after that much turning. One UAV's
+    :func:`swarm.core.dynamics.turned`, which the stub and the engine fly."""
+    return float(dynamics.turned(np.array([heading_rad]), np.array([desired_rad]), max_turn_rad)[0])
 
 
 def to_frame(x_m: npt.ArrayLike, y_m: npt.ArrayLike, psi_rad: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm.core import heading, law
+from swarm.core import dynamics, heading, law
 from swarm.core.geometry import wrap
 from swarm.core.heading import HeadingEpoch, HeadingMode, HeadingPlan, ScheduledHeading
 from swarm.core.law import Command, Role
@@ -183,6 +183,12 @@ def test_a_vehicle_turns_toward_a_heading_by_at_most_its_limit_the_short_way() -
     # Across +-pi the short way: from 3.0 to -3.0 is +0.28 rad, not -6.
     assert heading.turned_toward(3.0, -3.0, 0.1) == pytest.approx(heading.wrap_angle(3.1))
     assert heading.turned_toward(1.0, 2.0, 0.0) == pytest.approx(1.0)
+    # One implementation: the controller's judgement of a turn is the stub's and the engine's flight of it, bit
+    # for bit (swarm.core.dynamics.turned).
+    rng = np.random.default_rng(7)
+    h, d = rng.uniform(-4.0, 4.0, 200), rng.uniform(-4.0, 4.0, 200)
+    flown = dynamics.turned(h, d, 0.7)
+    assert [heading.turned_toward(float(a), float(b), 0.7) for a, b in zip(h, d, strict=True)] == flown.tolist()
 
 
 def test_one_wrap_convention_everywhere_minus_pi_in_pi_out() -> None:
