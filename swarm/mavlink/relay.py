@@ -25,8 +25,8 @@ as a whole. A lost exchange would leave the stub waiting out its lockstep timeou
 step for the vehicle at once with the setpoint it flies anyway: the last one delivered, restamped with the
 step's time (signed, in a signed run, on a signing stream of its own); once none has got through for the
 autopilot's setpoint timeout (the last PARAM_VALUE of GUID_TIMEOUT or COM_OF_LOSS_T on its way to the
-controller, which sets it at bring-up; ArduPilot's default of 3 s before), a hold (zero velocity), as the
-autopilot would brake. Frames other than telemetry and setpoints (the
+controller, which reads it at bring-up and may set it; ArduPilot's default of 3 s before), a hold (zero
+velocity), as the autopilot would brake. Frames other than telemetry and setpoints (the
 controller's heartbeats) pass unfaulted in lockstep: they are paced by the wall clock, and drawing faults
 for them would make the draws for the step's exchange depend on wall-clock timing.
 
