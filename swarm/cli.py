@@ -75,7 +75,7 @@ def _summary(res: Mapping[str, Any]) -> str:
         f"min separation  {res['min_separation']:.3f} m   (min over time of min(d_ij/2, d_if))",
         f"collisions      {res['collisions']}",
         f"coverage        {100 * float(res['coverage']):.3f} %  of the {_coverage_of(res)}"
-        f" for x in [{cov_x[0]:.1f}, {cov_x[1]:.1f}]",
+        f" for x in [{cov_x[0]:.1f}, {cov_x[1]:.1f}]" + _progress_of(res),
         f"final x         {fx[0]:.1f} .. {fx[1]:.1f} m",
         _lemma5_line(res),
     ]
@@ -94,6 +94,17 @@ def _coverage_of(res: Mapping[str, Any]) -> str:
     if kind == metrics.CoverageKind.SWEEP_RANGE.value:
         return "sweep range"
     return "valley"
+
+
+def _progress_of(res: Mapping[str, Any]) -> str:
+    """A polygon valley the swarm has not passed is measured up to its progress: say so, and the whole."""
+    window = res.get("coverage_progress_m")
+    if not window or float(window[0]) >= float(window[1]):
+        return ""
+    return (
+        f", up to {float(window[0]):.0f} of its {float(window[1]):.0f} m along it"
+        f" ({100 * float(res['coverage_of_polygon']):.3f} % of it all)"
+    )
 
 
 def _plan_lines(res: Mapping[str, Any]) -> list[str]:

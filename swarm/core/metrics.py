@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from swarm.core.geometry import OffsetBorder, Valley, cross_sections, pairs_within
+from swarm.core.progress import ProgressField, progress_field
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -659,6 +660,16 @@ class Task:
 
 
 @dataclass(frozen=True)
+class ProgressWindow:
+    """Coverage of a polygon valley up to the progress of the UAV that got least far along it."""
+
+    limit_m: float  # the smallest progress of the UAVs' final positions
+    full_m: float  # the progress beyond which the window is the whole measured polygon
+    fraction: float  # of the polygon in the window (the whole polygon's figure once limit >= full)
+    area_m2: float  # of the window
+
+
+@dataclass(frozen=True)
 class MissionCoverage:
     kind: CoverageKind
     fraction: float
@@ -669,6 +680,7 @@ class MissionCoverage:
     overlap: float
     area: AreaCoverage | None = None  # the polygon's columns (for the figure)
     valley: Valley | None = None  # the function-of-x valley measured on
+    window: ProgressWindow | None = None  # a polygon valley's window by progress
 
 
 def sweep_range(task: Task) -> Valley:
@@ -699,9 +711,73 @@ def mission_coverage(
     cache = {}
     area = area_coverage(traj, outline, r, lo, hi, cache=cache)
     ovl = overlap_ratio(traj, task.valley, r, lo, hi, cache=cache)
+    fraction, window = area.fraction, None
+    if task.coverage_to_x_m is None:
+        # No x ends the window of a valley that turns back: its progress does (swarm.core.progress).
+        window = progress_window(traj, task.valley, area, lo, hi, window_uavs)
+        if window.limit_m < window.full_m:
+            fraction = window.fraction
     return MissionCoverage(
-        CoverageKind.POLYGON, area.fraction, area.x_from_m, area.x_to_m, area.uncovered_x, area.uncovered_m2, ovl, area
+        CoverageKind.POLYGON,
+        fraction,
+        area.x_from_m,
+        area.x_to_m,
+        area.uncovered_x,
+        area.uncovered_m2,
+        ovl,
+        area,
+        window=window,
     )
+
+
+def valley_progress(valley: Valley) -> ProgressField:
+    """The progress field of a polygon valley from its entrance, the segment from the lower border's first
+    point to the upper border's (the outline's last point and its first)."""
+    outline = valley.outline()
+    start_lower = (float(outline[-1, 0]), float(outline[-1, 1]))
+    start_upper = (float(outline[0, 0]), float(outline[0, 1]))
+    return progress_field(outline, (start_lower, start_upper))
+
+
+def progress_window(
+    traj: Trajectory,
+    valley: Valley,
+    area: AreaCoverage,
+    x_from_m: float,
+    x_to_m: float,
+    window_uavs: Sequence[int] | None = None,
+    column_m: float = 0.05,
+) -> ProgressWindow:
+    """The polygon's coverage up to the smallest progress of the final positions of ``window_uavs``
+    (0-based; every UAV by default): the ground the whole swarm has passed. ``area`` is the polygon's
+    coverage over [x_from, x_to] on columns ``column_m`` wide (its cross-sections and gaps are cut by the
+    window)."""
+    field = valley_progress(valley)
+    uavs = np.asarray(window_uavs if window_uavs else range(traj.n), dtype=np.intp)
+    finals_x, finals_y = _last_positions(traj)
+    limit = float(np.min(field.at(finals_x[uavs], finals_y[uavs]))) if uavs.size else math.inf
+    full = field.max_between(area.x_from_m, area.x_to_m)
+    if limit >= full or area.area_m2 <= 0.0:
+        return ProgressWindow(limit, full, area.fraction, area.area_m2)
+    xc, icol, ia, ib = region_columns(valley.outline(), x_from_m, x_to_m, column_m)
+    inside = field.length_within(xc[icol], ia, ib, limit)
+    total = float(inside.sum())
+    if area.strips:
+        sx, slo, shi = np.asarray(area.strips, dtype=float).T
+        missing = float(field.length_within(sx, slo, shi, limit).sum())
+    else:
+        missing = 0.0
+    fraction = 1.0 if total <= 0.0 else float(np.clip(1.0 - missing / total, 0.0, 1.0))
+    return ProgressWindow(limit, full, fraction, total * area.column_m)
+
+
+def _last_positions(traj: Trajectory) -> tuple[FloatArray, FloatArray]:
+    """Each UAV's last position with a value (a vehicle whose truth ended early keeps its last row)."""
+    x, y = traj.x_m, traj.y_m
+    ok = np.isfinite(x) & np.isfinite(y)
+    last = np.where(ok.any(axis=0), traj.steps - 1 - np.argmax(ok[::-1], axis=0), 0)
+    cols = np.arange(traj.n)
+    return x[last, cols], y[last, cols]
 
 
 def evaluate(
@@ -735,6 +811,11 @@ def evaluate(
     }
     if cov.uncovered_m2 is not None:
         out["uncovered_area_m2"] = cov.uncovered_m2
+    if cov.window is not None and cov.area is not None:
+        # The window by progress, and the whole polygon's figure beside it (the two agree once the swarm
+        # has passed the whole valley).
+        out["coverage_progress_m"] = [cov.window.limit_m, cov.window.full_m]
+        out["coverage_of_polygon"] = cov.area.fraction
     dep = deployment(traj, DEPLOYMENT_TOLERANCE_M, task.initial_heading_rad)
     out["deployment_x"] = None if dep is None else dep[0]
     out["deployment_step"] = None if dep is None else dep[1]
