@@ -91,29 +91,34 @@ def _frames(datagram: bytes) -> Iterator[tuple[int, int, int]]:
         i = end
 
 
-def position_time_ms(datagram: bytes) -> int | None:
-    """The ``time_boot_ms`` of every MAVLink 2 GLOBAL_POSITION_INT frame in a datagram (the last one), or
-    None. Reads the frame headers only; a malformed datagram gives None."""
-    found = None
+def downlink_facts(datagram: bytes) -> tuple[int | None, float | None]:
+    """What the relay reads from a datagram the autopilot sent, in one walk over its frame headers:
+    the ``time_boot_ms`` of its last GLOBAL_POSITION_INT, and the value of its last PARAM_VALUE of a
+    setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T: what the autopilot will brake after, as it tells its
+    controller); None for what it does not hold. A malformed datagram gives (None, None). MAVLink 2 cuts a
+    payload's trailing zeros: put back."""
+    time_ms: int | None = None
+    timeout_s: float | None = None
     for msgid, at, length in _frames(datagram):
         if msgid == GLOBAL_POSITION_INT and length >= 4:
-            found = struct.unpack_from("<I", datagram, at)[0]
-    return found
-
-
-def setpoint_timeout_s(datagram: bytes) -> float | None:
-    """The value of the last PARAM_VALUE of a setpoint timeout (GUID_TIMEOUT, COM_OF_LOSS_T) in a datagram, or
-    None: what the autopilot will brake after, as it tells its controller. Reads the frames alone (MAVLink 2
-    cuts a payload's trailing zeros: put back)."""
-    found = None
-    for msgid, at, length in _frames(datagram):
-        if msgid == PARAM_VALUE:
+            time_ms = struct.unpack_from("<I", datagram, at)[0]
+        elif msgid == PARAM_VALUE:
             payload = datagram[at : at + length].ljust(_PARAM_VALUE_LEN, b"\0")
             if payload[8:24].rstrip(b"\0") in _TIMEOUT_PARAMS:
                 value = struct.unpack_from("<f", payload, 0)[0]
                 if math.isfinite(value) and value > 0.0:
-                    found = float(value)
-    return found
+                    timeout_s = float(value)
+    return time_ms, timeout_s
+
+
+def position_time_ms(datagram: bytes) -> int | None:
+    """The ``time_boot_ms`` of the last MAVLink 2 GLOBAL_POSITION_INT frame in a datagram, or None."""
+    return downlink_facts(datagram)[0]
+
+
+def setpoint_timeout_s(datagram: bytes) -> float | None:
+    """The value of the last PARAM_VALUE of a setpoint timeout in a datagram, or None."""
+    return downlink_facts(datagram)[1]
 
 
 def has_setpoint(datagram: bytes) -> bool:
@@ -208,10 +213,9 @@ class FaultyLink:
     # -- the two sides --------------------------------------------------------------------------
 
     def from_autopilot(self, data: bytes, wall_s: float) -> Out:
-        timeout = setpoint_timeout_s(data)
+        t, timeout = downlink_facts(data)
         if timeout is not None:
             self.setpoint_timeout_s = timeout  # the relay answers for the vehicle as it now would
-        t = position_time_ms(data)
         if t is not None:
             self.autopilot_time_ms = t
             self.clock.seen(t, wall_s)
