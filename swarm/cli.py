@@ -97,13 +97,13 @@ def _coverage_of(res: Mapping[str, Any]) -> str:
 
 
 def _progress_of(res: Mapping[str, Any]) -> str:
-    """A polygon valley the swarm has not passed is measured up to its progress: say so, and the whole."""
+    """A polygon valley the swarm has not passed: how much of what it passed it covered."""
     window = res.get("coverage_progress_m")
     if not window or float(window[0]) >= float(window[1]):
         return ""
     return (
-        f", up to {float(window[0]):.0f} of its {float(window[1]):.0f} m along it"
-        f" ({100 * float(res['coverage_of_polygon']):.3f} % of it all)"
+        f"; {100 * float(res['coverage_passed']):.3f} % of what it passed"
+        f" ({float(window[0]):.0f} of {float(window[1]):.0f} m along it)"
     )
 
 

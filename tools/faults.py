@@ -12,9 +12,10 @@ override the mission loader does not accept yet is reported as "not available ye
 Targets, every run of every row: the run completed, 0 collisions, min separation >= R_p (law.safety_radius)
 and coverage >= 0.99 over [coverage_from_x, the smallest final x of the UAVs still under control] (a killed
 controller's UAV is not; the ground it swept before counts). A valley that is not a function of x is measured
-on its polygon, as result.json does. Prints a table per mission (min / median / max over the runs); --json
-writes the rows, every run and the aggregate; --markdown the tables. Exit 0 after a full table (a study, not a
-test), 2 on bad arguments, 130 when interrupted (the runs so far are still written).
+on the part of its polygon the swarm passed (result.json's ``coverage_passed``, by progress along the
+valley). Prints a table per mission (min / median / max over the runs); --json writes the rows, every run
+and the aggregate; --markdown the tables. Exit 0 after a full table (a study, not a test), 2 on bad arguments,
+130 when interrupted (the runs so far are still written).
 """
 
 from __future__ import annotations
@@ -457,17 +458,24 @@ def prepare(row: Row, base_path: Path, seed: int, run_dir: Path) -> tuple[missio
 
 
 def window_coverage(m: mission.Mission, run_out: Path, res: Mapping[str, Any], dead: Sequence[int]) -> tuple[Any, Any]:
-    """Coverage over [coverage_from_x, the smallest final x of the UAVs still under control], from the run's
-    trajectory when a UAV is out of control (else result.json's, which is that window)."""
-    cov, window = res.get("coverage"), res.get("coverage_x")
-    traj_file = run_out / "trajectory.csv"
+    """Coverage over [coverage_from_x, the smallest final x of the UAVs still under control] (a polygon valley:
+    over what the swarm passed, up to the progress of the UAV under control that got least far), from the
+    run's trajectory when a UAV is out of control (else result.json's, which is that window)."""
     polygon = res.get("coverage_of") == metrics.CoverageKind.POLYGON.value
-    if not dead or polygon or m.coverage_to_x_m is not None or not traj_file.is_file():
+    if polygon and "coverage_passed" in res:
+        cov, window = res.get("coverage_passed"), res.get("coverage_progress_m")
+    else:
+        cov, window = res.get("coverage"), res.get("coverage_x")
+    traj_file = run_out / "trajectory.csv"
+    if not dead or m.coverage_to_x_m is not None or not traj_file.is_file():
         return cov, window
     traj = results.read_trajectory_csv(traj_file)
     alive = [i for i in range(traj.n) if i + 1 not in dead]
     if not alive:
         return cov, window
+    if polygon:
+        passed = metrics.mission_coverage(traj, m.task, window_uavs=alive).window
+        return (cov, window) if passed is None else (passed.fraction, [passed.limit_m, passed.full_m])
     hi = float(min(traj.x_m[-1, i] for i in alive))
     # The mission's own coverage function, with the window's end fixed (all UAVs' swept ground counts).
     got = metrics.mission_coverage(traj, dataclasses.replace(m.task, coverage_to_x_m=hi))

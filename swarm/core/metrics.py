@@ -711,15 +711,12 @@ def mission_coverage(
     cache = {}
     area = area_coverage(traj, outline, r, lo, hi, cache=cache)
     ovl = overlap_ratio(traj, task.valley, r, lo, hi, cache=cache)
-    fraction, window = area.fraction, None
-    if task.coverage_to_x_m is None:
-        # No x ends the window of a valley that turns back: its progress does (swarm.core.progress).
-        window = progress_window(traj, task.valley, area, lo, hi, window_uavs)
-        if window.limit_m < window.full_m:
-            fraction = window.fraction
+    # No x ends the window of a valley that turns back: its progress does (swarm.core.progress). The whole
+    # polygon stays the mission's coverage figure; the window is a figure of its own beside it.
+    window = None if task.coverage_to_x_m is not None else progress_window(traj, task.valley, area, lo, hi, window_uavs)
     return MissionCoverage(
         CoverageKind.POLYGON,
-        fraction,
+        area.fraction,
         area.x_from_m,
         area.x_to_m,
         area.uncovered_x,
@@ -811,11 +808,10 @@ def evaluate(
     }
     if cov.uncovered_m2 is not None:
         out["uncovered_area_m2"] = cov.uncovered_m2
-    if cov.window is not None and cov.area is not None:
-        # The window by progress, and the whole polygon's figure beside it (the two agree once the swarm
-        # has passed the whole valley).
+    if cov.window is not None:
+        # What the swarm passed, by progress (the same as the whole polygon's once it has passed it all).
+        out["coverage_passed"] = cov.window.fraction
         out["coverage_progress_m"] = [cov.window.limit_m, cov.window.full_m]
-        out["coverage_of_polygon"] = cov.area.fraction
     dep = deployment(traj, DEPLOYMENT_TOLERANCE_M, task.initial_heading_rad)
     out["deployment_x"] = None if dep is None else dep[0]
     out["deployment_step"] = None if dep is None else dep[1]

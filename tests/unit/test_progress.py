@@ -66,13 +66,17 @@ def test_a_swarm_that_has_not_finished_is_measured_on_what_it_passed() -> None:
     assert cov.area.fraction < 0.4
     # ... but the ground up to its progress is (within the raster's cell and the R_a disks' round ends).
     assert cov.window.limit_m == pytest.approx(41.0, abs=1.0)
-    assert cov.fraction > 0.97
-    assert cov.fraction == cov.window.fraction
+    assert cov.window.fraction > 0.97
+    # The mission's coverage figure stays the whole polygon's; result.json has the window beside it.
+    assert cov.fraction == cov.area.fraction
+    res = metrics.evaluate(traj, TASK)
+    assert res["coverage"] == cov.area.fraction and res["coverage_passed"] == cov.window.fraction
 
 
 def test_a_gap_behind_the_swarm_still_counts() -> None:
-    whole = metrics.mission_coverage(sweep(40.0), TASK).fraction
-    holed = metrics.mission_coverage(sweep(40.0, gap_at_x=10.0), TASK).fraction
+    whole = metrics.evaluate(sweep(40.0), TASK)["coverage_passed"]
+    holed = metrics.evaluate(sweep(40.0, gap_at_x=10.0), TASK)["coverage_passed"]
+    assert isinstance(whole, float) and isinstance(holed, float)
     # On y = 7 for 20 m the three leave y in [-10, 3) uncovered for some 12 m (the disks' round ends take
     # the rest): about 150 m2 of the 840 m2 passed.
     assert whole - holed > 0.12
@@ -89,9 +93,9 @@ def test_the_window_is_the_whole_polygon_once_the_swarm_is_through() -> None:
     cov = metrics.mission_coverage(traj, TASK)
     assert cov.window is not None and cov.area is not None
     assert cov.window.limit_m >= cov.window.full_m
-    assert cov.fraction == cov.area.fraction
+    assert cov.window.fraction == cov.area.fraction
     res = metrics.evaluate(traj, TASK)
-    assert res["coverage"] == res["coverage_of_polygon"]
+    assert res["coverage"] == res["coverage_passed"]
 
 
 def test_uavs_out_of_the_window_do_not_end_it() -> None:
@@ -104,4 +108,4 @@ def test_uavs_out_of_the_window_do_not_end_it() -> None:
     assert every.window is not None and controlled.window is not None
     assert every.window.limit_m == pytest.approx(11.0, abs=1.0)
     assert controlled.window.limit_m == pytest.approx(41.0, abs=1.0)
-    assert math.isfinite(controlled.fraction)
+    assert math.isfinite(controlled.window.fraction)
