@@ -402,9 +402,13 @@ def run_line(run: Mapping[str, Any], safety_radius_m: float) -> str:
     sep = run.get("min_separation")
     cov = run.get("window_coverage")
     why = shortfalls(run, safety_radius_m)
+    whole = run.get("coverage")
+    # A polygon valley's window is what the swarm passed: the whole polygon's figure beside it when they differ.
+    aside = f" (whole {100 * whole:.2f} %)" if isinstance(whole, float) and cov is not None and whole != cov else ""
     return (
         f"{head} collisions {run.get('collisions')!s:>3}  min sep {'-' if sep is None else f'{sep:.3f}':>6}"
-        f"  coverage {'-' if cov is None else f'{100 * cov:.2f}':>6} %  wall {run.get('wall_time_s', 0.0):6.1f} s"
+        f"  coverage {'-' if cov is None else f'{100 * cov:.2f}':>6} %{aside}"
+        f"  wall {run.get('wall_time_s', 0.0):6.1f} s"
         f"  {'ok' if not why else 'MISSED: ' + ', '.join(why)}"
     )
 

@@ -72,6 +72,7 @@ from swarm.net.faults import FaultyChannel, LinkFaults
 from swarm.net.peers import PeerTable, stamp_verdict
 from swarm.net.protocol import PeerState, StateFlags
 from swarm.node import margins, planned
+from swarm.node.lag import PeerLag
 
 START_MARGIN_STEPS = 4
 HEARTBEAT_PERIOD_S = 1.0
@@ -90,9 +91,6 @@ SETPOINT_TIMEOUT_S = {False: 3.0, True: 1.0}
 SETPOINT_TIMEOUT_PARAM = {False: "GUID_TIMEOUT", True: "COM_OF_LOSS_T"}
 PARAM_WAIT_S = 10.0  # bring-up goes on without the setpoint timeout read or set after this long (counted)
 SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
-# A peer state older than this many periods missed a step: its controller did not answer it (or its message was
-# lost on the way); its vehicle may brake for lost setpoints (swarm.node.controller's view).
-MISSED_STEP_PERIODS = 1.5
 SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
 # PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
@@ -464,6 +462,7 @@ class Controller:
     telemetry_age: Stat = field(default_factory=Stat)
     latency: Stat = field(default_factory=Stat)
     peer_age: Stat = field(default_factory=Stat)
+    peer_lag: PeerLag = field(default_factory=lambda: PeerLag(HOLD_MEMORY_S))  # each peer link's usual age
     tally: safety.Tally = field(default_factory=safety.Tally)
     estimate: estimate.Estimate | None = None  # own position, with GPS noise declared (swarm.core.estimate)
     estimate_time_ms: int | None = None  # the position time of the fix it took in last
@@ -1182,9 +1181,15 @@ class Controller:
         k = self.step_index(self.tel.position_time_ms or 0)
         newest = {j: st for j in range(1, m.n + 1) if j != self.cfg.uav and (st := self.table.newest(j)) is not None}
         ages = {j: self.peer_age_s(st, k) for j, st in newest.items()}
+        step_s = (self.tel.position_time_ms or 0) / 1000.0
+        for peer, state in newest.items():
+            self.peer_lag.observe(peer, state.seq, step_s, ages[peer])
         if self.cfg.lockstep:
             # By the steps the states are of, not by when they came: a lockstep run must not depend on timing.
-            fresh = {j: st for j, st in newest.items() if ages[j] <= self.table.max_age_s}
+            # A link that delays every state makes them all that much older: fresh is by the age beyond its lag.
+            fresh = {
+                j: st for j, st in newest.items() if ages[j] - self.peer_lag.lag_s(j, step_s) <= self.table.max_age_s
+            }
         else:
             fresh = {j: st for j in newest if (st := self.table.fresh(j, self.peer_clock(now_s))) is not None}
         by_sysid = {st.autopilot_sysid: j for j, st in newest.items() if st.autopilot_sysid}
@@ -1218,15 +1223,16 @@ class Controller:
                 # Only the sensor sees it, or lockstep: what the sensor says it flies, from this burst like its
                 # position (whether the peer's state of this very step is in yet is a race).
                 vx, vy, speed = traffic_velocity(site, tr)
-            # A peer whose last state is older than a step did not answer it: its vehicle flies a setpoint not
-            # planned for now, and once none has reached it for the autopilot's timeout it brakes where it is.
-            # Not our partner in the barrier then, and kept clear of where it is as well as of where it goes.
-            # In lockstep only the peers waited for have a state of each step for certain (or its wait timed
-            # out): another's may merely not have been read yet, and a run must not depend on that.
+            # A peer whose last state is older than a step (beyond its link's usual lag, swarm.node.lag) did
+            # not answer it: its vehicle flies a setpoint not planned for now, and once none has reached it for
+            # the autopilot's timeout it brakes where it is. Not our partner in the barrier then, and kept clear
+            # of where it is as well as of where it goes. In lockstep only the peers waited for have a state of
+            # each step for certain (or its wait timed out): another's may merely not have been read yet, and a
+            # run must not depend on that.
             missed = (
                 j is not None
                 and j in ages
-                and ages[j] > MISSED_STEP_PERIODS * m.period_s
+                and self.peer_lag.missed(j, step_s, ages[j], m.period_s)
                 and (not self.cfg.lockstep or j in waited)
             )
             if missed:
