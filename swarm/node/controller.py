@@ -898,6 +898,8 @@ class Controller:
         """Read the autopilot's setpoint timeout and set it as the mission asks (swarm.core.safety's
         setpoint_timeout_target_s); True once done, or once PARAM_WAIT_S have gone by without (an autopilot
         that does not answer, or refuses the value: the value planned for is then what it said, or its default)."""
+        if self.timeout_reported:
+            return True
         tel, m = self.tel, self.cfg.mission
         name = SETPOINT_TIMEOUT_PARAM[tel.is_px4]
         current = tel.params.get(name)
@@ -910,8 +912,6 @@ class Controller:
         )
         setting = m.safety.setpoint_timeout
         target = None if current is None else safety.setpoint_timeout_target_s(setting, current, auto_s)
-        if self.timeout_reported:
-            return True
         if current is not None and target is None:
             if self.timeout_was_s is None:
                 self.timeout_was_s = current
