@@ -537,6 +537,17 @@ def cmd_check(args: argparse.Namespace) -> int:
             "warning: at the declared margin no UAV can pass the narrowest passage keeping it; the safety filter "
             "will fly the safest it can there (result.json counts it as infeasible)"
         )
+    if not args.deep:
+        return EXIT_OK
+    from swarm.run import conformance
+
+    broken = 0
+    for conf in conformance.deep_checks(m, seed=args.seed):
+        broken += not conf.holds
+        print(f"  Deep: {conf.name + ':':27} {'holds' if conf.holds else 'FAILS':6} {conf.detail}")
+    if broken:
+        print(f"error: {broken} conformance check(s) failed for these law parameters", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 
@@ -771,6 +782,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plot)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")
+    c.add_argument(
+        "--deep",
+        action="store_true",
+        help="also run the conformance checks on these law parameters: two flights in the engine identical, "
+        "a batch of UAVs equal to its UAVs one by one within 1e-12, the law's outputs within its limits "
+        "(exit 1 if one fails)",
+    )
+    c.add_argument("--seed", type=SEED, default=0, help="seed of --deep's random observations (default 0)")
     c.set_defaults(func=cmd_check)
     _add_keys_parser(sub)
     _name_choices(sub)

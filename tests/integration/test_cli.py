@@ -27,6 +27,14 @@ def test_check_reports_the_assumptions_and_exits_0_for_a_valid_mission() -> None
     assert "warning: 1 of the paper's assumptions fail" in out
 
 
+def test_check_deep_runs_the_conformance_checks() -> None:
+    proc = run("check", str(MISSIONS / "regular.yaml"), "--deep")
+    assert proc.returncode == 0, proc.stderr
+    deep = [line for line in proc.stdout.splitlines() if line.strip().startswith("Deep:")]
+    assert len(deep) == 3 and all(" holds " in line for line in deep), proc.stdout
+    assert "2 flights of 500 steps: identical" in proc.stdout
+
+
 def test_check_rejects_a_broken_file_with_one_clear_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text((MISSIONS / "regular.yaml").read_text().replace("speed_max: 2.5", "speed_max: fast"))
