@@ -40,6 +40,7 @@ from swarm.io import lifecycle, results
 from swarm.mavlink.relay import Cut, FaultyLink, Relay
 from swarm.mission.loader import Mission
 from swarm.net.faults import LinkFaults
+from swarm.node import events
 from swarm.run import sim
 
 STUB_START_TIMEOUT_S = 30.0
@@ -47,7 +48,6 @@ STUB_START_TIMEOUT_S = 30.0
 PEER_KEY_NAME = "peer.key"
 SIGNING_KEY_NAME = "signing.key"
 JOIN_NAME = "join.json"
-LOST_EVENTS = ("pilot_takeover", "disarmed")  # swarm.mavlink.takeover's reasons, as the controllers report them
 CONTROLLER_GRACE_S = 5.0
 
 
@@ -330,72 +330,68 @@ class Runner:
                 if not lifecycle.is_disk_full(exc):
                     raise
                 self.disk_full = f"writing {proc.name}'s events: {exc.strerror}"
-        try:
-            ev = json.loads(line)
-        except json.JSONDecodeError:
-            return
-        if not isinstance(ev, dict):
-            return
-        uav = int(ev.get("uav", 0))
-        kind = ev.get("event")
-        if kind == "phase":
-            self.progress.phases[uav] = str(ev.get("phase"))
-        elif kind == "law_start":
-            self.law_start[uav] = int(ev["step"])
-            cut = self.opt.link_cut
-            if cut is not None and uav == cut[0] and uav in self.relays:
-                start_ms = int(ev.get("time_ms", 0))
-                self.relays[uav].cut = Cut(start_ms + round(cut[1] * 1000), round(cut[2] * 1000))
-                self.events.append({"event": "link_cut", "uav": uav, "law_time_s": cut[1], "for_s": cut[2]})
-            self.law_start_wall[uav] = float(ev.get("wall_time", math.nan))
-        elif kind == "progress":
-            self.progress.flown[uav] = int(ev.get("flown", 0))
-            self.progress.x[uav] = float(ev.get("x", math.nan))
-            kill = self.opt.kill
-            due = kill is not None and uav == kill[0] and self.progress.flown[uav] * self.m.period_s >= kill[1]
-            if due and proc.popen.poll() is None and proc.name not in self.killed:
-                os.killpg(proc.popen.pid, signal.SIGKILL)
-                self.killed.add(proc.name)
-                self.events.append(
-                    {"event": "killed", "uav": uav, "law_time_s": self.progress.flown[uav] * self.m.period_s}
-                )
-        elif kind == "done":
-            self.progress.flown[uav] = int(ev.get("flown", 0))
-            self.progress.phases[uav] = "done"
-            counts = ev.get("counts")
-            if isinstance(counts, dict):
-                self.guarded[uav] = int(counts.get("guarded", 0))
-            walls = ev.get("virtual_borders")
-            if isinstance(walls, list):
-                self.virtual_borders[uav] = walls
-            timing = ev.get("timing")
-            if isinstance(timing, dict):
-                self.timing[uav] = timing
-            tally = ev.get("safety")
-            if isinstance(tally, dict):
-                self.tallies[uav] = safety.Tally.from_dict(tally)
-            rejected = ev.get("rejected")
-            if isinstance(rejected, dict):
-                self.rejected[uav] = {
-                    str(k): {str(r): int(n) for r, n in v.items() if isinstance(n, int)}
-                    for k, v in rejected.items()
-                    if isinstance(v, dict)
-                }
-        elif kind in LOST_EVENTS and uav not in self.lost:
-            keep = ("mode", "armed", "step", "time_s", "x", "y", "north", "east", "alt_m", "text")
-            self.lost[uav] = {"uav": uav, "reason": kind, **{k: ev[k] for k in keep if k in ev}}
-        elif kind == "main_heading":
-            epoch, step, proposer = int(ev["epoch"]), int(ev["step"]), int(ev.get("proposer", 0))
-            first, heading_rad, winner = self.epochs.get(epoch, (step, float(ev["heading_rad"]), proposer))
-            # Two proposals of one epoch: the lower proposer's is the one every UAV ends up in (HeadingEpoch.beats),
-            # whichever controller's report is read first.
-            if proposer < winner:
-                heading_rad, winner = float(ev["heading_rad"]), proposer
-            self.epochs[epoch] = (min(first, step), heading_rad, winner)
-        elif kind == "plan_law_on":
-            self.plan_law_on[uav] = int(ev["step"])
-        elif kind == "error":
-            self.failures.append(f"UAV {uav}: {ev.get('reason')}")
+        ev = events.parse(line)
+        if ev is not None:
+            handler = _HANDLERS.get(type(ev))
+            if handler is not None:
+                handler(self, proc, ev)
+
+    def _on_phase(self, proc: Proc, ev: events.PhaseChanged) -> None:
+        self.progress.phases[ev.uav] = ev.phase
+
+    def _on_law_start(self, proc: Proc, ev: events.LawStarted) -> None:
+        uav = ev.uav
+        self.law_start[uav] = ev.step
+        cut = self.opt.link_cut
+        if cut is not None and uav == cut[0] and uav in self.relays:
+            self.relays[uav].cut = Cut(ev.time_ms + round(cut[1] * 1000), round(cut[2] * 1000))
+            self.events.append({"event": "link_cut", "uav": uav, "law_time_s": cut[1], "for_s": cut[2]})
+        self.law_start_wall[uav] = ev.wall_time
+
+    def _on_progress(self, proc: Proc, ev: events.Progress) -> None:
+        uav = ev.uav
+        self.progress.flown[uav] = ev.flown
+        self.progress.x[uav] = ev.x
+        kill = self.opt.kill
+        due = kill is not None and uav == kill[0] and self.progress.flown[uav] * self.m.period_s >= kill[1]
+        if due and proc.popen.poll() is None and proc.name not in self.killed:
+            os.killpg(proc.popen.pid, signal.SIGKILL)
+            self.killed.add(proc.name)
+            self.events.append(
+                {"event": "killed", "uav": uav, "law_time_s": self.progress.flown[uav] * self.m.period_s}
+            )
+
+    def _on_done(self, proc: Proc, ev: events.Done) -> None:
+        uav = ev.uav
+        self.progress.flown[uav] = ev.flown
+        self.progress.phases[uav] = "done"
+        self.guarded[uav] = ev.counts.get("guarded", 0)
+        if ev.virtual_borders is not None:
+            self.virtual_borders[uav] = ev.virtual_borders
+        if ev.timing is not None:
+            self.timing[uav] = ev.timing
+        if ev.safety is not None:
+            self.tallies[uav] = safety.Tally.from_dict(ev.safety)
+        if ev.rejected is not None:
+            self.rejected[uav] = ev.rejected
+
+    def _on_lost(self, proc: Proc, ev: events.VehicleLost) -> None:
+        if ev.uav not in self.lost:
+            self.lost[ev.uav] = {"uav": ev.uav, "reason": ev.reason, **ev.details}
+
+    def _on_main_heading(self, proc: Proc, ev: events.MainHeading) -> None:
+        first, heading_rad, winner = self.epochs.get(ev.epoch, (ev.step, ev.heading_rad, ev.proposer))
+        # Two proposals of one epoch: the lower proposer's is the one every UAV ends up in (HeadingEpoch.beats),
+        # whichever controller's report is read first.
+        if ev.proposer < winner:
+            heading_rad, winner = ev.heading_rad, ev.proposer
+        self.epochs[ev.epoch] = (min(first, ev.step), heading_rad, winner)
+
+    def _on_plan_law_on(self, proc: Proc, ev: events.PlanLawOn) -> None:
+        self.plan_law_on[ev.uav] = ev.step
+
+    def _on_failed(self, proc: Proc, ev: events.Failed) -> None:
+        self.failures.append(f"UAV {ev.uav}: {ev.reason}")
 
     def supervise(self) -> None:
         controllers = [p for p in self.procs if p.name.startswith("controller")]
@@ -625,6 +621,19 @@ class Runner:
             t, truth.x_m[sl][keep], truth.y_m[sl][keep], truth.heading_rad[sl][keep], truth.speed_m_s[sl][keep]
         )
         return traj, start
+
+
+# What the runner does with each event a controller reports (swarm.node.events); the rest is only logged.
+_HANDLERS: dict[type[events.Event], Callable[[Runner, Proc, Any], None]] = {
+    events.PhaseChanged: Runner._on_phase,
+    events.LawStarted: Runner._on_law_start,
+    events.Progress: Runner._on_progress,
+    events.Done: Runner._on_done,
+    events.VehicleLost: Runner._on_lost,
+    events.MainHeading: Runner._on_main_heading,
+    events.PlanLawOn: Runner._on_plan_law_on,
+    events.Failed: Runner._on_failed,
+}
 
 
 TIMING_FIGURES = ("telemetry_age_s", "latency_s", "peer_age_s")
