@@ -29,6 +29,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v10 import ardupilotmega as mavlink1
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from swarm.mavlink import messages
+from swarm.mavlink.messages import VELOCITY_YAW_MASK
 from swarm.mavlink.timesync import TimeSync
 from swarm.net.signing import Verifier, timestamp_now
 
@@ -37,8 +39,6 @@ __all__ = ["COPTER_MODES", "VELOCITY_YAW_MASK", "WANTED", "MavLink", "Telemetry"
 # The message definitions, MAVLink 2's (SETUP_SIGNING, the extensions), whatever the environment says.
 DIALECTS = {1: mavlink1, 2: mavlink}
 
-# type_mask for velocity + yaw in SET_POSITION_TARGET_LOCAL_NED: ignore position, acceleration, yaw rate.
-VELOCITY_YAW_MASK = 2503
 COPTER_MODES = {"STABILIZE": 0, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
 PX4_MAIN_MODE_OFFBOARD = 6
 
@@ -351,67 +351,49 @@ class MavLink:
             sign = self.conn.mav.signing
             sign.timestamp = max(int(sign.timestamp), now)
             self.verifier.timestamp = max(self.verifier.timestamp, now)
-        self.conn.mav.heartbeat_send(
-            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-        )
+        self.conn.mav.send(messages.heartbeat())
 
     def command(self, command: int, *params: float) -> None:
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        self.telemetry.acks.pop(command, None)
-        self.conn.mav.command_long_send(self.target, 1, command, 0, *p[:7])
+        self.send_command(messages.command_long(self.target, command, *params))
+
+    def send_command(self, msg: Any) -> None:
+        """A COMMAND_LONG (built by swarm.mavlink.messages): its last acknowledgement is forgotten first, so the
+        next COMMAND_ACK of that command is this one's."""
+        self.telemetry.acks.pop(msg.command, None)
+        self.conn.mav.send(msg)
 
     def timesync(self, now_s: float) -> int:
         """A TIMESYNC request stamped with the controller's clock (its stamp, ns, returned); the answer feeds
         ``telemetry.timesync``."""
         stamp_ns = round(now_s * 1e9)
         self.telemetry.timesync_asked.append(stamp_ns)
-        self.conn.mav.timesync_send(0, stamp_ns)
+        self.conn.mav.send(messages.timesync(stamp_ns))
         return stamp_ns
 
     def param_read(self, name: str) -> None:
         """PARAM_REQUEST_READ by name; the PARAM_VALUE answer lands in ``telemetry.params``."""
-        self.conn.mav.param_request_read_send(self.target, 1, name.encode(), -1)
+        self.conn.mav.send(messages.param_request_read(self.target, name))
 
     def param_set(self, name: str, value: float) -> None:
         """PARAM_SET of a REAL32 parameter; the autopilot answers with the value it took (PARAM_VALUE)."""
         self.telemetry.params.pop(name, None)
-        self.conn.mav.param_set_send(self.target, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+        self.conn.mav.send(messages.param_set(self.target, name, value))
 
     def request_interval(self, message_id: int, interval_s: float) -> None:
-        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)
+        self.send_command(messages.set_message_interval(self.target, message_id, interval_s))
 
     def set_mode(self, custom_mode: int, custom_sub_mode: int = 0) -> None:
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        self.command(mavlink.MAV_CMD_DO_SET_MODE, base, custom_mode, custom_sub_mode)
+        self.send_command(messages.set_mode(self.target, custom_mode, custom_sub_mode))
 
     def arm(self) -> None:
-        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self.send_command(messages.arm(self.target))
 
     def takeoff(self, altitude_m: float) -> None:
-        self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, altitude_m)
+        self.send_command(messages.takeoff(self.target, altitude_m))
 
     def velocity(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float, time_boot_ms: int) -> None:
-        """A velocity + yaw setpoint in LOCAL_NED (type_mask 2503); ``time_boot_ms`` echoes the telemetry
-        it answers, which a lockstepped simulator uses to know the step is answered."""
-        vn, ve, vd = vel_ned_m_s
-        self.conn.mav.set_position_target_local_ned_send(
-            int(time_boot_ms) & 0xFFFFFFFF,
-            self.target,
-            1,
-            mavlink.MAV_FRAME_LOCAL_NED,
-            VELOCITY_YAW_MASK,
-            0,
-            0,
-            0,
-            vn,
-            ve,
-            vd,
-            0,
-            0,
-            0,
-            yaw_rad,
-            0,
-        )
+        """A velocity + yaw setpoint in LOCAL_NED (messages.velocity_setpoint)."""
+        self.conn.mav.send(messages.velocity_setpoint(self.target, vel_ned_m_s, yaw_rad, time_boot_ms))
 
     def _log(self, record: bytes) -> None:
         assert self._tlog is not None

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm.mavlink import messages
 from swarm.mavlink.link import mavlink
 from swarm.net.faults import FaultyChannel, LinkFaults
 from swarm.net.signing import timestamp_now
@@ -327,8 +328,6 @@ class FaultyLink:
             self.counts["unanswered"] += 1
             return []
         hold = step_ms - self._last_real_ms >= 1000.0 * self.setpoint_timeout_s
-        vx, vy = (0.0, 0.0) if hold else (last.vx, last.vy)
-        vz = 0.0 if hold else last.vz
         if self._encoder is None:
             self._encoder = mavlink.MAVLink(None, srcSystem=last.get_srcSystem(), srcComponent=last.get_srcComponent())
             if self.signing_key is not None:
@@ -336,24 +335,7 @@ class FaultyLink:
                 self._encoder.signing.sign_outgoing = True
                 self._encoder.signing.link_id = _LINK_ID
                 self._encoder.signing.timestamp = timestamp_now(wall_s + self.unix_minus_wall_s)
-        frame = mavlink.MAVLink_set_position_target_local_ned_message(
-            step_ms & 0xFFFFFFFF,
-            last.target_system,
-            last.target_component,
-            last.coordinate_frame,
-            last.type_mask,
-            last.x,
-            last.y,
-            last.z,
-            vx,
-            vy,
-            vz,
-            last.afx,
-            last.afy,
-            last.afz,
-            last.yaw,
-            last.yaw_rate,
-        ).pack(self._encoder)
+        frame = messages.restamped_setpoint(last, step_ms, hold=hold).pack(self._encoder)
         self.counts["answered_hold" if hold else "answered_last"] += 1
         return [(Way.UP, bytes(frame))]
 
