@@ -395,7 +395,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     import signal
 
     from swarm.mavlink import link
-    from swarm.node import controller
+    from swarm.node import controller, transport
 
     m = mission.load(args.mission)
     if not 1 <= args.uav <= m.n:
@@ -472,9 +472,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     if faults is None:  # the command line's faults override the mission's faults.peer
         faults = m.peer_faults
     try:
-        peer_io = controller.PeerSocket(
-            bind, peers, key, faults=faults, seed=seed, own=args.uav, lockstep=args.lockstep
-        )
+        peer_io = transport.PeerSocket(bind, peers, key, faults=faults, seed=seed, own=args.uav, lockstep=args.lockstep)
     except OSError as exc:
         where = "--peer-bind" if args.peer_bind else f"{args.mission}: network.peers[{args.uav - 1}]"
         print(f"error: {where}: cannot bind {bind[0]}:{bind[1]}: {exc.strerror or exc}", file=sys.stderr)

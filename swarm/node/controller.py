@@ -38,11 +38,9 @@ import enum
 import json
 import math
 import select
-import socket
 import sys
-import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -60,19 +58,18 @@ from swarm.mavlink.link import (
     PX4_MAIN_MODE_OFFBOARD,
     WANTED,
     WANTED_EACH_SECOND,
-    MavLink,
     Telemetry,
     Traffic,
     mavlink,
 )
 from swarm.mavlink.timesync import Stat, TimeSync
 from swarm.mission.loader import BorderSource, Mission
-from swarm.net import protocol
-from swarm.net.faults import FaultyChannel, LinkFaults
 from swarm.net.peers import PeerTable, stamp_verdict
 from swarm.net.protocol import PeerState, StateFlags
 from swarm.node import margins, planned
+from swarm.node.clock import Clock, RealClock
 from swarm.node.lag import PeerLag
+from swarm.node.transport import AutopilotTransport, PeerTransport
 
 START_MARGIN_STEPS = 4
 HEARTBEAT_PERIOD_S = 1.0
@@ -327,109 +324,12 @@ def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
     return BorderPoints(pts[0], pts[1])
 
 
-class PeerSocket:
-    """The UDP adapter for peer states: a bound socket, send to every peer, decode what arrives.
-
-    With ``faults``, what arrives passes through a seeded :class:`~swarm.net.faults.FaultyChannel` per sender
-    before the controller sees it; ``arrived`` still records every state that really arrived (by sender,
-    its newest step), which is what a lockstep controller waits for. In lockstep (``lockstep``) a state's
-    delay counts from the step it was sent at (its sender's stamp, simulated time) and its burst slot is that
-    step, not from when it happened to reach the socket: the same seed then gives the same faults however
-    the processes are scheduled.
-    """
-
-    def __init__(
-        self,
-        bind: tuple[str, int],
-        peers: Sequence[tuple[str, int]],
-        key: bytes | None,
-        faults: LinkFaults | None = None,
-        seed: int = 0,
-        own: int = 0,
-        lockstep: bool = False,
-    ) -> None:
-        self.lockstep = lockstep
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(bind)
-        self.sock.setblocking(False)
-        self.peers = list(peers)
-        self.key = key
-        self.bad: dict[str, int] = {}
-        self.faults = faults if faults is not None and faults.active else None
-        self.seed, self.own = seed, own
-        self.channels: dict[int, FaultyChannel] = {}
-        self.arrived: dict[int, int] = {}
-        # Why a decoded state is refused before anything sees it (None: taken); the controller's stamp window.
-        self.screen: Callable[[PeerState], str | None] | None = None
-
-    def send(self, state: PeerState) -> None:
-        data = state.to_bytes(self.key)
-        for addr in self.peers:
-            try:
-                self.sock.sendto(data, addr)
-            except OSError:
-                self.bad["send"] = self.bad.get("send", 0) + 1
-
-    def receive(self, now_s: float) -> list[tuple[PeerState, float]]:
-        """What the controller gets now (``now_s`` on the clock the faults' delays are counted in), each
-        state with the time it counts as received: ``now_s``; in lockstep the simulated time it was due
-        (sent, plus its fault delay), so that its age does not depend on when the process got to it."""
-        out: list[tuple[PeerState, float]] = []
-        while True:
-            try:
-                data, _ = self.sock.recvfrom(protocol.MAX_DATAGRAM + 1)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                self.bad["recv"] = self.bad.get("recv", 0) + 1
-                break
-            try:
-                msg = protocol.decode(data, self.key)
-            except protocol.DecodeError as exc:
-                self.bad[exc.reason] = self.bad.get(exc.reason, 0) + 1
-                continue
-            refused = None if self.screen is None else self.screen(msg)
-            if refused is not None:  # before ``arrived``: a stamp far ahead must not count as every step's state
-                self.bad[refused] = self.bad.get(refused, 0) + 1
-                continue
-            self.arrived[msg.sender] = max(self.arrived.get(msg.sender, -1), msg.step)
-            # Faults strike the flight: from the sender's first state flying the law. Its bring-up lasts as
-            # long as the wall clock makes it, and faults drawn from the first message on would fall on
-            # different steps of the flight in two runs of one seed.
-            if self.faults is None or not (msg.flags & StateFlags.FLYING_LAW or msg.sender in self.channels):
-                out.append((msg, min(msg.time_s, now_s) if self.lockstep else now_s))
-                continue
-            channel = self.channels.get(msg.sender)
-            if channel is None:
-                # One generator per (receiver, sender) link: the same seed gives the same faults.
-                rng = np.random.default_rng([self.seed, self.own, msg.sender])
-                channel = self.channels[msg.sender] = FaultyChannel(self.faults, rng)
-            if self.lockstep:
-                channel.push(data, msg.time_s, slot=msg.step)
-            else:
-                channel.push(data, now_s)
-        for channel in self.channels.values():
-            for due_s, d in channel.pop_due_timed(now_s):
-                out.append((protocol.decode(d, self.key), due_s if self.lockstep else now_s))
-        return out
-
-    def fault_counts(self) -> dict[str, int]:
-        total: dict[str, int] = {}
-        for channel in self.channels.values():
-            for k, v in channel.counts.items():
-                total[f"fault_{k}"] = total.get(f"fault_{k}", 0) + v
-        return total
-
-    def close(self) -> None:
-        self.sock.close()
-
-
 @dataclass
 class Controller:
     cfg: ControllerConfig
-    link: MavLink
-    peer_io: PeerSocket
-    clock: Callable[[], float] = time.monotonic
+    link: AutopilotTransport
+    peer_io: PeerTransport
+    clock: Clock = field(default_factory=RealClock)  # the only clock read (swarm.node.clock)
     events: TextIO = sys.stdout
     phase: Phase = Phase.CONNECTING
     table: PeerTable = field(init=False)
@@ -457,7 +357,6 @@ class Controller:
     inbox: list[Beacon] = field(default_factory=list)  # peers' beacons not taken in yet
     heard_steps: dict[int, deque[int]] = field(default_factory=dict)  # each peer's last accepted steps
     contained: containment.Containment = field(default_factory=containment.Containment)
-    wall_clock: Callable[[], float] = time.time  # peers' stamps without GPS time, and the events' wall_time
     timing: StepTiming = field(default_factory=StepTiming)  # this step's
     telemetry_age: Stat = field(default_factory=Stat)
     latency: Stat = field(default_factory=Stat)
@@ -639,18 +538,18 @@ class Controller:
     # -- the loop -------------------------------------------------------------------------------
 
     def run(self, stop: Callable[[], bool] = lambda: False) -> int:
-        start = self.clock()
+        start = self.clock.now()
         self.phase_since_s = start
         self.emit("phase", phase=self.phase.value)
         while self.phase is not Phase.DONE and not stop():
-            now = self.clock()
+            now = self.clock.now()
             if self.phase is Phase.CONNECTING and now - start > CONNECT_TIMEOUT_S:
                 self.emit(
                     "error", reason=f"no autopilot heartbeat on {self.cfg.mavlink_url} in {CONNECT_TIMEOUT_S:g} s"
                 )
                 return 3
             self.wait(now)
-            self.tick(self.clock())
+            self.tick(self.clock.now())
         self.restore_setpoint_timeout()
         self.link.flush_log()
         if self.trace_out is not None:
@@ -658,10 +557,8 @@ class Controller:
         return 0
 
     def wait(self, now_s: float) -> None:
-        fds = [self.peer_io.sock.fileno()]
+        fds = [f for f in (self.peer_io.fileno(), self.link.fileno()) if f is not None]
         fd = self.link.fileno()
-        if fd is not None:
-            fds.append(fd)
         # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
         # on two cores must not spin).
         deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
@@ -682,21 +579,29 @@ class Controller:
             period = self.cfg.mission.period_s / self.cfg.speedup
             quiet_until = None if self.report_due_s is None else self.report_due_s - (1 - QUIET_SHARE) * period
             if quiet_until is not None and now_s < quiet_until:
-                time.sleep(min(timeout, quiet_until - now_s))
+                self.clock.sleep(min(timeout, quiet_until - now_s))
                 return
-            with contextlib.suppress(InterruptedError):
-                ready, _, _ = select.select(fds, [], [], timeout)
-            if ready:
+            if self.wait_data(fds, timeout):
                 if self.woke_s is None:
-                    self.woke_s = self.clock()
+                    self.woke_s = self.clock.now()
                 # The rest of the burst, read in one go; but a TIMESYNC answer is timed by when it is read.
                 if self.timesync_waiting_ns not in self.tel.timesync_asked:
-                    time.sleep(min(0.002, 0.05 * period))
+                    self.clock.sleep(min(0.002, 0.05 * period))
             return
         if fd is None:  # a serial port: poll
             timeout = min(timeout, 0.005)
+        self.wait_data(fds, timeout)
+
+    def wait_data(self, fds: list[int], timeout_s: float) -> bool:
+        """Wait until one of ``fds`` has data or ``timeout_s`` has passed; whether data came. Transports without a
+        descriptor (in memory) wake their fake clock when their data comes (swarm.node.clock.FakeClock)."""
+        if not fds:
+            self.clock.sleep(timeout_s)
+            return False
         with contextlib.suppress(InterruptedError):
-            select.select(fds, [], [], timeout)
+            ready, _, _ = select.select(fds, [], [], timeout_s)
+            return bool(ready)
+        return False
 
     def tick(self, now_s: float) -> None:
         self.link.poll(now_s)
@@ -773,7 +678,7 @@ class Controller:
             alt_m=round(tel.relative_alt_m, 2),
             text=tel.statustext,
             phase=self.phase.value,
-            wall_time=self.wall_clock(),
+            wall_time=self.clock.wall(),
         )
         self.pending_ms = None  # a lockstep step waiting for the neighbours is not answered either
         self.set_phase(Phase.RELEASED, now_s)
@@ -818,9 +723,9 @@ class Controller:
         if st.flags & StateFlags.GPS_TIME:
             if tel.gps_offset_us is None or tel.position_time_ms is None or tel.position_received_s is None:
                 return None
-            since_s = (self.clock() - tel.position_received_s) * self.cfg.speedup
+            since_s = (self.clock.now() - tel.position_received_s) * self.cfg.speedup
             return (tel.position_time_ms * 1000 + tel.gps_offset_us) * 1e-6 + since_s
-        return self.wall_clock()
+        return self.clock.wall()
 
     def screen_stamp(self, st: PeerState) -> str | None:
         """The peer socket's screen: a stamp outside the window around our clock is refused (swarm.net.peers)."""
@@ -1041,7 +946,7 @@ class Controller:
         if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step and joined:
             self.set_phase(Phase.FLYING, now_s)
             self.law_step0 = k
-            self.emit("law_start", step=k, time_ms=t, wall_time=self.wall_clock())
+            self.emit("law_start", step=k, time_ms=t, wall_time=self.clock.wall())
         if self.phase is Phase.RELEASED and self.law_step0 is None and k >= (self.start_step or math.inf):
             self.law_step0 = k  # released before the law started: its flight still ends with the others'
         if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
@@ -1076,7 +981,7 @@ class Controller:
             return (k - max(before)) * self.cfg.mission.period_s > self.vanished_after_s
         if self.table.newest(j) is None:
             return False
-        return self.table.age(j, self.peer_clock(self.clock())) > self.vanished_after_s
+        return self.table.age(j, self.peer_clock(self.clock.now())) > self.vanished_after_s
 
     def chain_neighbours(self) -> list[int]:
         if self.cfg.role is not Role.MIDDLE:
@@ -1352,7 +1257,7 @@ class Controller:
             age_s,
             latency_s,
             gps_s,
-            self.wall_clock() - (now_s - sample_local_s),
+            self.clock.wall() - (now_s - sample_local_s),
         )
 
     def peer_clock(self, now_s: float) -> float:
@@ -1376,7 +1281,7 @@ class Controller:
             age_s = t.sample_gps_s - st.time_s
         else:
             self.table.counts["peer_age_by_arrival"] += 1
-            age_s = self.table.age(st.sender, self.peer_clock(self.clock()))
+            age_s = self.table.age(st.sender, self.peer_clock(self.clock.now()))
         return min(max(age_s, -5.0), 5.0)
 
     def steer(self, step: int, now_s: float) -> View:
