@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import enum
 import json
 import math
 import select
@@ -54,26 +53,21 @@ from swarm.core.plan import Beacon, PlannerState
 from swarm.core.sensing import Beam, BorderPoints, border_points, split
 from swarm.mavlink import takeover
 from swarm.mavlink.link import (
-    COPTER_MODES,
-    PX4_MAIN_MODE_OFFBOARD,
-    WANTED,
-    WANTED_EACH_SECOND,
     Telemetry,
     Traffic,
-    mavlink,
 )
 from swarm.mavlink.timesync import Stat, TimeSync
 from swarm.mission.loader import BorderSource, Mission
 from swarm.net.peers import PeerTable, stamp_verdict
 from swarm.net.protocol import PeerState, StateFlags
-from swarm.node import margins, planned
+from swarm.node import bringup, margins, planned
+from swarm.node.bringup import PX4_STREAM_PERIOD_S, Phase
 from swarm.node.clock import Clock, RealClock
 from swarm.node.lag import PeerLag
 from swarm.node.transport import AutopilotTransport, PeerTransport
 
 START_MARGIN_STEPS = 4
 HEARTBEAT_PERIOD_S = 1.0
-RETRY_S = 1.0
 CONNECT_TIMEOUT_S = 60.0
 AUTOPILOT_LOST_S = 3.0
 # Positions reach the controller rounded: GLOBAL_POSITION_INT and ADS-B in 1e-7 degrees (1.1 cm of latitude),
@@ -81,18 +75,9 @@ AUTOPILOT_LOST_S = 3.0
 TELEMETRY_RESOLUTION_M = 0.016
 SENT_KEPT = 16  # setpoints remembered for prediction: far more than a latency of a few periods needs
 HOLD_MEMORY_S = 10.0  # a gap in the steps answered is forgotten over this time
-# How long an autopilot flies the last velocity setpoint before it brakes, by dialect (is_px4): ArduPilot Copter's
-# GUID_TIMEOUT and PX4's COM_OF_LOSS_T, at their defaults (../shared/MAVLINK.md): planned for when the autopilot
-# does not say its own.
-SETPOINT_TIMEOUT_S = {False: 3.0, True: 1.0}
-SETPOINT_TIMEOUT_PARAM = {False: "GUID_TIMEOUT", True: "COM_OF_LOSS_T"}
-PARAM_WAIT_S = 10.0  # bring-up goes on without the setpoint timeout read or set after this long (counted)
 SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
 SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
-# PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
-# autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
-PX4_STREAM_PERIOD_S = 0.1
 # The recent steps whose latencies bound what prediction cannot remove (their spread: max - min).
 # Wall clock, hovering or flying: the share of a period after a report in which the controller sleeps.
 QUIET_SHARE = 0.8
@@ -100,21 +85,6 @@ TIMESYNC_WINDOW = 8
 # The coarsest autopilot clock we answer to: the stub's TIMESYNC answer carries the time of its last fine tick
 # (at most 50 ms back); ArduPilot's and PX4's are microseconds.
 TIMESYNC_RESOLUTION_S = 0.05  # exchanges: one per period while flying, so a few seconds of the autopilot's clock
-
-
-class Phase(enum.StrEnum):
-    CONNECTING = "connecting"
-    CONFIGURING = "configuring"
-    WAIT_ARMABLE = "wait_armable"
-    MODE = "mode"
-    STREAMING = "streaming"  # PX4: setpoints before OFFBOARD
-    ARMING = "arming"
-    TAKEOFF = "takeoff"
-    CLIMBING = "climbing"
-    HOVER = "hover"
-    FLYING = "flying"
-    RELEASED = "released"  # someone else took the vehicle (swarm.mavlink.takeover): watched and shared, never commanded
-    DONE = "done"
 
 
 @dataclass(frozen=True)
@@ -388,6 +358,7 @@ class Controller:
     trace_out: TextIO | None = None  # cfg.trace, open
     fixes: dict[int, tuple[float, float]] = field(default_factory=dict)  # own position at each position time
     traced: dict[str, Any] = field(default_factory=dict)  # this step's trace line, filled as the step goes
+    bring_up_config: bringup.BringUpConfig = field(init=False)
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -406,6 +377,19 @@ class Controller:
         self.tel.timesync = TimeSync(rate=self.cfg.speedup, window=TIMESYNC_WINDOW, resolution_s=TIMESYNC_RESOLUTION_S)
         if self.cfg.trace is not None:
             self.trace_out = self.cfg.trace.open("w", encoding="utf-8")
+        self.bring_up_config = bringup.BringUpConfig(
+            period_s=m.period_s,
+            altitude_m=m.site.altitude_m,
+            lockstep=self.cfg.lockstep,
+            setpoint_timeout=m.safety.setpoint_timeout,
+            auto_setpoint_timeout_s=safety.auto_setpoint_timeout_s(
+                period_s=m.period_s,
+                cruise_speed_m_s=m.law.cruise_speed_x_m_s,
+                sensing_radius_m=m.sensing_radius_m,
+                safety_radius_m=m.safety_radius_m,
+                params=margins.safety_params(m),
+            ),
+        )
 
     # -- helpers --------------------------------------------------------------------------------
 
@@ -532,15 +516,18 @@ class Controller:
         return float(self.command.heading_rad[0])
 
     def airborne(self) -> bool:
-        target = self.cfg.mission.site.altitude_m
-        return self.tel.armed and self.tel.relative_alt_m >= 0.9 * target
+        return bringup.airborne(self.tel, self.cfg.mission.site.altitude_m)
 
     # -- the loop -------------------------------------------------------------------------------
 
+    def begin(self, now_s: float) -> None:
+        """Say where it starts; then :meth:`tick` (and :meth:`wait` between) until done."""
+        self.phase_since_s = now_s
+        self.emit("phase", phase=self.phase.value)
+
     def run(self, stop: Callable[[], bool] = lambda: False) -> int:
         start = self.clock.now()
-        self.phase_since_s = start
-        self.emit("phase", phase=self.phase.value)
+        self.begin(start)
         while self.phase is not Phase.DONE and not stop():
             now = self.clock.now()
             if self.phase is Phase.CONNECTING and now - start > CONNECT_TIMEOUT_S:
@@ -564,10 +551,7 @@ class Controller:
         deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
         # The phases in which control() ticks: an ArduPilot controller does not tick while it arms or
         # climbs (its next tick would stay in the past and we would spin).
-        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED, Phase.STREAMING) or (
-            self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
-        )
-        if not self.cfg.lockstep and ticking:
+        if not self.cfg.lockstep and self.phase in self.dialect.setpoints_in:
             deadlines.append(self.next_tick_s)
         if self.pending_ms is not None:
             deadlines.append(self.pending_deadline_s)
@@ -629,10 +613,8 @@ class Controller:
         self.watch_autopilot(now_s)
         self.watch_custody(now_s)
         self.bring_up(now_s)
-        # ArduPilot climbs on its own after NAV_TAKEOFF (a velocity setpoint would cut the takeoff short);
-        # PX4 climbs on our setpoints, and needs them while it arms too (or OFFBOARD is lost).
-        climbing_by_setpoints = self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
-        if self.phase in (Phase.STREAMING, Phase.HOVER, Phase.FLYING, Phase.RELEASED) or climbing_by_setpoints:
+        # The phases with setpoints are the dialect's (ArduPilot's takeoff is cut short by one, PX4 climbs on them).
+        if self.phase in self.dialect.setpoints_in:
             self.control(now_s)
 
     def watch_autopilot(self, now_s: float) -> None:
@@ -654,7 +636,7 @@ class Controller:
             return
         was = self.custody
         self.custody = takeover.watch(
-            was, custom_mode=tel.custom_mode, armed=tel.armed, airborne=self.airborne(), px4=tel.is_px4
+            was, custom_mode=tel.custom_mode, armed=tel.armed, airborne=self.airborne(), px4=self.dialect.px4
         )
         lost = self.custody.lost
         if lost is None or was.lost is not None:
@@ -745,106 +727,50 @@ class Controller:
     # -- bring-up -------------------------------------------------------------------------------
 
     def bring_up(self, now_s: float) -> None:
-        tel, link, m = self.tel, self.link, self.cfg.mission
-        retry = now_s >= self.next_retry_s
-        if retry:
-            self.next_retry_s = now_s + RETRY_S
-        if self.phase is Phase.CONNECTING:
-            if tel.heartbeat_s is not None:
-                self.emit("connected", system_id=tel.system_id, autopilot="px4" if tel.is_px4 else "ardupilot")
-                self.set_phase(Phase.CONFIGURING, now_s)
-        elif self.phase is Phase.CONFIGURING:
-            if retry:
-                for msg_id in WANTED:
-                    link.request_interval(msg_id, m.period_s)
-                for msg_id in WANTED_EACH_SECOND:
-                    link.request_interval(msg_id, 1.0)
-            timeout_settled = self.configure_setpoint_timeout(now_s, retry)
-            if (
-                timeout_settled
-                and tel.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) is not None
-                and tel.position_time_ms is not None
-            ):
-                self.set_phase(Phase.STREAMING if tel.is_px4 else Phase.WAIT_ARMABLE, now_s)
-        elif self.phase is Phase.WAIT_ARMABLE:
-            if tel.armable:
-                self.set_phase(Phase.MODE, now_s)
-        elif self.phase is Phase.MODE:
-            if tel.custom_mode == COPTER_MODES["GUIDED"]:
-                self.set_phase(Phase.ARMING, now_s)
-            elif retry:
-                link.set_mode(COPTER_MODES["GUIDED"])
-        elif self.phase is Phase.STREAMING:
-            # PX4 refuses OFFBOARD until setpoints have streamed for a while; control() streams them.
-            position = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-            if retry and self.cfg.lockstep:
-                link.request_interval(position, min(m.period_s, PX4_STREAM_PERIOD_S))
-            if now_s - self.phase_since_s > 1.2:
-                if (tel.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD:
-                    if self.cfg.lockstep:
-                        link.request_interval(position, m.period_s)  # one report a step again
-                    self.set_phase(Phase.ARMING, now_s)
-                elif retry:
-                    link.set_mode(PX4_MAIN_MODE_OFFBOARD)
-        elif self.phase is Phase.ARMING:
-            if tel.armed:
-                self.set_phase(Phase.CLIMBING if tel.is_px4 else Phase.TAKEOFF, now_s)
-            elif retry:
-                link.arm()
-        elif self.phase is Phase.TAKEOFF:
-            if tel.relative_alt_m > 0.2 or tel.acks.get(mavlink.MAV_CMD_NAV_TAKEOFF) == mavlink.MAV_RESULT_ACCEPTED:
-                self.set_phase(Phase.CLIMBING, now_s)
-            elif retry:
-                link.takeoff(m.site.altitude_m)
-        elif self.phase is Phase.CLIMBING and self.airborne():
-            self.set_phase(Phase.HOVER, now_s)
-
-    def configure_setpoint_timeout(self, now_s: float, retry: bool) -> bool:
-        """Read the autopilot's setpoint timeout and set it as the mission asks (swarm.core.safety's
-        setpoint_timeout_target_s); True once done, or once PARAM_WAIT_S have gone by without (an autopilot
-        that does not answer, or refuses the value: the value planned for is then what it said, or its default)."""
-        if self.timeout_reported:
-            return True
-        tel, m = self.tel, self.cfg.mission
-        name = SETPOINT_TIMEOUT_PARAM[tel.is_px4]
-        current = tel.params.get(name)
-        auto_s = safety.auto_setpoint_timeout_s(
-            period_s=m.period_s,
-            cruise_speed_m_s=m.law.cruise_speed_x_m_s,
-            sensing_radius_m=m.sensing_radius_m,
-            safety_radius_m=m.safety_radius_m,
-            params=margins.safety_params(m),
+        """One step of bring-up (swarm.node.bringup), its actions carried out in order."""
+        was = bringup.BringUp(
+            self.phase, self.phase_since_s, self.next_retry_s, self.timeout_was_s, self.timeout_reported
         )
-        setting = m.safety.setpoint_timeout
-        target = None if current is None else safety.setpoint_timeout_target_s(setting, current, auto_s)
-        if current is not None and target is None:
-            if self.timeout_was_s is None:
-                self.timeout_was_s = current
-            self.timeout_reported = True
-            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=True)
-            return True
-        if now_s - self.phase_since_s > PARAM_WAIT_S:
-            self.timeout_reported = True
-            self.table.counts["setpoint_timeout_unsettled"] += 1
-            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=False)
-            return True
-        if retry:
-            if target is None:
-                self.link.param_read(name)
-            else:
-                if self.timeout_was_s is None:
-                    self.timeout_was_s = current
-                self.link.param_set(name, target)
-        return False
+        state, actions = bringup.next_phase(was, self.tel, now_s, self.bring_up_config)
+        self.next_retry_s, self.timeout_was_s, self.timeout_reported = (
+            state.retry_s,
+            state.timeout_was_s,
+            state.timeout_settled,
+        )
+        link = self.link
+        for action in actions:
+            match action:
+                case bringup.RequestInterval(message_id, interval_s):
+                    link.request_interval(message_id, interval_s)
+                case bringup.SetMode(custom_mode):
+                    link.set_mode(custom_mode)
+                case bringup.Arm():
+                    link.arm()
+                case bringup.Takeoff(altitude_m):
+                    link.takeoff(altitude_m)
+                case bringup.ReadParam(name):
+                    link.param_read(name)
+                case bringup.SetParam(name, value):
+                    link.param_set(name, value)
+                case bringup.Emit(event, data):
+                    self.emit(event, **data)
+                case bringup.Count(name):
+                    self.table.counts[name] += 1
+        self.set_phase(state.phase, now_s)
+
+    @property
+    def dialect(self) -> bringup.Dialect:
+        """How this autopilot is flown (from its HEARTBEAT; ArduPilot's until one has come)."""
+        return bringup.dialect_for(self.tel.autopilot)
 
     def setpoint_timeout_s(self) -> float:
         """How long the autopilot flies a setpoint before it brakes: what it said, else its dialect's default."""
-        value = self.tel.params.get(SETPOINT_TIMEOUT_PARAM[self.tel.is_px4])
-        return SETPOINT_TIMEOUT_S[self.tel.is_px4] if value is None or value <= 0.0 else value
+        value = self.tel.params.get(self.dialect.setpoint_timeout_param)
+        return self.dialect.setpoint_timeout_default_s if value is None or value <= 0.0 else value
 
     def restore_setpoint_timeout(self) -> None:
         """Put back the setpoint timeout bring-up changed (ArduPilot keeps parameters over a reboot)."""
-        name = SETPOINT_TIMEOUT_PARAM[self.tel.is_px4]
+        name = self.dialect.setpoint_timeout_param
         now = self.tel.params.get(name)
         if self.timeout_was_s is not None and now is not None and abs(now - self.timeout_was_s) > 1e-3:
             with contextlib.suppress(OSError):  # an autopilot already gone keeps what it has

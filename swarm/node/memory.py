@@ -116,6 +116,8 @@ class MemoryAutopilot:
     _answered: bool = False
 
     def __post_init__(self) -> None:
+        self._encoder = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=1)
+        self._parser = mavlink.MAVLink(None)
         n, e = frames.valley_to_ned(self.site, self.start[0], self.start[1])
         self.north_m, self.east_m = float(n), float(e)
         self._stepped_s = self.clock.now()
@@ -127,7 +129,8 @@ class MemoryAutopilot:
     def time_boot_ms(self) -> int:
         return round(self.step * self.period_s * 1000.0)
 
-    def _advance(self, now_s: float) -> None:
+    def advance(self, now_s: float) -> None:
+        """Fly on to ``now_s`` (poll does; a test does for a vehicle whose controller is frozen)."""
         while (self.lockstep and self._answered) or now_s >= self._stepped_s + self.period_s:
             self._answered = False
             self._stepped_s = now_s if self.lockstep else self._stepped_s + self.period_s
@@ -179,11 +182,15 @@ class MemoryAutopilot:
 
     def _queue(self, msg: Any) -> None:
         if self.online:
-            self._inbox.append(msg)
-            self.clock.wake_at(self.clock.now())
+            # Encoded and decoded, as it would cross a real link: a field out of its range fails here.
+            (got,) = self._parser.parse_buffer(msg.pack(self._encoder))
+            self._inbox.append(got)
 
     def _ack(self, command: int, result: int = mavlink.MAV_RESULT_ACCEPTED) -> None:
         self._queue(mavlink.MAVLink_command_ack_message(command, result))
+
+    def _param_value(self, name: str, value: float) -> None:
+        self._queue(mavlink.MAVLink_param_value_message(name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0))
 
     def _took(self, kind: str) -> bool:
         """Whether what the controller sent got through (recorded if it did)."""
@@ -197,7 +204,8 @@ class MemoryAutopilot:
         return None
 
     def poll(self, now_s: float) -> int:
-        self._advance(now_s)
+        self.advance(now_s)
+        self.clock.wake_at(self._stepped_s + self.period_s)  # a controller asleep wakes for the next burst
         ours = 0
         while self._inbox:
             msg = self._inbox.popleft()
@@ -220,12 +228,12 @@ class MemoryAutopilot:
     def param_read(self, name: str) -> None:
         param, default = _TIMEOUT_PARAM[self.px4]
         if self._took("param_read") and name == param:
-            self._queue(mavlink.MAVLink_param_value_message(name, default, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0))
+            self._param_value(name, default)
 
     def param_set(self, name: str, value: float) -> None:
         self.telemetry.params.pop(name, None)
         if self._took("param_set"):
-            self._queue(mavlink.MAVLink_param_value_message(name, value, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0))
+            self._param_value(name, value)
 
     def request_interval(self, message_id: int, interval_s: float) -> None:
         self.telemetry.acks.pop(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, None)
