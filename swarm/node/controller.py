@@ -60,8 +60,8 @@ from swarm.mavlink.timesync import Stat, TimeSync
 from swarm.mission.loader import BorderSource, Mission
 from swarm.net.peers import PeerTable, stamp_verdict
 from swarm.net.protocol import PeerState, StateFlags
-from swarm.node import bringup, margins, planned
-from swarm.node.bringup import PX4_STREAM_PERIOD_S, Phase
+from swarm.node import bringup, chain, margins, planned, schedule
+from swarm.node.bringup import Phase
 from swarm.node.clock import Clock, RealClock
 from swarm.node.lag import PeerLag
 from swarm.node.transport import AutopilotTransport, PeerTransport
@@ -78,9 +78,6 @@ HOLD_MEMORY_S = 10.0  # a gap in the steps answered is forgotten over this time
 SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
 SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
 RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
-# The recent steps whose latencies bound what prediction cannot remove (their spread: max - min).
-# Wall clock, hovering or flying: the share of a period after a report in which the controller sleeps.
-QUIET_SHARE = 0.8
 TIMESYNC_WINDOW = 8
 # The coarsest autopilot clock we answer to: the stub's TIMESYNC answer carries the time of its last fine tick
 # (at most 50 ms back); ArduPilot's and PX4's are microseconds.
@@ -305,13 +302,7 @@ class Controller:
     table: PeerTable = field(init=False)
     command: Command = field(init=False)
     seq: int = 0
-    last_step_ms: int | None = None
-    pending_ms: int | None = None  # a lockstep step waiting for the neighbours' states
-    pending_deadline_s: float = 0.0
-    next_tick_s: float = 0.0
-    # Wall clock, hovering or flying: when the next position report is due (the last one's arrival + T).
-    report_due_s: float | None = None
-    woke_s: float | None = None  # when data woke us after the quiet part of the period
+    sched: schedule.Schedule = field(default_factory=schedule.Schedule)  # when steps are due (swarm.node.schedule)
     next_heartbeat_s: float = 0.0
     next_retry_s: float = 0.0
     phase_since_s: float = 0.0
@@ -348,7 +339,6 @@ class Controller:
     residual_m: float = 0.0  # the bound on how far off that has been (swarm.core.safety.residual_bound_m)
     # The setpoints on their way: (when each acts, on the autopilot's clock; its velocity, valley frame).
     sent: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=SENT_KEPT))
-    timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
     timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
     custody: takeover.Custody = field(
         default_factory=takeover.Custody
@@ -359,6 +349,7 @@ class Controller:
     fixes: dict[int, tuple[float, float]] = field(default_factory=dict)  # own position at each position time
     traced: dict[str, Any] = field(default_factory=dict)  # this step's trace line, filled as the step goes
     bring_up_config: bringup.BringUpConfig = field(init=False)
+    pace: schedule.Pace = field(init=False)
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -377,6 +368,7 @@ class Controller:
         self.tel.timesync = TimeSync(rate=self.cfg.speedup, window=TIMESYNC_WINDOW, resolution_s=TIMESYNC_RESOLUTION_S)
         if self.cfg.trace is not None:
             self.trace_out = self.cfg.trace.open("w", encoding="utf-8")
+        self.pace = schedule.Pace(self.cfg.lockstep, m.period_s, self.cfg.speedup)
         self.bring_up_config = bringup.BringUpConfig(
             period_s=m.period_s,
             altitude_m=m.site.altitude_m,
@@ -544,33 +536,25 @@ class Controller:
         return 0
 
     def wait(self, now_s: float) -> None:
+        """Until data comes or a deadline of ours (swarm.node.schedule.wait)."""
         fds = [f for f in (self.peer_io.fileno(), self.link.fileno()) if f is not None]
         fd = self.link.fileno()
-        # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
-        # on two cores must not spin).
-        deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
-        # The phases in which control() ticks: an ArduPilot controller does not tick while it arms or
-        # climbs (its next tick would stay in the past and we would spin).
-        if not self.cfg.lockstep and self.phase in self.dialect.setpoints_in:
-            deadlines.append(self.next_tick_s)
-        if self.pending_ms is not None:
-            deadlines.append(self.pending_deadline_s)
-        timeout = max(0.0, min(deadlines) - now_s)
-        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
-            # On the wall clock a flying controller answers each position report as it comes; until shortly
-            # before the next is due the socket buffers hold what arrives (waking for each of a burst's forty
-            # datagrams would cost a hundred controllers more CPU than the law does), then it waits for it.
-            period = self.cfg.mission.period_s / self.cfg.speedup
-            quiet_until = None if self.report_due_s is None else self.report_due_s - (1 - QUIET_SHARE) * period
-            if quiet_until is not None and now_s < quiet_until:
-                self.clock.sleep(min(timeout, quiet_until - now_s))
+        setpoints = self.phase in self.dialect.setpoints_in
+        deadlines = (self.next_heartbeat_s, self.next_retry_s)
+        w = schedule.wait(self.sched, now_s, self.phase, setpoints, deadlines, self.pace)
+        timeout = w.timeout_s
+        if w.answering:
+            # On the wall clock a flying controller answers each position report as it comes: it sleeps through
+            # the quiet part of the period, then waits for the report.
+            if w.quiet_until_s is not None and now_s < w.quiet_until_s:
+                self.clock.sleep(min(timeout, w.quiet_until_s - now_s))
                 return
             if self.wait_data(fds, timeout):
-                if self.woke_s is None:
-                    self.woke_s = self.clock.now()
+                if self.sched.woke_s is None:
+                    self.sched = dataclasses.replace(self.sched, woke_s=self.clock.now())
                 # The rest of the burst, read in one go; but a TIMESYNC answer is timed by when it is read.
                 if self.timesync_waiting_ns not in self.tel.timesync_asked:
-                    self.clock.sleep(min(0.002, 0.05 * period))
+                    self.clock.sleep(min(0.002, 0.05 * self.pace.wall_period_s))
             return
         if fd is None:  # a serial port: poll
             timeout = min(timeout, 0.005)
@@ -605,10 +589,10 @@ class Controller:
             self.next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
             if not self.cfg.lockstep and self.phase is not Phase.CONNECTING:
                 self.link.timesync(now_s)
-        if self.timesync_due_s is not None and now_s >= self.timesync_due_s:
+        if self.sched.timesync_due_s is not None and now_s >= self.sched.timesync_due_s:
             # Asked as the quiet part of the period ends, so that its answer finds the controller awake
             # (waiting for the next report) and its arrival is timed right.
-            self.timesync_due_s = None
+            self.sched = dataclasses.replace(self.sched, timesync_due_s=None)
             self.timesync_waiting_ns = self.link.timesync(now_s)
         self.watch_autopilot(now_s)
         self.watch_custody(now_s)
@@ -662,7 +646,9 @@ class Controller:
             phase=self.phase.value,
             wall_time=self.clock.wall(),
         )
-        self.pending_ms = None  # a lockstep step waiting for the neighbours is not answered either
+        self.sched = schedule.drop_pending(
+            self.sched
+        )  # a lockstep step waiting for the neighbours is not answered either
         self.set_phase(Phase.RELEASED, now_s)
         self.link.flush_log()
 
@@ -684,12 +670,10 @@ class Controller:
             self.set_phase(Phase.DONE, now_s)
 
     def released(self, j: int) -> bool:
-        """Has peer j's controller let go of its vehicle (its states say NOT_COOPERATING)? In lockstep from the
-        step after its first such state: whether that state of this very step is in yet is a race."""
-        first = self.released_at.get(j)
-        if first is None:
-            return False
-        return not self.cfg.lockstep or first < self.step_index(self.tel.position_time_ms or 0)
+        """Has peer j's controller let go of its vehicle (its states say NOT_COOPERATING)? (swarm.node.chain)"""
+        return chain.released(
+            self.released_at.get(j), self.step_index(self.tel.position_time_ms or 0), self.cfg.lockstep
+        )
 
     def out_of_swarm(self, j: int) -> bool:
         """Not in the chain any more: its controller vanished, or let go of its vehicle (which the filter still
@@ -780,58 +764,27 @@ class Controller:
     # -- control --------------------------------------------------------------------------------
 
     def due(self, now_s: float) -> int | None:
-        """The telemetry time (ms) of a step to answer now, or None."""
+        """The telemetry time (ms) of a step to answer now, or None (swarm.node.schedule)."""
         t = self.tel.position_time_ms
-        if t is None:
-            return None
-        if self.cfg.lockstep:
-            if t == self.last_step_ms:
-                return None
-            ring = self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR
-            if ring and self.phase is not Phase.STREAMING and not self.tel.ring_complete(t):
-                return None
-            return t
-        period = self.cfg.mission.period_s / self.cfg.speedup
-        if self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
-            return self.report_due(t, now_s, period)
-        if now_s < self.next_tick_s:
-            return None
-        if self.phase is Phase.STREAMING:
-            period = min(period, PX4_STREAM_PERIOD_S / self.cfg.speedup)
-        self.next_tick_s = max(self.next_tick_s + period, now_s)
-        return t
-
-    def report_due(self, t: int, now_s: float, period: float) -> int | None:
-        """Wall clock, hovering or flying: answer each new position report at once, so the setpoint acts
-        from the autopilot's next tick (as in model (3), the step's command from the step's position); a
-        free-running tick would answer it up to a period late, at a phase of its own. Without a new report
-        for 1.5 periods, the last known one is answered again (the setpoint stream must not stop)."""
-        fresh = t != self.last_step_ms
-        if not fresh and now_s < self.next_tick_s:
-            return None
-        if self.phase is Phase.FLYING:
+        ring = self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR
+        # Lockstep: a step waits for the whole ring of its time (but PX4's stream before OFFBOARD does not).
+        ring_ready = not (ring and self.phase is not Phase.STREAMING) or (t is not None and self.tel.ring_complete(t))
+        self.sched, t, answer = schedule.due(self.sched, t, now_s, self.phase, ring_ready, self.pace)
+        if answer is not None:
             self.table.counts["ticks"] += 1
-            if not fresh:
+            if answer.stale:
                 self.table.counts["stale_ticks"] += 1
-            # Answered more than a tenth of a period after it came: the autopilot flew the old setpoint
-            # that much longer (a report later than due is the autopilot's lateness, not ours).
             else:
-                delay_s = now_s - (self.woke_s if self.woke_s is not None else now_s)
-                self.table.counts["answer_delay_us"] += round(delay_s * 1e6 * self.cfg.speedup)  # autopilot time
-                self.table.counts["late_ticks"] += delay_s > 0.1 * period
-        if fresh:
-            self.report_due_s = now_s + period
-            self.woke_s = None
-            self.timesync_due_s = now_s + QUIET_SHARE * period
-        self.next_tick_s = now_s + 1.5 * period
+                self.table.counts["answer_delay_us"] += round(answer.delay_s * 1e6 * self.cfg.speedup)  # autopilot s
+                self.table.counts["late_ticks"] += answer.late(self.pace)
         return t
 
     def control(self, now_s: float) -> None:
-        if self.pending_ms is not None:
-            if self.neighbours_in(self.pending_ms) or now_s >= self.pending_deadline_s:
-                if not self.neighbours_in(self.pending_ms):
-                    self.table.counts["neighbour_wait_timeout"] += 1
-                waited, self.pending_ms = self.pending_ms, None
+        if self.sched.pending_ms is not None:
+            ready = self.neighbours_in(self.sched.pending_ms)
+            self.sched, waited, timed_out = schedule.settle_pending(self.sched, now_s, ready)
+            self.table.counts["neighbour_wait_timeout"] += timed_out
+            if waited is not None:
                 self.act(waited, now_s)
             return
         t = self.due(now_s)
@@ -842,7 +795,7 @@ class Controller:
             # (GUIDED timeout) holds it, and we resume when it is back.
             self.table.counts["skipped_autopilot_lost"] += 1
             return
-        self.last_step_ms = t
+        self.sched = schedule.answered(self.sched, t)
         k = self.step_index(t)
         if self.phase is Phase.FLYING and self.answered_step is not None and k > self.answered_step:
             # A step whose telemetry never came: the setpoint before was held (by the autopilot, or by a relay
@@ -876,54 +829,30 @@ class Controller:
         if self.phase is Phase.RELEASED and self.law_step0 is None and k >= (self.start_step or math.inf):
             self.law_step0 = k  # released before the law started: its flight still ends with the others'
         if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
-            self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
+            self.sched = schedule.hold_for_neighbours(self.sched, t, now_s, self.cfg.peer_wait_s)
             return
         self.act(t, now_s)
 
     def neighbours_in(self, time_ms: int) -> bool:
-        """Has the state of this step arrived from every UAV the law waits for: the chain neighbours, and
-        with a plan every UAV that has not vanished (their beacons carry the main heading and UAV n's
-        border samples; in lockstep the run is then the same whatever the packets' timing)."""
-        k = self.step_index(time_ms)
-        return all(self.peer_io.arrived.get(j, -1) >= k for j in self.waited_for())
+        """Has the state of this step arrived from every UAV the law waits for (swarm.node.chain.waited_for)?"""
+        return chain.all_in(self.peer_io.arrived, self.step_index(time_ms), self.waited_for())
 
     def waited_for(self) -> list[int]:
-        if self.planner is None:
-            return self.chain_neighbours()
-        return [j for j in range(1, self.cfg.mission.n + 1) if j != self.cfg.uav and not self.out_of_swarm(j)]
+        m = self.cfg.mission
+        return chain.waited_for(self.cfg.uav, m.n, self.cfg.role, self.planner is not None, self.out_of_swarm)
 
     def vanished(self, j: int) -> bool:
-        """Heard once, silent for ``vanished_after_s`` now. In lockstep counted in steps from its newest
-        state of an earlier step: whether its state of this very step is in yet is a race, and deciding on
-        it would make the chain (and the run) depend on process timing."""
+        """Heard once, silent for ``vanished_after_s`` now: in lockstep in steps (swarm.node.chain)."""
         if self.cfg.lockstep:
-            steps = self.heard_steps.get(j)
-            if not steps:
-                return False
             k = self.step_index(self.tel.position_time_ms or 0)
-            before = [s for s in steps if s < k]
-            if not before:
-                return False  # only this step's state so far: heard just now
-            return (k - max(before)) * self.cfg.mission.period_s > self.vanished_after_s
-        if self.table.newest(j) is None:
-            return False
-        return self.table.age(j, self.peer_clock(self.clock.now())) > self.vanished_after_s
+            return chain.vanished_by_steps(
+                self.heard_steps.get(j, ()), k, self.cfg.mission.period_s, self.vanished_after_s
+            )
+        age = None if self.table.newest(j) is None else self.table.age(j, self.peer_clock(self.clock.now()))
+        return chain.vanished_by_age(age, self.vanished_after_s)
 
     def chain_neighbours(self) -> list[int]:
-        if self.cfg.role is not Role.MIDDLE:
-            return []
-        return [j for j in (self.linked(-1), self.linked(+1)) if j is not None]
-
-    def linked(self, direction: int) -> int | None:
-        """This UAV's chain neighbour on one side: UAV i -/+ 1, or, when that one has vanished (heard once,
-        stale now), the next one along the chain that has not, so the line closes again. The paper keeps
-        a fixed chain; a UAV whose controller died would otherwise leave its neighbours unlinked."""
-        j = self.cfg.uav + direction
-        while 1 <= j <= self.cfg.mission.n:
-            if not self.out_of_swarm(j):
-                return j
-            j += direction
-        return None
+        return chain.chain_neighbours(self.cfg.uav, self.cfg.mission.n, self.cfg.role, self.out_of_swarm)
 
     def broadcast(self, step: int, now_s: float) -> None:
         released = self.phase is Phase.RELEASED
@@ -1105,9 +1034,9 @@ class Controller:
             close = other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m
             if close and not self.released(other):
                 partner = heard[other]
-        prev_j, next_j = (self.linked(-1), self.linked(+1)) if self.cfg.role is Role.MIDDLE else (None, None)
+        prev_j, next_j = chain.links(self.cfg.uav, m.n, self.cfg.role, self.out_of_swarm)
         if (prev_j, next_j) != self.links:
-            if self.links != (None, None) or (prev_j, next_j) != (self.cfg.uav - 1, self.cfg.uav + 1):
+            if chain.relinked(self.links, (prev_j, next_j), self.cfg.uav):
                 self.emit("relinked", prev=prev_j, next=next_j)
             self.links = (prev_j, next_j)
         return View(
