@@ -35,7 +35,7 @@ from swarm.mavlink.link import Telemetry, mavlink
 from swarm.mission import loader as mission
 from swarm.net import protocol
 from swarm.net.protocol import DecodeError, PeerState, StateFlags
-from swarm.node.controller import beams_in_valley_frame
+from swarm.node.view import beams_in_valley_frame
 from tests.conftest import MISSIONS
 
 N = 100_000

@@ -11,7 +11,7 @@ from swarm.core import frames, law
 from swarm.core.law import Command, Role
 from swarm.core.sensing import Beam, BorderPoints
 from swarm.mavlink.link import Telemetry, beam_yaw_offset, mavlink
-from swarm.node import controller
+from swarm.node import view as node_view
 from tests.conftest import MISSIONS
 
 MAV = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
@@ -89,7 +89,7 @@ def test_beams_turn_into_the_valley_frame() -> None:
     t = Telemetry(system_id=3)
     for beam, orient in enumerate([0, 2, 4, 6]):
         t.ingest(packed(mavlink.MAVLink_distance_sensor_message(0, 10, 700, 300, 0, beam, orient, 255)), 0.0)
-    beams = controller.beams_in_valley_frame(t, heading_rad=0.3)
+    beams = node_view.beams_in_valley_frame(t, heading_rad=0.3)
     # clockwise yaw offsets 0, 90, 180, 270 degrees: valley directions 0.3, 0.3 - pi/2, ...
     assert [b.direction_rad for b in beams] == pytest.approx(
         [0.3, 0.3 - math.pi / 2, 0.3 - math.pi, 0.3 - 1.5 * math.pi]
@@ -97,7 +97,7 @@ def test_beams_turn_into_the_valley_frame() -> None:
 
 
 def test_observation_matches_what_the_engine_builds() -> None:
-    view = controller.View(
+    view = node_view.View(
         x_m=10.0,
         y_m=2.0,
         borders=BorderPoints((10.0, 6.0), None),
@@ -107,7 +107,7 @@ def test_observation_matches_what_the_engine_builds() -> None:
         partner=None,
     )
     previous = Command(np.array([0.1]), np.array([1.0]))
-    obs = controller.observation_for(view, Role.MIDDLE, previous)
+    obs = node_view.observation_for(view, Role.MIDDLE, previous)
     want = law.observe(
         x_m=[10.0],
         y_m=[2.0],
@@ -134,7 +134,7 @@ def test_map_borders_are_the_ideal_sensor() -> None:
     from swarm.mission import loader as mission
 
     m = mission.load(MISSIONS / "regular.yaml")
-    got = controller.map_borders(m, 0.0, 23.5)
+    got = node_view.map_borders(m, 0.0, 23.5)
     assert got.upper is not None and math.hypot(got.upper[0], got.upper[1] - 23.5) <= 3.5 + 1e-9
     assert got.lower is None
     site = m.site
@@ -212,7 +212,7 @@ def test_each_beam_is_placed_by_its_own_time() -> None:
     def flat(points: list[tuple[float, float]]) -> list[float]:
         return [round(c, 6) for p in sorted((round(x, 6), round(y, 6)) for x, y in points) for c in p]
 
-    ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=fixes)
+    ring = node_view.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=fixes)
     # This burst's beams 0-3, 3 m from here at 0, -45, -90, -135 degrees; the last one's beams 4-7, clockwise
     # from a nose east (valley -y): west (+y), north-west, north (+x), north-east, 2 m from (-1, 0).
     d = 3.0 / math.sqrt(2.0)
@@ -225,7 +225,7 @@ def test_each_beam_is_placed_by_its_own_time() -> None:
     # along x for 0.5 s); without a velocity either, an old beam reads as unknown, not as a border where
     # there is none.
     here = {1500: (0.0, 0.0)}
-    ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here, velocity=(2.0, 0.0))
+    ring = node_view.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here, velocity=(2.0, 0.0))
     assert hits(ring) == pytest.approx(flat(want), abs=1e-5)
-    ring = controller.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here)
+    ring = node_view.beams_in_valley_frame(t, 0.0, within_ms=250.0, site=site, fixes=here)
     assert hits(ring) == pytest.approx(flat(want[:4]), abs=1e-5)
