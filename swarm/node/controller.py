@@ -1,20 +1,19 @@
-"""One UAV's controller process: MAVLink link + peer table + the law, on a clock passed in.
+"""One UAV's controller process: the wiring of its decisions to an autopilot transport and a peer transport, on
+the clock it is given (swarm.node.clock, swarm.node.transport).
 
 Every control period it builds the law's observation from its autopilot's telemetry (position, the
-DISTANCE_SENSOR ring, ADSB_VEHICLE traffic) and its peers' states, runs the same ``law.step`` as the
-in-process engine, and sends a SET_POSITION_TARGET_LOCAL_NED velocity + yaw setpoint.
+DISTANCE_SENSOR ring, ADSB_VEHICLE traffic) and its peers' states (swarm.node.view), runs the same ``law.step``
+as the in-process engine, and sends a SET_POSITION_TARGET_LOCAL_NED velocity + yaw setpoint.
 
-Before that it brings its vehicle up the way the autopilot wants it:
-- ArduPilot (the HEARTBEAT says so): ask for the messages it needs, wait until armable, GUIDED, arm
-  (retrying), take off to the mission altitude;
-- PX4: ask for the messages, stream setpoints for more than 1 s at 10 Hz, OFFBOARD, arm, climb.
-Then it hovers (zero-velocity setpoints) until every UAV of the swarm says it is airborne, and all
-start the law at the same step: the latest "airborne since" step of any UAV plus a small margin.
+Before that it brings its vehicle up the way the autopilot wants it (swarm.node.bringup: a state machine, a
+dialect per autopilot family). Then it hovers (zero-velocity setpoints) until every UAV of the swarm says it is
+airborne, and all start the law at the same step: the latest "airborne since" step of any UAV plus a small
+margin. Its chain neighbours are those swarm.node.chain links it to.
 
-Clocks: in lockstep the autopilot's ``time_boot_ms`` is the clock: a step is due when a new position
-(and, with distance sensors, the whole ring) of a new time arrives, and the setpoint echoes that time.
-On the wall clock a step is due every ``period_s / speedup`` seconds. Timeouts and retries always use
-the wall clock passed in.
+Clocks (swarm.node.schedule): in lockstep the autopilot's ``time_boot_ms`` is the clock: a step is due when a
+new position (and, with distance sensors, the whole ring) of a new time arrives, and the setpoint echoes that
+time. On the wall clock each position report is answered as it arrives. Timeouts and retries always use the
+clock passed in.
 
 Timing (the wall clock; in lockstep every figure is 0 by construction: the world waits for the step's
 setpoint, which acts from the step's position): TIMESYNC maps the autopilot's boot clock onto the
