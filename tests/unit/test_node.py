@@ -175,3 +175,29 @@ def test_one_controller_runs_its_own_loop_on_the_fake_clock() -> None:
     assert ctl.law_step0 is not None and ctl.law_step0 >= 40
     names = [json.loads(line)["event"] for line in events.getvalue().splitlines()]
     assert names[-2:] == ["done", "phase"] and "law_start" in names
+
+
+def test_a_lockstep_swarm_on_the_fake_clock_flies_the_same_twice() -> None:
+    """Lockstep decides by steps, never by timing: two flights on in-memory transports are the same flight."""
+    flights = []
+    for _ in range(2):
+        s = Swarm(3, lockstep=True)
+        s.fly(300.0)
+        flights.append([(ap.step, ap.north_m, ap.east_m, s.events(ap.system_id)) for ap in s.autopilots])
+    assert flights[0] == flights[1]
+
+
+def test_a_pilot_taking_the_vehicle_over_is_never_commanded_again_and_still_shares_its_state() -> None:
+    s = Swarm(3, duration_s=30.0)
+    one, ap = s.controllers[0], s.autopilots[0]
+    s.fly_until(lambda: all(c.phase is Phase.FLYING for c in s.controllers))
+    ap.custom_mode = 5  # LOITER from the pilot's transmitter
+    s.fly_until(lambda: one.phase is Phase.RELEASED)
+    (taken,) = s.named(1, "pilot_takeover")
+    assert taken["mode"] == "LOITER"
+    sent = len(ap.sent)
+    s.fly(s.clock.now() + 3.0)
+    assert "velocity" not in ap.sent[sent:]  # watched, never commanded
+    assert s.controllers[2].released(1)  # its peers know it does not cooperate
+    s.fly(300.0)
+    assert one.phase is Phase.DONE  # its flight ends with the mission's
