@@ -1,6 +1,6 @@
 """Whole controllers on a fake clock and in-memory transports (swarm.node.clock, swarm.node.memory): bring-up on
 both dialects, a lost peer and the re-link around it, a lost autopilot and its return. No socket, no process,
-no sleep: minutes of flight in a second."""
+no sleep: minutes of flight in seconds."""
 
 from __future__ import annotations
 
