@@ -1,20 +1,19 @@
-"""One UAV's controller process: MAVLink link + peer table + the law, on a clock passed in.
+"""One UAV's controller process: the wiring of its decisions to an autopilot transport and a peer transport, on
+the clock it is given (swarm.node.clock, swarm.node.transport).
 
 Every control period it builds the law's observation from its autopilot's telemetry (position, the
-DISTANCE_SENSOR ring, ADSB_VEHICLE traffic) and its peers' states, runs the same ``law.step`` as the
-in-process engine, and sends a SET_POSITION_TARGET_LOCAL_NED velocity + yaw setpoint.
+DISTANCE_SENSOR ring, ADSB_VEHICLE traffic) and its peers' states (swarm.node.view), runs the same ``law.step``
+as the in-process engine, and sends a SET_POSITION_TARGET_LOCAL_NED velocity + yaw setpoint.
 
-Before that it brings its vehicle up the way the autopilot wants it:
-- ArduPilot (the HEARTBEAT says so): ask for the messages it needs, wait until armable, GUIDED, arm
-  (retrying), take off to the mission altitude;
-- PX4: ask for the messages, stream setpoints for more than 1 s at 10 Hz, OFFBOARD, arm, climb.
-Then it hovers (zero-velocity setpoints) until every UAV of the swarm says it is airborne, and all
-start the law at the same step: the latest "airborne since" step of any UAV plus a small margin.
+Before that it brings its vehicle up the way the autopilot wants it (swarm.node.bringup: a state machine, a
+dialect per autopilot family). Then it hovers (zero-velocity setpoints) until every UAV of the swarm says it is
+airborne, and all start the law at the same step: the latest "airborne since" step of any UAV plus a small
+margin. Its chain neighbours are those swarm.node.chain links it to.
 
-Clocks: in lockstep the autopilot's ``time_boot_ms`` is the clock: a step is due when a new position
-(and, with distance sensors, the whole ring) of a new time arrives, and the setpoint echoes that time.
-On the wall clock a step is due every ``period_s / speedup`` seconds. Timeouts and retries always use
-the wall clock passed in.
+Clocks (swarm.node.schedule): in lockstep the autopilot's ``time_boot_ms`` is the clock: a step is due when a
+new position (and, with distance sensors, the whole ring) of a new time arrives, and the setpoint echoes that
+time. On the wall clock each position report is answered as it arrives. Timeouts and retries always use the
+clock passed in.
 
 Timing (the wall clock; in lockstep every figure is 0 by construction: the world waits for the step's
 setpoint, which acts from the step's position): TIMESYNC maps the autopilot's boot clock onto the
@@ -34,15 +33,12 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import enum
 import json
 import math
 import select
-import socket
 import sys
-import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -50,74 +46,43 @@ from typing import Any, TextIO
 import numpy as np
 
 from swarm.core import baseline, containment, estimate, frames, guard, law, plan, safety
-from swarm.core.heading import turned_toward, wrap_angle
+from swarm.core.heading import wrap_angle
 from swarm.core.law import Command, Role
 from swarm.core.plan import Beacon, PlannerState
-from swarm.core.sensing import Beam, BorderPoints, border_points, split
+from swarm.core.sensing import border_points, split
 from swarm.mavlink import takeover
 from swarm.mavlink.link import (
-    COPTER_MODES,
-    PX4_MAIN_MODE_OFFBOARD,
-    WANTED,
-    WANTED_EACH_SECOND,
-    MavLink,
     Telemetry,
-    Traffic,
-    mavlink,
 )
 from swarm.mavlink.timesync import Stat, TimeSync
 from swarm.mission.loader import BorderSource, Mission
-from swarm.net import protocol
-from swarm.net.faults import FaultyChannel, LinkFaults
 from swarm.net.peers import PeerTable, stamp_verdict
 from swarm.net.protocol import PeerState, StateFlags
-from swarm.node import margins, planned
+from swarm.node import bringup, chain, margins, planned, safety_step, schedule, view
+from swarm.node.bringup import Phase
+from swarm.node.clock import Clock, RealClock
 from swarm.node.lag import PeerLag
+from swarm.node.transport import AutopilotTransport, PeerTransport
+from swarm.node.view import (
+    RING_MEMORY_S,
+    View,
+    beams_in_valley_frame,
+    map_borders,
+    observation_for,
+)
 
 START_MARGIN_STEPS = 4
 HEARTBEAT_PERIOD_S = 1.0
-RETRY_S = 1.0
 CONNECT_TIMEOUT_S = 60.0
 AUTOPILOT_LOST_S = 3.0
-# Positions reach the controller rounded: GLOBAL_POSITION_INT and ADS-B in 1e-7 degrees (1.1 cm of latitude),
-# along any direction up to sqrt(2) of that. Kept by every UAV, so by both of a pair.
-TELEMETRY_RESOLUTION_M = 0.016
 SENT_KEPT = 16  # setpoints remembered for prediction: far more than a latency of a few periods needs
 HOLD_MEMORY_S = 10.0  # a gap in the steps answered is forgotten over this time
-# How long an autopilot flies the last velocity setpoint before it brakes, by dialect (is_px4): ArduPilot Copter's
-# GUID_TIMEOUT and PX4's COM_OF_LOSS_T, at their defaults (../shared/MAVLINK.md): planned for when the autopilot
-# does not say its own.
-SETPOINT_TIMEOUT_S = {False: 3.0, True: 1.0}
-SETPOINT_TIMEOUT_PARAM = {False: "GUID_TIMEOUT", True: "COM_OF_LOSS_T"}
-PARAM_WAIT_S = 10.0  # bring-up goes on without the setpoint timeout read or set after this long (counted)
 SETPOINT_TAKES_S = 0.1  # share of a period an autopilot may take to fly a setpoint that reached it
 SPEED_MATCH_M_S = 0.02  # a measured speed this close to a setpoint's is that setpoint (telemetry is in cm/s)
-RESIDUAL_RESOLUTION_M = 0.01  # a prediction error below this is the telemetry's rounding, not an error
-# PX4 takes OFFBOARD only after setpoints at more than 2 Hz for over 1 s: stream them at 10 Hz of the
-# autopilot's time. In lockstep a setpoint answers a position report, so ask for those that often.
-PX4_STREAM_PERIOD_S = 0.1
-# The recent steps whose latencies bound what prediction cannot remove (their spread: max - min).
-# Wall clock, hovering or flying: the share of a period after a report in which the controller sleeps.
-QUIET_SHARE = 0.8
 TIMESYNC_WINDOW = 8
 # The coarsest autopilot clock we answer to: the stub's TIMESYNC answer carries the time of its last fine tick
 # (at most 50 ms back); ArduPilot's and PX4's are microseconds.
 TIMESYNC_RESOLUTION_S = 0.05  # exchanges: one per period while flying, so a few seconds of the autopilot's clock
-
-
-class Phase(enum.StrEnum):
-    CONNECTING = "connecting"
-    CONFIGURING = "configuring"
-    WAIT_ARMABLE = "wait_armable"
-    MODE = "mode"
-    STREAMING = "streaming"  # PX4: setpoints before OFFBOARD
-    ARMING = "arming"
-    TAKEOFF = "takeoff"
-    CLIMBING = "climbing"
-    HOVER = "hover"
-    FLYING = "flying"
-    RELEASED = "released"  # someone else took the vehicle (swarm.mavlink.takeover): watched and shared, never commanded
-    DONE = "done"
 
 
 @dataclass(frozen=True)
@@ -143,19 +108,6 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True)
-class Near:
-    """A vehicle within R_s (valley frame, where it will be when this step's setpoint acts, with prediction)."""
-
-    x_m: float
-    y_m: float
-    vel_x_m_s: float
-    vel_y_m_s: float
-    age_s: float  # how much older what we know of its position is than our own (0: the sensor's, this burst)
-    speed_m_s: float
-    cooperating: bool  # it flies the law (and the filter): a fresh state, FLYING_LAW, its autopilot not lost
-
-
-@dataclass(frozen=True)
 class StepTiming:
     """One step's timing, in the autopilot's seconds (all 0 in lockstep)."""
 
@@ -165,283 +117,18 @@ class StepTiming:
     sample_wall_s: float = 0.0  # the same on this controller's wall clock
 
 
-@dataclass(frozen=True)
-class View:
-    """One UAV's picture of the world at one step, in the valley frame."""
-
-    x_m: float
-    y_m: float
-    borders: BorderPoints
-    uavs: list[tuple[float, float]]  # other UAVs it senses
-    prev: tuple[float, float] | None  # chain neighbours, as heard
-    next: tuple[float, float] | None
-    partner: tuple[float, float] | None  # the other extreme UAV, while linked
-    border_feet: list[tuple[float, float]] = field(default_factory=list)  # every sensed border point, nearest first
-    stopped: list[tuple[float, float]] = field(default_factory=list)  # sensed vehicles that hover: obstacles
-    near: list[Near] = field(default_factory=list)  # the vehicles of ``uavs``, as the safety filter takes them
-    measured: tuple[float, float] | None = None  # where the telemetry put the UAV (x_m, y_m: predicted), if not there
-
-    @property
-    def measured_m(self) -> tuple[float, float]:
-        return self.measured if self.measured is not None else (self.x_m, self.y_m)
-
-    @property
-    def partner_x_m(self) -> float | None:
-        return None if self.partner is None else self.partner[0]
-
-
-def observation_for(view: View, role: Role, previous: Command) -> law.Observation:
-    """The law's observation of one UAV (a batch of one)."""
-    nan = math.nan
-    up = view.borders.upper or (nan, nan)
-    low = view.borders.lower or (nan, nan)
-    prev = view.prev or (nan, nan)
-    nxt = view.next or (nan, nan)
-    return law.observe(
-        x_m=[view.x_m],
-        y_m=[view.y_m],
-        heading_rad=previous.heading_rad,
-        speed_m_s=previous.speed_m_s,
-        role=[int(role)],
-        upper_x_m=[up[0]],
-        upper_y_m=[up[1]],
-        lower_x_m=[low[0]],
-        lower_y_m=[low[1]],
-        prev_x_m=[prev[0]],
-        prev_y_m=[prev[1]],
-        next_x_m=[nxt[0]],
-        next_y_m=[nxt[1]],
-        partner_x_m=[nan if view.partner_x_m is None else view.partner_x_m],
-        uav_owner=np.zeros(len(view.uavs), dtype=np.intp),
-        uav_x_m=[u[0] for u in view.uavs],
-        uav_y_m=[u[1] for u in view.uavs],
-    )
-
-
-def predicted(st: PeerState, age_s: float) -> tuple[float, float]:
-    """A peer's position carried forward along its last command (dead reckoning) over ``age_s``: a late
-    or lost message then costs an extrapolation error, not a whole step of stale position."""
-    return (
-        st.x_m + st.speed_m_s * age_s * math.cos(st.heading_rad),
-        st.y_m + st.speed_m_s * age_s * math.sin(st.heading_rad),
-    )
-
-
-def traffic_velocity(site: frames.Site, tr: Traffic) -> tuple[float, float, float]:
-    """A traffic report's velocity in the valley frame and its speed; 0 where the report has none."""
-    if not (math.isfinite(tr.speed_m_s) and math.isfinite(tr.yaw_rad)):
-        return 0.0, 0.0, 0.0
-    vn, ve = tr.speed_m_s * math.cos(tr.yaw_rad), tr.speed_m_s * math.sin(tr.yaw_rad)
-    vx, vy = frames.ned_to_valley(site, vn, ve)
-    return float(vx), float(vy), tr.speed_m_s
-
-
-def _fix_at(fixes: dict[int, tuple[float, float]], time_ms: int) -> tuple[float, float] | None:
-    """Where the UAV was at ``time_ms``: its fix then, or between the fixes before and after (a position report
-    that came but was not answered, a newer one already in)."""
-    if time_ms in fixes:
-        return fixes[time_ms]
-    before = max((k for k in fixes if k < time_ms), default=None)
-    after = min((k for k in fixes if k > time_ms), default=None)
-    if before is None or after is None:
-        return None
-    w = (time_ms - before) / (after - before)
-    (x0, y0), (x1, y1) = fixes[before], fixes[after]
-    return x0 + w * (x1 - x0), y0 + w * (y1 - y0)
-
-
-# A beam lost since (its datagram lost, a burst or two in a row) is still seen for this long from where it was
-# taken: the border it hit has not moved, and the UAV's estimate of its own motion over it is good to decimetres.
-RING_MEMORY_S = 2.0
-
-
-def beams_in_valley_frame(
-    tel: Telemetry,
-    heading_rad: float,
-    within_ms: float | None = None,
-    site: frames.Site | None = None,
-    fixes: dict[int, tuple[float, float]] | None = None,
-    velocity: tuple[float, float] | None = None,
-) -> list[Beam]:
-    """The ring in beam-id order, each beam's direction turned into the valley frame.
-
-    With ``within_ms`` and the ``site``, each beam is placed by the yaw of its own time (the messages of a burst
-    come in any order, and a beam turned by another time's yaw shows a border below as one ahead); a beam
-    measured further than ``within_ms`` from the position reads as unknown, unless ``fixes`` (where the UAV was
-    at each position time, valley frame) has where it was taken from, up to RING_MEMORY_S back: its hit, a point
-    of the border, is then seen from where the UAV is now (the position's own time:
-    ``fixes[tel.position_time_ms]``), and the ring is put in the order of the bearings. Where that position
-    report was lost, the UAV was where its ``velocity`` (valley frame) brings it back to from here."""
-    t = tel.position_time_ms
-    here = None if fixes is None or t is None else fixes.get(t)
-    out = []
-    moved = False
-    placed: dict[int, tuple[float, float] | None] = {}
-    for _, b in sorted(tel.beams.items()):
-        # A beam yaw_offset radians clockwise from the nose points at heading - offset (headings CCW).
-        if within_ms is None or site is None or t is None:
-            out.append(Beam(heading_rad - b.yaw_offset_rad, b.distance_m))
-            continue
-        # The yaw may not have come yet (a burst read as it arrives): the last one, a period old, carried on at
-        # its yaw rate.
-        yaw = tel.yaw_at(b.time_boot_ms, 3.0 * within_ms)
-        if yaw is None:
-            out.append(Beam(heading_rad - b.yaw_offset_rad, None))
-            continue
-        direction = float(frames.yaw_to_heading(site, yaw)) - b.yaw_offset_rad
-        if b.time_boot_ms == t or (abs(b.time_boot_ms - t) <= within_ms and here is None):
-            out.append(Beam(direction, b.distance_m))
-            continue
-        age_ms = t - b.time_boot_ms
-        if fixes is None or age_ms > RING_MEMORY_S * 1000.0:
-            then = None
-        else:
-            if b.time_boot_ms not in placed:  # a burst's beams share their time: one look-up each
-                placed[b.time_boot_ms] = _fix_at(fixes, b.time_boot_ms)
-            then = placed[b.time_boot_ms]
-        if then is None and here is not None and velocity is not None and abs(age_ms) <= 3.0 * within_ms:
-            back_s = age_ms / 1000.0
-            then = (here[0] - velocity[0] * back_s, here[1] - velocity[1] * back_s)
-        if here is None or then is None or b.distance_m is None:
-            # Taken from somewhere else, unknown where: it would show a border where there is none.
-            out.append(Beam(direction, None))
-            continue
-        hx = then[0] + b.distance_m * math.cos(direction) - here[0]
-        hy = then[1] + b.distance_m * math.sin(direction) - here[1]
-        out.append(Beam(math.atan2(hy, hx), math.hypot(hx, hy)))
-        moved = True
-    if moved:
-        # Hits seen from elsewhere are in another order around the UAV: the ring in the order of their bearings.
-        out.sort(key=lambda b: b.direction_rad % (2.0 * math.pi))
-    return out
-
-
-def map_borders(mission: Mission, x_m: float, y_m: float) -> BorderPoints:
-    """Barrier-sensor readings synthesised from borders known in advance (``sensing.borders: map``)."""
-    r = mission.sensing_radius_m
-    pts = []
-    for border in (mission.valley.upper, mission.valley.lower):
-        near = border.nearest(np.array([x_m]), np.array([y_m]), r)
-        ok = bool(np.isfinite(near.distance_m[0]))
-        pts.append((float(near.x_m[0]), float(near.y_m[0])) if ok else None)
-    return BorderPoints(pts[0], pts[1])
-
-
-class PeerSocket:
-    """The UDP adapter for peer states: a bound socket, send to every peer, decode what arrives.
-
-    With ``faults``, what arrives passes through a seeded :class:`~swarm.net.faults.FaultyChannel` per sender
-    before the controller sees it; ``arrived`` still records every state that really arrived (by sender,
-    its newest step), which is what a lockstep controller waits for. In lockstep (``lockstep``) a state's
-    delay counts from the step it was sent at (its sender's stamp, simulated time) and its burst slot is that
-    step, not from when it happened to reach the socket: the same seed then gives the same faults however
-    the processes are scheduled.
-    """
-
-    def __init__(
-        self,
-        bind: tuple[str, int],
-        peers: Sequence[tuple[str, int]],
-        key: bytes | None,
-        faults: LinkFaults | None = None,
-        seed: int = 0,
-        own: int = 0,
-        lockstep: bool = False,
-    ) -> None:
-        self.lockstep = lockstep
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(bind)
-        self.sock.setblocking(False)
-        self.peers = list(peers)
-        self.key = key
-        self.bad: dict[str, int] = {}
-        self.faults = faults if faults is not None and faults.active else None
-        self.seed, self.own = seed, own
-        self.channels: dict[int, FaultyChannel] = {}
-        self.arrived: dict[int, int] = {}
-        # Why a decoded state is refused before anything sees it (None: taken); the controller's stamp window.
-        self.screen: Callable[[PeerState], str | None] | None = None
-
-    def send(self, state: PeerState) -> None:
-        data = state.to_bytes(self.key)
-        for addr in self.peers:
-            try:
-                self.sock.sendto(data, addr)
-            except OSError:
-                self.bad["send"] = self.bad.get("send", 0) + 1
-
-    def receive(self, now_s: float) -> list[tuple[PeerState, float]]:
-        """What the controller gets now (``now_s`` on the clock the faults' delays are counted in), each
-        state with the time it counts as received: ``now_s``; in lockstep the simulated time it was due
-        (sent, plus its fault delay), so that its age does not depend on when the process got to it."""
-        out: list[tuple[PeerState, float]] = []
-        while True:
-            try:
-                data, _ = self.sock.recvfrom(protocol.MAX_DATAGRAM + 1)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                self.bad["recv"] = self.bad.get("recv", 0) + 1
-                break
-            try:
-                msg = protocol.decode(data, self.key)
-            except protocol.DecodeError as exc:
-                self.bad[exc.reason] = self.bad.get(exc.reason, 0) + 1
-                continue
-            refused = None if self.screen is None else self.screen(msg)
-            if refused is not None:  # before ``arrived``: a stamp far ahead must not count as every step's state
-                self.bad[refused] = self.bad.get(refused, 0) + 1
-                continue
-            self.arrived[msg.sender] = max(self.arrived.get(msg.sender, -1), msg.step)
-            # Faults strike the flight: from the sender's first state flying the law. Its bring-up lasts as
-            # long as the wall clock makes it, and faults drawn from the first message on would fall on
-            # different steps of the flight in two runs of one seed.
-            if self.faults is None or not (msg.flags & StateFlags.FLYING_LAW or msg.sender in self.channels):
-                out.append((msg, min(msg.time_s, now_s) if self.lockstep else now_s))
-                continue
-            channel = self.channels.get(msg.sender)
-            if channel is None:
-                # One generator per (receiver, sender) link: the same seed gives the same faults.
-                rng = np.random.default_rng([self.seed, self.own, msg.sender])
-                channel = self.channels[msg.sender] = FaultyChannel(self.faults, rng)
-            if self.lockstep:
-                channel.push(data, msg.time_s, slot=msg.step)
-            else:
-                channel.push(data, now_s)
-        for channel in self.channels.values():
-            for due_s, d in channel.pop_due_timed(now_s):
-                out.append((protocol.decode(d, self.key), due_s if self.lockstep else now_s))
-        return out
-
-    def fault_counts(self) -> dict[str, int]:
-        total: dict[str, int] = {}
-        for channel in self.channels.values():
-            for k, v in channel.counts.items():
-                total[f"fault_{k}"] = total.get(f"fault_{k}", 0) + v
-        return total
-
-    def close(self) -> None:
-        self.sock.close()
-
-
 @dataclass
 class Controller:
     cfg: ControllerConfig
-    link: MavLink
-    peer_io: PeerSocket
-    clock: Callable[[], float] = time.monotonic
+    link: AutopilotTransport
+    peer_io: PeerTransport
+    clock: Clock = field(default_factory=RealClock)  # the only clock read (swarm.node.clock)
     events: TextIO = sys.stdout
     phase: Phase = Phase.CONNECTING
     table: PeerTable = field(init=False)
     command: Command = field(init=False)
     seq: int = 0
-    last_step_ms: int | None = None
-    pending_ms: int | None = None  # a lockstep step waiting for the neighbours' states
-    pending_deadline_s: float = 0.0
-    next_tick_s: float = 0.0
-    # Wall clock, hovering or flying: when the next position report is due (the last one's arrival + T).
-    report_due_s: float | None = None
-    woke_s: float | None = None  # when data woke us after the quiet part of the period
+    sched: schedule.Schedule = field(default_factory=schedule.Schedule)  # when steps are due (swarm.node.schedule)
     next_heartbeat_s: float = 0.0
     next_retry_s: float = 0.0
     phase_since_s: float = 0.0
@@ -457,7 +144,6 @@ class Controller:
     inbox: list[Beacon] = field(default_factory=list)  # peers' beacons not taken in yet
     heard_steps: dict[int, deque[int]] = field(default_factory=dict)  # each peer's last accepted steps
     contained: containment.Containment = field(default_factory=containment.Containment)
-    wall_clock: Callable[[], float] = time.time  # peers' stamps without GPS time, and the events' wall_time
     timing: StepTiming = field(default_factory=StepTiming)  # this step's
     telemetry_age: Stat = field(default_factory=Stat)
     latency: Stat = field(default_factory=Stat)
@@ -479,7 +165,6 @@ class Controller:
     residual_m: float = 0.0  # the bound on how far off that has been (swarm.core.safety.residual_bound_m)
     # The setpoints on their way: (when each acts, on the autopilot's clock; its velocity, valley frame).
     sent: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=SENT_KEPT))
-    timesync_due_s: float | None = None  # wall clock, flying: when to ask for the next TIMESYNC
     timesync_waiting_ns: int | None = None  # that request's stamp, until its answer is in
     custody: takeover.Custody = field(
         default_factory=takeover.Custody
@@ -489,6 +174,9 @@ class Controller:
     trace_out: TextIO | None = None  # cfg.trace, open
     fixes: dict[int, tuple[float, float]] = field(default_factory=dict)  # own position at each position time
     traced: dict[str, Any] = field(default_factory=dict)  # this step's trace line, filled as the step goes
+    bring_up_config: bringup.BringUpConfig = field(init=False)
+    pace: schedule.Pace = field(init=False)
+    seeing: view.Seeing = field(init=False)
 
     def __post_init__(self) -> None:
         m = self.cfg.mission
@@ -507,6 +195,21 @@ class Controller:
         self.tel.timesync = TimeSync(rate=self.cfg.speedup, window=TIMESYNC_WINDOW, resolution_s=TIMESYNC_RESOLUTION_S)
         if self.cfg.trace is not None:
             self.trace_out = self.cfg.trace.open("w", encoding="utf-8")
+        self.pace = schedule.Pace(self.cfg.lockstep, m.period_s, self.cfg.speedup)
+        self.seeing = view.Seeing.of(m, self.cfg.uav, self.cfg.role, self.cfg.lockstep)
+        self.bring_up_config = bringup.BringUpConfig(
+            period_s=m.period_s,
+            altitude_m=m.site.altitude_m,
+            lockstep=self.cfg.lockstep,
+            setpoint_timeout=m.safety.setpoint_timeout,
+            auto_setpoint_timeout_s=safety.auto_setpoint_timeout_s(
+                period_s=m.period_s,
+                cruise_speed_m_s=m.law.cruise_speed_x_m_s,
+                sensing_radius_m=m.sensing_radius_m,
+                safety_radius_m=m.safety_radius_m,
+                params=margins.safety_params(m),
+            ),
+        )
 
     # -- helpers --------------------------------------------------------------------------------
 
@@ -633,24 +336,27 @@ class Controller:
         return float(self.command.heading_rad[0])
 
     def airborne(self) -> bool:
-        target = self.cfg.mission.site.altitude_m
-        return self.tel.armed and self.tel.relative_alt_m >= 0.9 * target
+        return bringup.airborne(self.tel, self.cfg.mission.site.altitude_m)
 
     # -- the loop -------------------------------------------------------------------------------
 
-    def run(self, stop: Callable[[], bool] = lambda: False) -> int:
-        start = self.clock()
-        self.phase_since_s = start
+    def begin(self, now_s: float) -> None:
+        """Say where it starts; then :meth:`tick` (and :meth:`wait` between) until done."""
+        self.phase_since_s = now_s
         self.emit("phase", phase=self.phase.value)
+
+    def run(self, stop: Callable[[], bool] = lambda: False) -> int:
+        start = self.clock.now()
+        self.begin(start)
         while self.phase is not Phase.DONE and not stop():
-            now = self.clock()
+            now = self.clock.now()
             if self.phase is Phase.CONNECTING and now - start > CONNECT_TIMEOUT_S:
                 self.emit(
                     "error", reason=f"no autopilot heartbeat on {self.cfg.mavlink_url} in {CONNECT_TIMEOUT_S:g} s"
                 )
                 return 3
             self.wait(now)
-            self.tick(self.clock())
+            self.tick(self.clock.now())
         self.restore_setpoint_timeout()
         self.link.flush_log()
         if self.trace_out is not None:
@@ -658,45 +364,40 @@ class Controller:
         return 0
 
     def wait(self, now_s: float) -> None:
-        fds = [self.peer_io.sock.fileno()]
+        """Until data comes or a deadline of ours (swarm.node.schedule.wait)."""
+        fds = [f for f in (self.peer_io.fileno(), self.link.fileno()) if f is not None]
         fd = self.link.fileno()
-        if fd is not None:
-            fds.append(fd)
-        # Sockets wake us when data comes; otherwise only a deadline of ours does (a hundred controllers
-        # on two cores must not spin).
-        deadlines = [self.next_heartbeat_s, self.next_retry_s, now_s + 0.5]
-        # The phases in which control() ticks: an ArduPilot controller does not tick while it arms or
-        # climbs (its next tick would stay in the past and we would spin).
-        ticking = self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED, Phase.STREAMING) or (
-            self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
-        )
-        if not self.cfg.lockstep and ticking:
-            deadlines.append(self.next_tick_s)
-        if self.pending_ms is not None:
-            deadlines.append(self.pending_deadline_s)
-        timeout = max(0.0, min(deadlines) - now_s)
-        if not self.cfg.lockstep and self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
-            # On the wall clock a flying controller answers each position report as it comes; until shortly
-            # before the next is due the socket buffers hold what arrives (waking for each of a burst's forty
-            # datagrams would cost a hundred controllers more CPU than the law does), then it waits for it.
-            period = self.cfg.mission.period_s / self.cfg.speedup
-            quiet_until = None if self.report_due_s is None else self.report_due_s - (1 - QUIET_SHARE) * period
-            if quiet_until is not None and now_s < quiet_until:
-                time.sleep(min(timeout, quiet_until - now_s))
+        setpoints = self.phase in self.dialect.setpoints_in
+        deadlines = (self.next_heartbeat_s, self.next_retry_s)
+        w = schedule.wait(self.sched, now_s, self.phase, setpoints, deadlines, self.pace)
+        timeout = w.timeout_s
+        if w.answering:
+            # On the wall clock a flying controller answers each position report as it comes: it sleeps through
+            # the quiet part of the period, then waits for the report.
+            if w.quiet_until_s is not None and now_s < w.quiet_until_s:
+                self.clock.sleep(min(timeout, w.quiet_until_s - now_s))
                 return
-            with contextlib.suppress(InterruptedError):
-                ready, _, _ = select.select(fds, [], [], timeout)
-            if ready:
-                if self.woke_s is None:
-                    self.woke_s = self.clock()
+            if self.wait_data(fds, timeout):
+                if self.sched.woke_s is None:
+                    self.sched = dataclasses.replace(self.sched, woke_s=self.clock.now())
                 # The rest of the burst, read in one go; but a TIMESYNC answer is timed by when it is read.
                 if self.timesync_waiting_ns not in self.tel.timesync_asked:
-                    time.sleep(min(0.002, 0.05 * period))
+                    self.clock.sleep(min(0.002, 0.05 * self.pace.wall_period_s))
             return
         if fd is None:  # a serial port: poll
             timeout = min(timeout, 0.005)
+        self.wait_data(fds, timeout)
+
+    def wait_data(self, fds: list[int], timeout_s: float) -> bool:
+        """Wait until one of ``fds`` has data or ``timeout_s`` has passed; whether data came. Transports without a
+        descriptor (in memory) wake their fake clock when their data comes (swarm.node.clock.FakeClock)."""
+        if not fds:
+            self.clock.sleep(timeout_s)
+            return False
         with contextlib.suppress(InterruptedError):
-            select.select(fds, [], [], timeout)
+            ready, _, _ = select.select(fds, [], [], timeout_s)
+            return bool(ready)
+        return False
 
     def tick(self, now_s: float) -> None:
         self.link.poll(now_s)
@@ -716,18 +417,16 @@ class Controller:
             self.next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
             if not self.cfg.lockstep and self.phase is not Phase.CONNECTING:
                 self.link.timesync(now_s)
-        if self.timesync_due_s is not None and now_s >= self.timesync_due_s:
+        if self.sched.timesync_due_s is not None and now_s >= self.sched.timesync_due_s:
             # Asked as the quiet part of the period ends, so that its answer finds the controller awake
             # (waiting for the next report) and its arrival is timed right.
-            self.timesync_due_s = None
+            self.sched = dataclasses.replace(self.sched, timesync_due_s=None)
             self.timesync_waiting_ns = self.link.timesync(now_s)
         self.watch_autopilot(now_s)
         self.watch_custody(now_s)
         self.bring_up(now_s)
-        # ArduPilot climbs on its own after NAV_TAKEOFF (a velocity setpoint would cut the takeoff short);
-        # PX4 climbs on our setpoints, and needs them while it arms too (or OFFBOARD is lost).
-        climbing_by_setpoints = self.phase in (Phase.ARMING, Phase.CLIMBING) and self.tel.is_px4
-        if self.phase in (Phase.STREAMING, Phase.HOVER, Phase.FLYING, Phase.RELEASED) or climbing_by_setpoints:
+        # The phases with setpoints are the dialect's (ArduPilot's takeoff is cut short by one, PX4 climbs on them).
+        if self.phase in self.dialect.setpoints_in:
             self.control(now_s)
 
     def watch_autopilot(self, now_s: float) -> None:
@@ -749,7 +448,7 @@ class Controller:
             return
         was = self.custody
         self.custody = takeover.watch(
-            was, custom_mode=tel.custom_mode, armed=tel.armed, airborne=self.airborne(), px4=tel.is_px4
+            was, custom_mode=tel.custom_mode, armed=tel.armed, airborne=self.airborne(), px4=self.dialect.px4
         )
         lost = self.custody.lost
         if lost is None or was.lost is not None:
@@ -773,9 +472,11 @@ class Controller:
             alt_m=round(tel.relative_alt_m, 2),
             text=tel.statustext,
             phase=self.phase.value,
-            wall_time=self.wall_clock(),
+            wall_time=self.clock.wall(),
         )
-        self.pending_ms = None  # a lockstep step waiting for the neighbours is not answered either
+        self.sched = schedule.drop_pending(
+            self.sched
+        )  # a lockstep step waiting for the neighbours is not answered either
         self.set_phase(Phase.RELEASED, now_s)
         self.link.flush_log()
 
@@ -797,12 +498,10 @@ class Controller:
             self.set_phase(Phase.DONE, now_s)
 
     def released(self, j: int) -> bool:
-        """Has peer j's controller let go of its vehicle (its states say NOT_COOPERATING)? In lockstep from the
-        step after its first such state: whether that state of this very step is in yet is a race."""
-        first = self.released_at.get(j)
-        if first is None:
-            return False
-        return not self.cfg.lockstep or first < self.step_index(self.tel.position_time_ms or 0)
+        """Has peer j's controller let go of its vehicle (its states say NOT_COOPERATING)? (swarm.node.chain)"""
+        return chain.released(
+            self.released_at.get(j), self.step_index(self.tel.position_time_ms or 0), self.cfg.lockstep
+        )
 
     def out_of_swarm(self, j: int) -> bool:
         """Not in the chain any more: its controller vanished, or let go of its vehicle (which the filter still
@@ -818,9 +517,9 @@ class Controller:
         if st.flags & StateFlags.GPS_TIME:
             if tel.gps_offset_us is None or tel.position_time_ms is None or tel.position_received_s is None:
                 return None
-            since_s = (self.clock() - tel.position_received_s) * self.cfg.speedup
+            since_s = (self.clock.now() - tel.position_received_s) * self.cfg.speedup
             return (tel.position_time_ms * 1000 + tel.gps_offset_us) * 1e-6 + since_s
-        return self.wall_clock()
+        return self.clock.wall()
 
     def screen_stamp(self, st: PeerState) -> str | None:
         """The peer socket's screen: a stamp outside the window around our clock is refused (swarm.net.peers)."""
@@ -840,106 +539,50 @@ class Controller:
     # -- bring-up -------------------------------------------------------------------------------
 
     def bring_up(self, now_s: float) -> None:
-        tel, link, m = self.tel, self.link, self.cfg.mission
-        retry = now_s >= self.next_retry_s
-        if retry:
-            self.next_retry_s = now_s + RETRY_S
-        if self.phase is Phase.CONNECTING:
-            if tel.heartbeat_s is not None:
-                self.emit("connected", system_id=tel.system_id, autopilot="px4" if tel.is_px4 else "ardupilot")
-                self.set_phase(Phase.CONFIGURING, now_s)
-        elif self.phase is Phase.CONFIGURING:
-            if retry:
-                for msg_id in WANTED:
-                    link.request_interval(msg_id, m.period_s)
-                for msg_id in WANTED_EACH_SECOND:
-                    link.request_interval(msg_id, 1.0)
-            timeout_settled = self.configure_setpoint_timeout(now_s, retry)
-            if (
-                timeout_settled
-                and tel.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) is not None
-                and tel.position_time_ms is not None
-            ):
-                self.set_phase(Phase.STREAMING if tel.is_px4 else Phase.WAIT_ARMABLE, now_s)
-        elif self.phase is Phase.WAIT_ARMABLE:
-            if tel.armable:
-                self.set_phase(Phase.MODE, now_s)
-        elif self.phase is Phase.MODE:
-            if tel.custom_mode == COPTER_MODES["GUIDED"]:
-                self.set_phase(Phase.ARMING, now_s)
-            elif retry:
-                link.set_mode(COPTER_MODES["GUIDED"])
-        elif self.phase is Phase.STREAMING:
-            # PX4 refuses OFFBOARD until setpoints have streamed for a while; control() streams them.
-            position = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-            if retry and self.cfg.lockstep:
-                link.request_interval(position, min(m.period_s, PX4_STREAM_PERIOD_S))
-            if now_s - self.phase_since_s > 1.2:
-                if (tel.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD:
-                    if self.cfg.lockstep:
-                        link.request_interval(position, m.period_s)  # one report a step again
-                    self.set_phase(Phase.ARMING, now_s)
-                elif retry:
-                    link.set_mode(PX4_MAIN_MODE_OFFBOARD)
-        elif self.phase is Phase.ARMING:
-            if tel.armed:
-                self.set_phase(Phase.CLIMBING if tel.is_px4 else Phase.TAKEOFF, now_s)
-            elif retry:
-                link.arm()
-        elif self.phase is Phase.TAKEOFF:
-            if tel.relative_alt_m > 0.2 or tel.acks.get(mavlink.MAV_CMD_NAV_TAKEOFF) == mavlink.MAV_RESULT_ACCEPTED:
-                self.set_phase(Phase.CLIMBING, now_s)
-            elif retry:
-                link.takeoff(m.site.altitude_m)
-        elif self.phase is Phase.CLIMBING and self.airborne():
-            self.set_phase(Phase.HOVER, now_s)
-
-    def configure_setpoint_timeout(self, now_s: float, retry: bool) -> bool:
-        """Read the autopilot's setpoint timeout and set it as the mission asks (swarm.core.safety's
-        setpoint_timeout_target_s); True once done, or once PARAM_WAIT_S have gone by without (an autopilot
-        that does not answer, or refuses the value: the value planned for is then what it said, or its default)."""
-        if self.timeout_reported:
-            return True
-        tel, m = self.tel, self.cfg.mission
-        name = SETPOINT_TIMEOUT_PARAM[tel.is_px4]
-        current = tel.params.get(name)
-        auto_s = safety.auto_setpoint_timeout_s(
-            period_s=m.period_s,
-            cruise_speed_m_s=m.law.cruise_speed_x_m_s,
-            sensing_radius_m=m.sensing_radius_m,
-            safety_radius_m=m.safety_radius_m,
-            params=margins.safety_params(m),
+        """One step of bring-up (swarm.node.bringup), its actions carried out in order."""
+        was = bringup.BringUp(
+            self.phase, self.phase_since_s, self.next_retry_s, self.timeout_was_s, self.timeout_reported
         )
-        setting = m.safety.setpoint_timeout
-        target = None if current is None else safety.setpoint_timeout_target_s(setting, current, auto_s)
-        if current is not None and target is None:
-            if self.timeout_was_s is None:
-                self.timeout_was_s = current
-            self.timeout_reported = True
-            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=True)
-            return True
-        if now_s - self.phase_since_s > PARAM_WAIT_S:
-            self.timeout_reported = True
-            self.table.counts["setpoint_timeout_unsettled"] += 1
-            self.emit("setpoint_timeout", param=name, was_s=self.timeout_was_s, now_s=current, settled=False)
-            return True
-        if retry:
-            if target is None:
-                self.link.param_read(name)
-            else:
-                if self.timeout_was_s is None:
-                    self.timeout_was_s = current
-                self.link.param_set(name, target)
-        return False
+        state, actions = bringup.next_phase(was, self.tel, now_s, self.bring_up_config)
+        self.next_retry_s, self.timeout_was_s, self.timeout_reported = (
+            state.retry_s,
+            state.timeout_was_s,
+            state.timeout_settled,
+        )
+        link = self.link
+        for action in actions:
+            match action:
+                case bringup.RequestInterval(message_id, interval_s):
+                    link.request_interval(message_id, interval_s)
+                case bringup.SetMode(custom_mode):
+                    link.set_mode(custom_mode)
+                case bringup.Arm():
+                    link.arm()
+                case bringup.Takeoff(altitude_m):
+                    link.takeoff(altitude_m)
+                case bringup.ReadParam(name):
+                    link.param_read(name)
+                case bringup.SetParam(name, value):
+                    link.param_set(name, value)
+                case bringup.Emit(event, data):
+                    self.emit(event, **data)
+                case bringup.Count(name):
+                    self.table.counts[name] += 1
+        self.set_phase(state.phase, now_s)
+
+    @property
+    def dialect(self) -> bringup.Dialect:
+        """How this autopilot is flown (from its HEARTBEAT; ArduPilot's until one has come)."""
+        return bringup.dialect_for(self.tel.autopilot)
 
     def setpoint_timeout_s(self) -> float:
         """How long the autopilot flies a setpoint before it brakes: what it said, else its dialect's default."""
-        value = self.tel.params.get(SETPOINT_TIMEOUT_PARAM[self.tel.is_px4])
-        return SETPOINT_TIMEOUT_S[self.tel.is_px4] if value is None or value <= 0.0 else value
+        value = self.tel.params.get(self.dialect.setpoint_timeout_param)
+        return self.dialect.setpoint_timeout_default_s if value is None or value <= 0.0 else value
 
     def restore_setpoint_timeout(self) -> None:
         """Put back the setpoint timeout bring-up changed (ArduPilot keeps parameters over a reboot)."""
-        name = SETPOINT_TIMEOUT_PARAM[self.tel.is_px4]
+        name = self.dialect.setpoint_timeout_param
         now = self.tel.params.get(name)
         if self.timeout_was_s is not None and now is not None and abs(now - self.timeout_was_s) > 1e-3:
             with contextlib.suppress(OSError):  # an autopilot already gone keeps what it has
@@ -949,58 +592,27 @@ class Controller:
     # -- control --------------------------------------------------------------------------------
 
     def due(self, now_s: float) -> int | None:
-        """The telemetry time (ms) of a step to answer now, or None."""
+        """The telemetry time (ms) of a step to answer now, or None (swarm.node.schedule)."""
         t = self.tel.position_time_ms
-        if t is None:
-            return None
-        if self.cfg.lockstep:
-            if t == self.last_step_ms:
-                return None
-            ring = self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR
-            if ring and self.phase is not Phase.STREAMING and not self.tel.ring_complete(t):
-                return None
-            return t
-        period = self.cfg.mission.period_s / self.cfg.speedup
-        if self.phase in (Phase.HOVER, Phase.FLYING, Phase.RELEASED):
-            return self.report_due(t, now_s, period)
-        if now_s < self.next_tick_s:
-            return None
-        if self.phase is Phase.STREAMING:
-            period = min(period, PX4_STREAM_PERIOD_S / self.cfg.speedup)
-        self.next_tick_s = max(self.next_tick_s + period, now_s)
-        return t
-
-    def report_due(self, t: int, now_s: float, period: float) -> int | None:
-        """Wall clock, hovering or flying: answer each new position report at once, so the setpoint acts
-        from the autopilot's next tick (as in model (3), the step's command from the step's position); a
-        free-running tick would answer it up to a period late, at a phase of its own. Without a new report
-        for 1.5 periods, the last known one is answered again (the setpoint stream must not stop)."""
-        fresh = t != self.last_step_ms
-        if not fresh and now_s < self.next_tick_s:
-            return None
-        if self.phase is Phase.FLYING:
+        ring = self.cfg.mission.border_source is BorderSource.DISTANCE_SENSOR
+        # Lockstep: a step waits for the whole ring of its time (but PX4's stream before OFFBOARD does not).
+        ring_ready = not (ring and self.phase is not Phase.STREAMING) or (t is not None and self.tel.ring_complete(t))
+        self.sched, t, answer = schedule.due(self.sched, t, now_s, self.phase, ring_ready, self.pace)
+        if answer is not None:
             self.table.counts["ticks"] += 1
-            if not fresh:
+            if answer.stale:
                 self.table.counts["stale_ticks"] += 1
-            # Answered more than a tenth of a period after it came: the autopilot flew the old setpoint
-            # that much longer (a report later than due is the autopilot's lateness, not ours).
             else:
-                delay_s = now_s - (self.woke_s if self.woke_s is not None else now_s)
-                self.table.counts["answer_delay_us"] += round(delay_s * 1e6 * self.cfg.speedup)  # autopilot time
-                self.table.counts["late_ticks"] += delay_s > 0.1 * period
-        if fresh:
-            self.report_due_s = now_s + period
-            self.woke_s = None
-            self.timesync_due_s = now_s + QUIET_SHARE * period
-        self.next_tick_s = now_s + 1.5 * period
+                self.table.counts["answer_delay_us"] += round(answer.delay_s * 1e6 * self.cfg.speedup)  # autopilot s
+                self.table.counts["late_ticks"] += answer.late(self.pace)
         return t
 
     def control(self, now_s: float) -> None:
-        if self.pending_ms is not None:
-            if self.neighbours_in(self.pending_ms) or now_s >= self.pending_deadline_s:
-                if not self.neighbours_in(self.pending_ms):
-                    self.table.counts["neighbour_wait_timeout"] += 1
-                waited, self.pending_ms = self.pending_ms, None
+        if self.sched.pending_ms is not None:
+            ready = self.neighbours_in(self.sched.pending_ms)
+            self.sched, waited, timed_out = schedule.settle_pending(self.sched, now_s, ready)
+            self.table.counts["neighbour_wait_timeout"] += timed_out
+            if waited is not None:
                 self.act(waited, now_s)
             return
         t = self.due(now_s)
@@ -1011,7 +623,7 @@ class Controller:
             # (GUIDED timeout) holds it, and we resume when it is back.
             self.table.counts["skipped_autopilot_lost"] += 1
             return
-        self.last_step_ms = t
+        self.sched = schedule.answered(self.sched, t)
         k = self.step_index(t)
         if self.phase is Phase.FLYING and self.answered_step is not None and k > self.answered_step:
             # A step whose telemetry never came: the setpoint before was held (by the autopilot, or by a relay
@@ -1041,58 +653,34 @@ class Controller:
         if self.phase is Phase.HOVER and self.start_step is not None and k >= self.start_step and joined:
             self.set_phase(Phase.FLYING, now_s)
             self.law_step0 = k
-            self.emit("law_start", step=k, time_ms=t, wall_time=self.wall_clock())
+            self.emit("law_start", step=k, time_ms=t, wall_time=self.clock.wall())
         if self.phase is Phase.RELEASED and self.law_step0 is None and k >= (self.start_step or math.inf):
             self.law_step0 = k  # released before the law started: its flight still ends with the others'
         if self.phase is Phase.FLYING and self.cfg.lockstep and not self.neighbours_in(t):
-            self.pending_ms, self.pending_deadline_s = t, now_s + self.cfg.peer_wait_s
+            self.sched = schedule.hold_for_neighbours(self.sched, t, now_s, self.cfg.peer_wait_s)
             return
         self.act(t, now_s)
 
     def neighbours_in(self, time_ms: int) -> bool:
-        """Has the state of this step arrived from every UAV the law waits for: the chain neighbours, and
-        with a plan every UAV that has not vanished (their beacons carry the main heading and UAV n's
-        border samples; in lockstep the run is then the same whatever the packets' timing)."""
-        k = self.step_index(time_ms)
-        return all(self.peer_io.arrived.get(j, -1) >= k for j in self.waited_for())
+        """Has the state of this step arrived from every UAV the law waits for (swarm.node.chain.waited_for)?"""
+        return chain.all_in(self.peer_io.arrived, self.step_index(time_ms), self.waited_for())
 
     def waited_for(self) -> list[int]:
-        if self.planner is None:
-            return self.chain_neighbours()
-        return [j for j in range(1, self.cfg.mission.n + 1) if j != self.cfg.uav and not self.out_of_swarm(j)]
+        m = self.cfg.mission
+        return chain.waited_for(self.cfg.uav, m.n, self.cfg.role, self.planner is not None, self.out_of_swarm)
 
     def vanished(self, j: int) -> bool:
-        """Heard once, silent for ``vanished_after_s`` now. In lockstep counted in steps from its newest
-        state of an earlier step: whether its state of this very step is in yet is a race, and deciding on
-        it would make the chain (and the run) depend on process timing."""
+        """Heard once, silent for ``vanished_after_s`` now: in lockstep in steps (swarm.node.chain)."""
         if self.cfg.lockstep:
-            steps = self.heard_steps.get(j)
-            if not steps:
-                return False
             k = self.step_index(self.tel.position_time_ms or 0)
-            before = [s for s in steps if s < k]
-            if not before:
-                return False  # only this step's state so far: heard just now
-            return (k - max(before)) * self.cfg.mission.period_s > self.vanished_after_s
-        if self.table.newest(j) is None:
-            return False
-        return self.table.age(j, self.peer_clock(self.clock())) > self.vanished_after_s
+            return chain.vanished_by_steps(
+                self.heard_steps.get(j, ()), k, self.cfg.mission.period_s, self.vanished_after_s
+            )
+        age = None if self.table.newest(j) is None else self.table.age(j, self.peer_clock(self.clock.now()))
+        return chain.vanished_by_age(age, self.vanished_after_s)
 
     def chain_neighbours(self) -> list[int]:
-        if self.cfg.role is not Role.MIDDLE:
-            return []
-        return [j for j in (self.linked(-1), self.linked(+1)) if j is not None]
-
-    def linked(self, direction: int) -> int | None:
-        """This UAV's chain neighbour on one side: UAV i -/+ 1, or, when that one has vanished (heard once,
-        stale now), the next one along the chain that has not, so the line closes again. The paper keeps
-        a fixed chain; a UAV whose controller died would otherwise leave its neighbours unlinked."""
-        j = self.cfg.uav + direction
-        while 1 <= j <= self.cfg.mission.n:
-            if not self.out_of_swarm(j):
-                return j
-            j += direction
-        return None
+        return chain.chain_neighbours(self.cfg.uav, self.cfg.mission.n, self.cfg.role, self.out_of_swarm)
 
     def broadcast(self, step: int, now_s: float) -> None:
         released = self.phase is Phase.RELEASED
@@ -1177,7 +765,6 @@ class Controller:
         response = margins.response_time_s(m) if m.safety.prediction else 0.0
         x, y = self.predicted_self(mx, my, lead, response)
         lead += response  # the neighbours: along what they fly, all the way
-        site = m.site
         k = self.step_index(self.tel.position_time_ms or 0)
         newest = {j: st for j in range(1, m.n + 1) if j != self.cfg.uav and (st := self.table.newest(j)) is not None}
         ages = {j: self.peer_age_s(st, k) for j, st in newest.items()}
@@ -1192,104 +779,41 @@ class Controller:
             }
         else:
             fresh = {j: st for j in newest if (st := self.table.fresh(j, self.peer_clock(now_s))) is not None}
-        by_sysid = {st.autopilot_sysid: j for j, st in newest.items() if st.autopilot_sysid}
-        # The barrier sensor first: the traffic reports of this telemetry burst (what the autopilot saw at
-        # this step, whoever's controller is alive), so a lockstep run does not depend on packet timing.
-        sensed: list[tuple[float, float]] = []
-        near: list[Near] = []
-        seen: dict[int, tuple[float, float]] = {}  # moving vehicles, by ICAO address (its system id)
-        stopped: list[tuple[float, float]] = []
-        waited = set(self.waited_for())
-        for icao, tr in self.tel.traffic.items():
-            if icao == self.tel.system_id or tr.position_seq < self.tel.position_seq - 1:
-                continue
-            n, e = frames.geodetic_to_ned(site, tr.lat_deg, tr.lon_deg)
-            tx, ty = (float(v) for v in frames.ned_to_valley(site, n, e))
-            if math.hypot(tx - mx, ty - my) > m.sensing_radius_m:
-                continue
-            # A vehicle flying the law never goes slower than v_min; one that hovers has lost its
-            # controller and is an obstacle, not a neighbour.
-            if tr.speed_m_s < 0.5 * m.law.speed_min_m_s:
-                stopped.append((tx, ty))
-                near.append(Near(tx, ty, 0.0, 0.0, 0.0, 0.0, False))
-                sensed.append((tx, ty))
-                continue
-            j = by_sysid.get(icao)
-            st = None if j is None else fresh.get(j)
-            if st is not None and not self.cfg.lockstep:  # a peer: it says what it flies
-                vx, vy = st.speed_m_s * math.cos(st.heading_rad), st.speed_m_s * math.sin(st.heading_rad)
-                speed = st.speed_m_s
-            else:
-                # Only the sensor sees it, or lockstep: what the sensor says it flies, from this burst like its
-                # position (whether the peer's state of this very step is in yet is a race).
-                vx, vy, speed = traffic_velocity(site, tr)
-            # A peer whose last state is older than a step (beyond its link's usual lag, swarm.node.lag) did
-            # not answer it: its vehicle flies a setpoint not planned for now, and once none has reached it for
-            # the autopilot's timeout it brakes where it is. Not our partner in the barrier then, and kept clear
-            # of where it is as well as of where it goes. In lockstep only the peers waited for have a state of
-            # each step for certain (or its wait timed out): another's may merely not have been read yet, and a
-            # run must not depend on that.
-            missed = (
-                j is not None
-                and j in ages
-                and self.peer_lag.missed(j, step_s, ages[j], m.period_s)
-                and (not self.cfg.lockstep or j in waited)
-            )
-            if missed:
-                self.table.counts["peer_missed_step"] += 1
-                near.append(Near(tx, ty, 0.0, 0.0, 0.0, 0.0, False))
-            if st is not None and j is not None and not self.cfg.lockstep and ages[j] <= 0.0:
-                # Its state is for an instant no earlier than this burst (where it will be once its own setpoint
-                # acts, broadcast): that, carried along the command it sends, beats the sensor's fix carried
-                # along it, which misses the commands still on their way to its autopilot.
-                tx, ty = predicted(st, ages[j] + lead)
-            elif lead != 0.0:
-                tx, ty = tx + vx * lead, ty + vy * lead
-            seen[icao] = (tx, ty)
-            sensed.append((tx, ty))
-            near.append(Near(tx, ty, vx, vy, 0.0, speed, st is not None and self.cooperating(st) and not missed))
-        heard: dict[int, tuple[float, float]] = {}
-        for j, last in newest.items():
-            if ages[j] > 0 and last.autopilot_sysid in seen:
-                # Its message of this step is late or lost (or it fell silent), but the sensor shows its
-                # vehicle now (peers say their autopilot's system id): the sensor's position, not a guess.
-                heard[j] = seen[last.autopilot_sysid]
-                continue
-            st = fresh.get(j)
-            if st is not None:
-                heard[j] = predicted(st, ages[j] + lead)
-                if self.phase is Phase.FLYING:
-                    self.peer_age = self.peer_age.add(ages[j])
-        # Then the network: peers within R_s that the sensor does not show (no ADS-B on board, say).
-        for j, pos in heard.items():
-            close = math.hypot(pos[0] - x, pos[1] - y) <= m.sensing_radius_m
-            if close and all(math.hypot(pos[0] - s[0], pos[1] - s[1]) > 1.0 for s in sensed):
-                sensed.append(pos)
-                st = fresh[j]  # a sensor position is in ``sensed`` already: this one came from the state
-                vx, vy = st.speed_m_s * math.cos(st.heading_rad), st.speed_m_s * math.sin(st.heading_rad)
-                near.append(Near(pos[0], pos[1], vx, vy, ages[j], st.speed_m_s, self.cooperating(st)))
-        partner = None
-        if self.cfg.role is not Role.MIDDLE:
-            other = m.n if self.cfg.uav == 1 else 1
-            close = other in heard and math.hypot(heard[other][0] - x, heard[other][1] - y) <= m.sync_range_m
-            if close and not self.released(other):
-                partner = heard[other]
-        prev_j, next_j = (self.linked(-1), self.linked(+1)) if self.cfg.role is Role.MIDDLE else (None, None)
+        others = view.fuse(
+            self.seeing,
+            self.tel,
+            (mx, my),
+            (x, y),
+            lead,
+            newest,
+            ages,
+            fresh,
+            set(self.waited_for()),
+            self.cooperating,
+            self.released,
+            lambda j, age_s: self.peer_lag.missed(j, step_s, age_s, m.period_s),
+        )
+        self.table.counts["peer_missed_step"] += others.missed_steps
+        if self.phase is Phase.FLYING:
+            for age_s in others.ages_s:
+                self.peer_age = self.peer_age.add(age_s)
+        heard = others.heard
+        prev_j, next_j = chain.links(self.cfg.uav, m.n, self.cfg.role, self.out_of_swarm)
         if (prev_j, next_j) != self.links:
-            if self.links != (None, None) or (prev_j, next_j) != (self.cfg.uav - 1, self.cfg.uav + 1):
+            if chain.relinked(self.links, (prev_j, next_j), self.cfg.uav):
                 self.emit("relinked", prev=prev_j, next=next_j)
             self.links = (prev_j, next_j)
         return View(
             x,
             y,
             borders,
-            sensed,
+            others.sensed,
             None if prev_j is None else heard.get(prev_j),
             None if next_j is None else heard.get(next_j),
-            partner,
+            others.partner,
             feet,
-            stopped,
-            near,
+            others.stopped,
+            others.near,
             None if (x, y) == (mx, my) else (mx, my),
         )
 
@@ -1352,7 +876,7 @@ class Controller:
             age_s,
             latency_s,
             gps_s,
-            self.wall_clock() - (now_s - sample_local_s),
+            self.clock.wall() - (now_s - sample_local_s),
         )
 
     def peer_clock(self, now_s: float) -> float:
@@ -1376,7 +900,7 @@ class Controller:
             age_s = t.sample_gps_s - st.time_s
         else:
             self.table.counts["peer_age_by_arrival"] += 1
-            age_s = self.table.age(st.sender, self.peer_clock(self.clock()))
+            age_s = self.table.age(st.sender, self.peer_clock(self.clock.now()))
         return min(max(age_s, -5.0), 5.0)
 
     def steer(self, step: int, now_s: float) -> View:
@@ -1460,153 +984,32 @@ class Controller:
         return Command(np.array([wrap_angle(h0 + turn)]), np.array([speed]))
 
     def safe(self, v: View, before: Command, frame_rad: float) -> Command:
-        """The law's command through the safety filter (swarm/core/safety.py), a batch of one: every vehicle within
-        R_s a neighbour, every sensed border point a barrier, the margins from what this step measured."""
-        m = self.cfg.mission
-        params = per_period = margins.safety_params(m)
-        hold = self.hold_periods
+        """The law's command through the safety filter (swarm.node.safety_step), with this step's measurements."""
         k = self.step_index(self.tel.position_time_ms or 0)
-        blind_cap_m_s = math.inf
-        if self.lossy_until_step is not None and k <= self.lossy_until_step:
-            # A link that loses telemetry loses setpoints too, unseen: the last one that got through flies on
-            # until the next does, or until the autopilot's setpoint timeout brakes the vehicle. Any command may
-            # be that one; each is planned to keep its share of the room for as long, and no faster than what it
-            # cannot see allows (safety.blind_speed_m_s).
-            timeout_s = self.setpoint_timeout_s()
-            hold = max(hold, timeout_s / m.period_s)
-            blind_cap_m_s = safety.blind_speed_m_s(
-                sensing_radius_m=m.sensing_radius_m, safety_radius_m=m.safety_radius_m, blind_s=timeout_s, params=params
-            )
-        if hold > 1.0:
-            # A command may fly for hold periods before the next one acts: the same share of the room over that
-            # whole time.
-            params = dataclasses.replace(params, gain_per_s=params.gain_per_s / hold)
-        declared = margins.declared(m)  # what the mission says it does not know (the same for every UAV)
-        # What this UAV measures it does not know: how far its own prediction (the command flown for T from
-        # where it saw itself) was off lately; it covers the latency's spread, lag, wind, noise. Without
-        # prediction, the whole latency as well.
-        acts_s = (self.tel.position_time_ms or 0) / 1000.0 + self.timing.latency_s
-        if self.expected is not None and acts_s > self.expected[4]:
-            # Where the last command should have carried the UAV's predicted position by now (a step whose
-            # telemetry was lost is two periods on, not one).
-            ex, ey, evx, evy, then_s = self.expected
-            gone = acts_s - then_s
-            off = math.hypot(v.x_m - ex - evx * gone, v.y_m - ey - evy * gone) - RESIDUAL_RESOLUTION_M
-            # Against a border sensed at both steps the same error is measured by range, free of the position's
-            # noise (which own_margin_m covers apart): the clearance the prediction expected against the one
-            # seen now. That is what the motion did that the prediction left out.
-            by_range = [
-                abs(
-                    (ex + evx * gone - b.line[0]) * b.line[2]
-                    + (ey + evy * gone - b.line[1]) * b.line[3]
-                    - ((v.x_m - s.line[0]) * s.line[2] + (v.y_m - s.line[1]) * s.line[3])
-                )
-                for s in self.contained.current_seen
-                if (b := s.before) is not None and b.steps_ago == 0 and math.isfinite(b.line[2] + s.line[2])
-            ]
-            if by_range:
-                off = max(by_range) - RESIDUAL_RESOLUTION_M
-            self.residual_m = float(
-                safety.residual_bound_m(np.array([self.residual_m]), np.array([max(0.0, off)]), m.period_s)[0]
-            )
-        unpredicted_s = 0.0 if m.safety.prediction else self.timing.latency_s
-        own = safety.own_margin_m(
-            position_uncertainty_m=declared.position_m,
-            latency_s=unpredicted_s,
-            speed_m_s=m.law.speed_max_m_s,
-            gain_per_s=params.gain_per_s,
-            extra_m=declared.disturbance_m
-            + declared.extra_m
-            + TELEMETRY_RESOLUTION_M
-            # The residual is measured over the time a command really flew (a lost step's two periods), over
-            # which the barrier gives back gamma T of the room: the per-period gain, not the held one.
-            + float(safety.residual_margin_m(np.array(self.residual_m), per_period)),
+        out = safety_step.filter_step(
+            self.cfg.mission,
+            v,
+            self.command,
+            before,
+            frame_rad,
+            contained=self.contained,
+            position_time_s=(self.tel.position_time_ms or 0) / 1000.0,
+            latency_s=self.timing.latency_s,
+            hold_periods=self.hold_periods,
+            lossy=self.lossy_until_step is not None and k <= self.lossy_until_step,
+            setpoint_timeout_s=self.setpoint_timeout_s(),
+            expected=self.expected,
+            residual_m=self.residual_m,
+            flown_velocity=self.flown_velocity(),
+            heading_rad=self.heading(),
+            lockstep=self.cfg.lockstep,
+            trace=self.trace_out is not None,
         )
-        # Borders are sensed by range from where the UAV is: none of its position's error is in where they are.
-        border_own = max(0.0, float(own) - declared.position_m)
-        near = v.near
-        peers = safety.Neighbours(
-            np.zeros(len(near), dtype=np.intp),
-            np.array([u.x_m for u in near], dtype=float),
-            np.array([u.y_m for u in near], dtype=float),
-            np.array([u.vel_x_m_s for u in near], dtype=float),
-            np.array([u.vel_y_m_s for u in near], dtype=float),
-            safety.peer_margin_m(
-                position_uncertainty_m=declared.position_m,
-                # How much older what we know of it is than our own fix (a state broadcast ahead, for when its
-                # setpoint acts, is not old).
-                age_s=np.array([max(0.0, u.age_s) + unpredicted_s for u in near], dtype=float),
-                speed_m_s=np.array([u.speed_m_s for u in near], dtype=float),
-            ),
-            np.array([u.cooperating for u in near], dtype=bool),
-        )
-        # Each border point with the inward normal that containment keeps for it (swarm/core/containment.py): seen
-        # from just outside, the direction from the border to the UAV would point further out.
-        lines = list(self.contained.barrier_lines)
-        crossed = self.contained.crossed
-        if crossed is not None and crossed not in lines:
-            lines.append(crossed)  # out of sight: still the way back
-        feet = [(q[0], q[1]) for q in lines]
-        normals = [(q[2], q[3]) for q in lines]
-        borders = safety.BorderPoints(
-            np.zeros(len(feet), dtype=np.intp),
-            np.array([f[0] for f in feet], dtype=float),
-            np.array([f[1] for f in feet], dtype=float),
-            np.array([q[0] for q in normals], dtype=float),
-            np.array([q[1] for q in normals], dtype=float),
-        )
-        # The velocity flown now, as measured (a vehicle that cannot stop at once keeps its stopping point clear):
-        # of this position's time, not a LOCAL_POSITION_NED that a lost frame left behind.
-        measured = self.flown_velocity()
-        flown = None if measured is None else (np.array([measured[0]]), np.array([measured[1]]))
-        command, heading_before = self.command, np.asarray(before.heading_rad, dtype=float)
-        if not self.cfg.lockstep and margins.vehicle_loop(m) is None:
-            # Model (3) turns at a limited rate from where it points, not from the command before: with a latency
-            # it still points short of that when this command acts, and flies this one turned from there. A
-            # hover (no velocity, no direction) turns it not at all. The filter judges (and sends) the command as
-            # it will be flown.
-            share = min(1.0, self.timing.latency_s / m.period_s) if float(before.speed_m_s[0]) > 0.0 else 0.0
-            h_act = turned_toward(self.heading(), float(heading_before[0]), m.law.max_turn_rad * share)
-            h_new = turned_toward(h_act, float(self.command.heading_rad[0]), m.law.max_turn_rad)
-            command = Command(np.array([h_new]), np.asarray(self.command.speed_m_s, dtype=float))
-            heading_before = np.array([h_act])
-        capped_m_s = max(0.0, float(command.speed_m_s[0]) - blind_cap_m_s)
-        if capped_m_s > 0.0:
-            command = Command(np.asarray(command.heading_rad, dtype=float), np.array([blind_cap_m_s]))
-        out = safety.filter_command(
-            x_m=np.array([v.x_m]),
-            y_m=np.array([v.y_m]),
-            command=command,
-            heading_before_rad=heading_before,
-            speed_before_m_s=np.asarray(before.speed_m_s, dtype=float),
-            frame_rad=np.array([frame_rad]),
-            own_margin=np.atleast_1d(own),
-            neighbours=peers,
-            borders=borders,
-            params=params,
-            vel_x_m_s=None if flown is None else flown[0],
-            vel_y_m_s=None if flown is None else flown[1],
-            border_margin=np.array([border_own]),
-        )
-        speed = float(out.command.speed_m_s[0])
-        # The filter's change, or the blind cap's before it (the turn is the autopilot's, flown either way).
-        correction_m_s = max(float(out.correction_m_s[0]), capped_m_s)
-        corrected = bool(out.corrected[0]) or capped_m_s > 0.0
-        if self.trace_out is not None:
-            self.traced.update(
-                own_margin_m=round(float(own), 4),
-                border_margin_m=round(border_own, 4),
-                residual_m=round(self.residual_m, 4),
-                hold_periods=round(hold, 3),
-                law=[round(float(self.command.heading_rad[0]), 4), round(float(self.command.speed_m_s[0]), 4)],
-                flown_vel=None if flown is None else [round(float(flown[0][0]), 3), round(float(flown[1][0]), 3)],
-                borders=[[round(q, 3) for q in line] for line in lines],
-                outside=self.contained.outside,
-                near=[[round(u.x_m, 3), round(u.y_m, 3), round(u.age_s, 3), u.cooperating] for u in near],
-                infeasible=bool(out.infeasible[0]),
-            )
-        self.tally = self.tally.add(corrected, correction_m_s, bool(out.infeasible[0]), speed < m.law.speed_min_m_s)
-        self.table.counts["safety"] += corrected
+        self.residual_m = out.residual_m
+        self.traced.update(out.trace)
+        below_min = float(out.command.speed_m_s[0]) < self.cfg.mission.law.speed_min_m_s
+        self.tally = self.tally.add(out.corrected, out.correction_m_s, out.infeasible, below_min)
+        self.table.counts["safety"] += out.corrected
         return out.command
 
     def act(self, time_ms: int, now_s: float) -> None:
