@@ -61,7 +61,7 @@ from swarm.net.protocol import PeerState, StateFlags
 from swarm.node import bringup, chain, margins, planned, safety_step, schedule, view
 from swarm.node.bringup import Phase
 from swarm.node.clock import Clock, RealClock
-from swarm.node.lag import PeerLag
+from swarm.node.lag import LAG_MEMORY_PERIODS, PeerLag
 from swarm.node.transport import AutopilotTransport, PeerTransport
 from swarm.node.view import (
     RING_MEMORY_S,
@@ -148,7 +148,7 @@ class Controller:
     telemetry_age: Stat = field(default_factory=Stat)
     latency: Stat = field(default_factory=Stat)
     peer_age: Stat = field(default_factory=Stat)
-    peer_lag: PeerLag = field(default_factory=lambda: PeerLag(HOLD_MEMORY_S))  # each peer link's usual age
+    peer_lag: PeerLag = field(init=False)  # each peer link's usual age
     tally: safety.Tally = field(default_factory=safety.Tally)
     estimate: estimate.Estimate | None = None  # own position, with GPS noise declared (swarm.core.estimate)
     estimate_time_ms: int | None = None  # the position time of the fix it took in last
@@ -184,6 +184,7 @@ class Controller:
         # Silent this long, a peer has vanished (its neighbours re-link); shorter gaps are dead-reckoned.
         self.vanished_after_s = max(10 * m.period_s, 2.5 * age)
         self.table = PeerTable(own=self.cfg.uav, swarm_size=m.n, max_age_s=age)
+        self.peer_lag = PeerLag(LAG_MEMORY_PERIODS * m.period_s)
         self.peer_io.screen = self.screen_stamp
         start = m.uavs[self.cfg.uav - 1]
         self.command = Command(np.array([start.heading_rad]), np.array([start.speed_m_s]))

@@ -5,7 +5,7 @@ brakes where it is once none has reached it for the autopilot's timeout: its nei
 of a vehicle that does not cooperate. Its state being old is the sign; but over a link that delays every
 datagram by a second every state is a second old, from a peer that answers every step. So the age that
 counts is the age beyond the link's own lag: the smallest age at which the peer's states were first seen
-over the last while. A peer that misses steps sends no new state, so its lag stays what the link showed
+over the last four periods. A peer that misses steps sends no new state, so its lag stays what the link showed
 while it was sending; a lag seen no more within the memory is forgotten (0: the plain age rules again).
 Pure: the caller passes each state's key, its age and the time.
 """
@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 
 # A peer state this many periods older than its link's usual lag missed a step.
 MISSED_STEP_PERIODS = 1.5
+# How long a first-seen age counts toward the lag: four states, enough for a jittered link's low end; a link
+# that slows down (its faults start, a route changes) is taken at its new lag after that long.
+LAG_MEMORY_PERIODS = 4
 
 
 @dataclass

@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from swarm.mission import loader
+from swarm.net.faults import LinkFaults
 from swarm.node.clock import FakeClock
 from swarm.node.controller import Controller, ControllerConfig, Phase
 from swarm.node.memory import MemoryAutopilot, PeerBus
@@ -35,7 +36,15 @@ def mission(n: int, duration_s: float) -> loader.Mission:
 class Swarm:
     """n controllers, each with its own in-memory autopilot, on one peer bus and one fake clock."""
 
-    def __init__(self, n: int, *, px4: bool = False, lockstep: bool = False, duration_s: float = 20.0) -> None:
+    def __init__(
+        self,
+        n: int,
+        *,
+        px4: bool = False,
+        lockstep: bool = False,
+        duration_s: float = 20.0,
+        peer_faults: LinkFaults | None = None,
+    ) -> None:
         self.mission = m = mission(n, duration_s)
         self.clock = FakeClock()
         self.bus = PeerBus()
@@ -51,7 +60,7 @@ class Swarm:
                 mission=m, uav=i, mavlink_url="memory", peer_bind=("", 0), peers=(), lockstep=lockstep
             )
             events = io.StringIO()
-            peers = self.bus.endpoint(i, lockstep=lockstep)
+            peers = self.bus.endpoint(i, lockstep=lockstep, faults=peer_faults, seed=i)
             self.controllers.append(Controller(cfg, ap, peers, clock=self.clock, events=events))
             self.controllers[-1].begin(self.clock.now())
             self.autopilots.append(ap)
@@ -201,3 +210,18 @@ def test_a_pilot_taking_the_vehicle_over_is_never_commanded_again_and_still_shar
     assert s.controllers[2].released(1)  # its peers know it does not cooperate
     s.fly(300.0)
     assert one.phase is Phase.DONE  # its flight ends with the mission's
+
+
+def test_a_peer_link_that_delays_every_state_leaves_the_neighbours_in_the_view() -> None:
+    """1.2 s on every peer datagram: each neighbour's state is three steps old when it is used, older than the
+    peer table's 1 s, yet the peer answers every step. Its age beyond the link's lag (swarm.node.lag) is what
+    makes it stale or a missed step, so the middle UAV keeps both neighbours in its view all flight."""
+    s = Swarm(3, lockstep=True, duration_s=20.0, peer_faults=LinkFaults(delay_s=1.2))
+    s.fly(300.0)
+    assert all(c.phase is Phase.DONE for c in s.controllers)
+    (done,) = s.named(2, "done")
+    ages = done["timing"]["peer_age_s"]
+    # Both neighbours at nearly every step once their first delayed states are in.
+    assert ages["count"] >= 2 * (done["flown"] - 6)
+    assert ages["mean"] >= 1.2 and ages["max"] <= 1.5 + 1e-9  # (the bring-up's states came undelayed)
+    assert done["counts"].get("peer_missed_step", 0) == 0
