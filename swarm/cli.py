@@ -11,8 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from swarm.core import metrics, safety
-from swarm.core.plan import LawStart
+from swarm.core import metrics
 from swarm.io import lifecycle, readfile, results, rundir
 from swarm.mission import loader as mission
 from swarm.net import keys, signing
@@ -146,18 +145,7 @@ def _sim(args: argparse.Namespace) -> int:
     m = mission.loads(text, str(args.mission))
     out = _out_dir(args, m)
     flight = sim.run(m)
-    res: dict[str, Any] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
-    start = flight.plan_log.law_start_step if flight.plan_log is not None else None
-    res |= metrics.evaluate(
-        flight.trajectory, m.task, law_start_step=start if m.plan.law_start is not LawStart.AT_ONCE else None
-    )
-    res["mission_file"] = str(args.mission)
-    if flight.safety is not None:
-        res["safety"] = safety.summary(flight.safety, True)
-    plan_info = _plan_info(flight, m)
-    if plan_info:
-        res["main_heading_changes"] = len(plan_info["main_heading_changes"])
-        res["guard_corrections"] = plan_info["guard_corrections"]
+    res, plan_info = sim.outcome(flight, m, str(args.mission))
     with lifecycle.signals_held():  # a second Ctrl-C now would leave the run half written; it waits
         if plan_info:
             results.write_json(out / "plan.json", plan_info)
@@ -175,11 +163,6 @@ def _sim(args: argparse.Namespace) -> int:
     print(_summary(res))
     print(f"results in      {out}/")
     return EXIT_OK if flight.ended == "completed" else EXIT_FAILED
-
-
-def _plan_info(flight: sim.SimRun, m: mission.Mission) -> dict[str, Any]:
-    """plan.json: what the plan did (main-heading changes, law start, guard, virtual borders)."""
-    return sim.plan_summary(flight, sim.surroundings_m(flight.trajectory, m))
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -12,16 +12,17 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from swarm.core import baseline, dynamics, estimate, frames, gps, law, plan, safety
+from swarm.core import baseline, dynamics, estimate, frames, gps, law, metrics, plan, safety
 from swarm.core import wind as wind_streams
 from swarm.core.geometry import Nearest, PolylineBorder, Valley, nearest_each, pairs_within
 from swarm.core.law import Command, Observation, Role
 from swarm.core.metrics import Trajectory
-from swarm.core.plan import Beacon, PlannerState
+from swarm.core.plan import Beacon, LawStart, PlannerState
 from swarm.mission.loader import BorderRange, Mission
 from swarm.node import margins, planned
 
@@ -818,3 +819,24 @@ def clip_polyline(pts: FloatArray, extent_m: tuple[float, float, float, float]) 
         t = max(0.0, min(ts))
         out[end] = q + t * d
     return out
+
+
+def outcome(flight: SimRun, mission: Mission, mission_file: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A flight's result.json and plan.json (empty without a plan): one function for `swarm sim` and every run of
+    `swarm sweep`, so that a study's run and the same mission flown alone give the same figures."""
+    res: dict[str, Any] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
+    start = flight.plan_log.law_start_step if flight.plan_log is not None else None
+    res |= metrics.evaluate(
+        flight.trajectory,
+        mission.task,
+        law_start_step=start if mission.plan.law_start is not LawStart.AT_ONCE else None,
+    )
+    res["mission_file"] = mission_file
+    if flight.safety is not None:
+        res["safety"] = safety.summary(flight.safety, True)
+    # plan.json: what the plan did (main-heading changes, law start, guard, virtual borders).
+    plan_info: dict[str, Any] = dict(plan_summary(flight, surroundings_m(flight.trajectory, mission)))
+    if plan_info:
+        res["main_heading_changes"] = len(plan_info["main_heading_changes"])
+        res["guard_corrections"] = plan_info["guard_corrections"]
+    return res, plan_info
