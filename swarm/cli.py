@@ -1,4 +1,4 @@
-"""`swarm` command line: sim, check (run, view and controller come with the MAVLink engine), keys."""
+"""`swarm` command line: sim, run, sweep, check, view, plot, controller, keys."""
 
 from __future__ import annotations
 
@@ -57,6 +57,7 @@ SEED = _number(int, "a whole number >= 0", lambda v: v >= 0)
 STEP = _number(int, "a step number >= 0", lambda v: v >= 0)
 BAUD = _number(int, "a baud rate > 0", lambda v: v > 0)
 UAV = _number(int, "a UAV number >= 1", lambda v: v >= 1)
+WORKERS = _number(int, "a number of processes >= 1", lambda v: v >= 1)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -489,6 +490,30 @@ def cmd_controller(args: argparse.Namespace) -> int:
         peer_io.close()
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """`swarm sweep STUDY --out DIR`: every run of a study (swarm.study), then its tables and plots."""
+    from swarm.study import execute
+    from swarm.study import loader as study_loader
+
+    st = study_loader.load(args.study)
+    workers = args.workers or execute.default_workers()
+    for note in study_loader.notes(st):
+        print(f"note: {note}", file=sys.stderr)
+    print(
+        f"study           {st.name}: {len(st.cells)} cells x {len(st.seeds)} seeds = {len(st.runs)} runs,"
+        f" {st.engine.value} engine, {workers} workers"
+    )
+    with lifecycle.sigterm_as_sigint():  # SIGTERM stops as Ctrl-C does: what is done is kept, and tabled
+        done = execute.sweep(st, Path(args.out), workers=workers, resume=args.resume)
+    print(f"runs            {done.flown} flown now, {done.already} done before; {len(done.rows)} of {done.total} done")
+    print(f"tables in       {args.out}/runs.csv, runs.parquet, summary.csv")
+    if done.interrupted:
+        print("interrupted     swarm sweep --resume flies what is missing", file=sys.stderr)
+        return 130
+    print(f"plots in        {args.out}/plots/")
+    return EXIT_OK
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     m = mission.load(args.mission)
     print(
@@ -761,6 +786,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run", help="run directory written by swarm sim or swarm run")
     pl.add_argument("--out", help="where to write the PNG (default: RUN/figure.png)")
     pl.set_defaults(func=cmd_plot)
+    w = sub.add_parser("sweep", help="fly a study: every cell and seed of a study file, then its tables and plots")
+    w.add_argument("study", help="study YAML file (type: valley-sweep-study)")
+    w.add_argument("--out", required=True, help="output directory, new or empty (or the study's own, with --resume)")
+    w.add_argument("--workers", type=WORKERS, help="processes to fly on (default: every core)")
+    w.add_argument("--resume", action="store_true", help="go on with the study in --out: fly only what is missing")
+    w.set_defaults(func=cmd_sweep)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")
     c.add_argument(

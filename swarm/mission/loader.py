@@ -175,7 +175,7 @@ class Mission:
 _MISSING = object()
 
 
-def _finite_number(value: object) -> TypeGuard[int | float]:
+def finite_number(value: object) -> TypeGuard[int | float]:
     """A YAML number that is a finite float (an integer of 400 digits is not: float() overflows)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         return False
@@ -183,6 +183,11 @@ def _finite_number(value: object) -> TypeGuard[int | float]:
         return math.isfinite(value)
     except OverflowError:
         return False
+
+
+def kind_of(value: object) -> str:
+    """A value as an error message names it: "the number 3", "a list of 2 items", "nothing (null)"."""
+    return _kind(value)
 
 
 def _kind(value: object) -> str:
@@ -204,8 +209,9 @@ def _kind(value: object) -> str:
     return type(value).__name__
 
 
-class _Reader:
-    """Walks one mapping of the YAML tree, remembering which keys were read."""
+class Reader:
+    """Walks one mapping of the YAML tree, remembering which keys were read (mission and study files alike:
+    every error a :class:`MissionError` naming the file and the key path)."""
 
     def __init__(self, file: str, path: str, data: object) -> None:
         self.file = file
@@ -240,7 +246,7 @@ class _Reader:
         expected: str = "a number",
     ) -> float:
         value = self.raw(key, default)
-        if not _finite_number(value):
+        if not finite_number(value):
             raise self.error(self.sub(key), f"{expected}", value)
         if check is not None and not check(float(value)):
             raise self.error(self.sub(key), expected, value)
@@ -262,9 +268,9 @@ class _Reader:
             raise self.error(self.sub(key), "one of " + ", ".join(repr(v) for v in names), value)
         return enum(value)
 
-    def section(self, key: str, default: object = _MISSING) -> _Reader:
+    def section(self, key: str, default: object = _MISSING) -> Reader:
         value = self.raw(key, default)
-        return _Reader(self.file, self.sub(key), value)
+        return Reader(self.file, self.sub(key), value)
 
     def done(self) -> None:
         unknown = [k for k in self.data if k not in self.used]
@@ -278,7 +284,7 @@ class _Reader:
 _MAX_COORD_M = 1e6  # a valley of a thousand kilometres; beyond, segment lengths squared overflow
 
 
-def _point(reader: _Reader, path: str, p: object) -> tuple[float, float]:
+def _point(reader: Reader, path: str, p: object) -> tuple[float, float]:
     ok = (
         isinstance(p, list)
         and len(p) == 2
@@ -290,7 +296,7 @@ def _point(reader: _Reader, path: str, p: object) -> tuple[float, float]:
     return float(p[0]), float(p[1])
 
 
-def _polyline(reader: _Reader, path: str, value: list[object]) -> PolylineBorder:
+def _polyline(reader: Reader, path: str, value: list[object]) -> PolylineBorder:
     """Sampled points [[x, y], ...]: at least two, no point repeating the one before it."""
     if len(value) < 2:
         raise reader.error(path, "at least 2 [x, y] points", value)
@@ -307,7 +313,7 @@ class _OffsetSpec:
     offset_m: float
 
 
-def _border(reader: _Reader, key: str) -> Border | _OffsetSpec:
+def _border(reader: Reader, key: str) -> Border | _OffsetSpec:
     """A border spec: an expression string, a list of [x, y] points, or {offset_from, offset_m}."""
     value = reader.raw(key)
     path = reader.sub(key)
@@ -319,7 +325,7 @@ def _border(reader: _Reader, key: str) -> Border | _OffsetSpec:
     if isinstance(value, list):
         return _polyline(reader, path, value)
     if isinstance(value, dict):
-        sub = _Reader(reader.file, path, value)
+        sub = Reader(reader.file, path, value)
         other = sub.string("offset_from")
         if other not in ("upper", "lower") or other == key:
             raise sub.error(
@@ -333,13 +339,13 @@ def _border(reader: _Reader, key: str) -> Border | _OffsetSpec:
     raise reader.error(path, "an expression string, a list of [x, y] points or {offset_from, offset_m}", value)
 
 
-def _valley(reader: _Reader) -> tuple[Valley, tuple[float, float] | None]:
+def _valley(reader: Reader) -> tuple[Valley, tuple[float, float] | None]:
     v = reader.section("valley")
     specs = {key: _border(v, key) for key in ("upper", "lower")}
     x_range: tuple[float, float] | None = None
     raw_range = v.raw("x_range", None)
     if raw_range is not None:
-        numbers = [float(c) for c in raw_range if _finite_number(c)] if isinstance(raw_range, list) else []
+        numbers = [float(c) for c in raw_range if finite_number(c)] if isinstance(raw_range, list) else []
         ok = isinstance(raw_range, list) and len(raw_range) == 2 and len(numbers) == 2 and numbers[0] < numbers[1]
         if not ok or not math.isfinite(numbers[1] - numbers[0]):
             raise v.error(v.sub("x_range"), "[x_from, x_to] with x_from < x_to, finite numbers", raw_range)
@@ -354,14 +360,14 @@ def _valley(reader: _Reader) -> tuple[Valley, tuple[float, float] | None]:
     return Valley(upper=borders["upper"], lower=borders["lower"]), x_range
 
 
-def _whole(reader: _Reader, key: str, default: int, lo: int, hi: int) -> int:
+def _whole(reader: Reader, key: str, default: int, lo: int, hi: int) -> int:
     value = reader.number(
         key, default, check=lambda v: v == int(v) and lo <= v <= hi, expected=f"a whole number from {lo} to {hi}"
     )
     return int(value)
 
 
-def _main_heading(reader: _Reader, law: LawParams) -> HeadingPlan:
+def _main_heading(reader: Reader, law: LawParams) -> HeadingPlan:
     mh = reader.section("main_heading")
     default = HeadingPlan()
     mode = mh.choice("mode", HeadingMode, HeadingMode.FIXED)
@@ -380,7 +386,7 @@ def _main_heading(reader: _Reader, law: LawParams) -> HeadingPlan:
             raise mh.error(path, "a list of {at: [x, y], heading_deg: ...} (mode: schedule)", raw_schedule)
         marks = []
         for k, item in enumerate(raw_schedule):
-            e = _Reader(reader.file, f"{path}[{k}]", item)
+            e = Reader(reader.file, f"{path}[{k}]", item)
             at = _point(e, e.sub("at"), e.raw("at"))
             marks.append(ScheduledHeading(at[0], at[1], math.radians(e.number("heading_deg"))))
             e.done()
@@ -420,7 +426,7 @@ def _main_heading(reader: _Reader, law: LawParams) -> HeadingPlan:
     return plan
 
 
-def _virtual_borders(reader: _Reader) -> VirtualPlan:
+def _virtual_borders(reader: Reader) -> VirtualPlan:
     vb = reader.section("virtual_borders")
     raw_designed = vb.raw("designed", None)
     if raw_designed is not None:
@@ -449,7 +455,7 @@ def _virtual_borders(reader: _Reader) -> VirtualPlan:
     return plan
 
 
-def _plan(top: _Reader, law: LawParams, period_s: float) -> Plan:
+def _plan(top: Reader, law: LawParams, period_s: float) -> Plan:
     pl = top.section("plan")
     heading = _main_heading(pl, law) if pl.raw("main_heading", None) is not None else HeadingPlan()
     virtual = _virtual_borders(pl) if pl.raw("virtual_borders", None) is not None else None
@@ -460,14 +466,14 @@ def _plan(top: _Reader, law: LawParams, period_s: float) -> Plan:
     return Plan(heading=heading, virtual=virtual, law_start=start, border_guard_m=guard)
 
 
-def _uavs(reader: _Reader) -> tuple[UavStart, ...]:
+def _uavs(reader: Reader) -> tuple[UavStart, ...]:
     value = reader.raw("uavs")
     path = reader.sub("uavs")
     if not isinstance(value, list) or not 2 <= len(value) <= MAX_UAVS:
         raise reader.error(path, f"a list of 2 to {MAX_UAVS} UAVs (UAV 1, on the upper border, first)", value)
     out = []
     for k, item in enumerate(value):
-        u = _Reader(reader.file, f"{path}[{k}]", item)
+        u = Reader(reader.file, f"{path}[{k}]", item)
         out.append(
             UavStart(
                 x_m=u.number("x"),
@@ -480,7 +486,7 @@ def _uavs(reader: _Reader) -> tuple[UavStart, ...]:
     return tuple(out)
 
 
-def _wind(f: _Reader) -> Wind | None:
+def _wind(f: Reader) -> Wind | None:
     """``faults.wind``: the stub's wind (swarm.core.wind)."""
     if f.raw("wind", None) is None:
         return None
@@ -494,7 +500,7 @@ def _wind(f: _Reader) -> Wind | None:
     return wind if wind.active else None
 
 
-def _switch(reader: _Reader, key: str, default: bool) -> bool:
+def _switch(reader: Reader, key: str, default: bool) -> bool:
     """on/off (YAML 1.1 reads both as booleans), true/false."""
     value = reader.raw(key, default)
     if isinstance(value, str) and value.lower() in ("on", "off"):
@@ -504,7 +510,7 @@ def _switch(reader: _Reader, key: str, default: bool) -> bool:
     return value
 
 
-def _safety(top: _Reader, period_s: float) -> SafetyConfig:
+def _safety(top: Reader, period_s: float) -> SafetyConfig:
     """The optional ``safety:`` section (swarm.core.safety); every value has a default derived from the mission."""
     if top.raw("safety", None) is None:
         return SafetyConfig()
@@ -531,7 +537,7 @@ def _safety(top: _Reader, period_s: float) -> SafetyConfig:
     return config
 
 
-def _setpoint_timeout(s: _Reader) -> float | Literal["auto", "keep"]:
+def _setpoint_timeout(s: Reader) -> float | Literal["auto", "keep"]:
     """``safety.setpoint_timeout_s``: ``keep`` (the default), ``auto`` or seconds (swarm.core.safety)."""
     value = s.raw("setpoint_timeout_s", "keep")
     if value in ("auto", "keep"):
@@ -543,7 +549,7 @@ def _setpoint_timeout(s: _Reader) -> float | Literal["auto", "keep"]:
     )
 
 
-def _gps(f: _Reader) -> GpsNoise | None:
+def _gps(f: Reader) -> GpsNoise | None:
     """``faults.gps``: the stub's position noise (swarm.core.gps); None when it has none."""
     if f.raw("gps", None) is None:
         return None
@@ -560,7 +566,7 @@ def _gps(f: _Reader) -> GpsNoise | None:
     return noise if noise.active else None
 
 
-def _vehicle(top: _Reader) -> VehicleModel | None:
+def _vehicle(top: Reader) -> VehicleModel | None:
     """``vehicle:``: ``velocity_loop`` is ``none`` (model (3)), a preset's name, or a mapping of the loop's
     parameters, each defaulting to those of its ``preset`` (default ``arducopter``)."""
     if top.raw("vehicle", None) is None:
@@ -603,7 +609,7 @@ class _Faults:
     mavlink_uavs: tuple[int, ...] = ()
 
 
-def _faults(top: _Reader, period_s: float, n: int) -> _Faults:
+def _faults(top: Reader, period_s: float, n: int) -> _Faults:
     """The optional ``faults:`` section: seeded fault injection on the peer and MAVLink links, wind and GPS
     noise."""
     if top.raw("faults", None) is None:
@@ -626,7 +632,7 @@ def _faults(top: _Reader, period_s: float, n: int) -> _Faults:
     )
 
 
-def _link_faults(p: _Reader, period_s: float) -> LinkFaults:
+def _link_faults(p: Reader, period_s: float) -> LinkFaults:
     """The keys of ``faults.peer`` and ``faults.mavlink``."""
 
     def prob(key: str) -> float:
@@ -646,7 +652,7 @@ def _link_faults(p: _Reader, period_s: float) -> LinkFaults:
     )
 
 
-def _mavlink_faults(r: _Reader, period_s: float, n: int) -> tuple[LinkFaults | None, tuple[int, ...]]:
+def _mavlink_faults(r: Reader, period_s: float, n: int) -> tuple[LinkFaults | None, tuple[int, ...]]:
     """``faults.mavlink``: the keys of ``faults.peer`` and ``uavs``, the UAVs whose link is faulted (all)."""
     faults = _link_faults(r, period_s)
     uavs = r.raw("uavs", [])
@@ -659,7 +665,7 @@ def _mavlink_faults(r: _Reader, period_s: float, n: int) -> tuple[LinkFaults | N
     return (faults if faults.active else None), tuple(sorted(set(uavs)))
 
 
-def _strings(reader: _Reader, key: str, n: int, what: str) -> tuple[str, ...]:
+def _strings(reader: Reader, key: str, n: int, what: str) -> tuple[str, ...]:
     """An optional list of exactly ``n`` non-empty strings, one per UAV."""
     value = reader.raw(key, None)
     if value is None:
@@ -703,6 +709,12 @@ def load(path: str | Path) -> Mission:
 
 def loads(text: str, file: str = "<mission>") -> Mission:
     """Validate a mission given as YAML text; ``file`` names it in errors."""
+    return from_dict(parse_yaml(text, file), file)
+
+
+def parse_yaml(text: str, file: str) -> object:
+    """YAML text as a tree of plain values, every failure a one-line :class:`MissionError` naming ``file`` and
+    where (a study file is read by the same rules, swarm.study.loader)."""
     try:
         data = yaml.safe_load(text)
     except yaml.MarkedYAMLError as exc:
@@ -713,7 +725,7 @@ def loads(text: str, file: str = "<mission>") -> Mission:
         raise MissionError(f"{file}: not valid YAML: {exc}") from None
     except ValueError as exc:  # a constructor's: an integer of over 4300 digits, a date like 2026-13-45
         raise MissionError(f"{file}: not valid YAML: {str(exc).split(';')[0]}") from None
-    return from_dict(data, file)
+    return data
 
 
 _KEY_MATERIAL = "key material does not belong in a mission (missions are shared, copied and logged): put it in a "
@@ -746,7 +758,7 @@ def _refuse_key_material(file: str, data: object) -> None:
             raise MissionError(f"{file}: {path}: this looks like a 32-byte key in hex; {_KEY_MATERIAL}")
 
 
-def _secrets(top: _Reader) -> Path | None:
+def _secrets(top: Reader) -> Path | None:
     """``secrets: FILE``: where the run's keys are (never the keys themselves)."""
     value = top.raw("secrets", None)
     if value is None:
@@ -758,7 +770,7 @@ def _secrets(top: _Reader) -> Path | None:
 
 
 def from_dict(data: object, file: str = "<mission>") -> Mission:
-    top = _Reader(file, "", data)
+    top = Reader(file, "", data)
     _refuse_key_material(file, data)
     kind = top.raw("type")
     if kind != MISSION_TYPE:

@@ -26,6 +26,7 @@ LAYERS = (
     "swarm.mavlink",
     "swarm.node",
     "swarm.run",
+    "swarm.study",
     "swarm.cli",
 )
 # The package roots themselves: swarm/__init__.py (the version) and swarm/__main__.py (python -m swarm).

@@ -1,0 +1,267 @@
+"""`swarm sweep`: every run of a study, on a local process pool, into one output directory.
+
+The directory: ``study.json`` (what the study expands to: its cells, seeds, jitter and a digest of the mission,
+which ``--resume`` compares), ``study.yaml`` and ``mission.yaml`` (copies), ``runs/cell-NNNN/seed-S/`` (each run's
+mission.yaml and result.json, the result written last and atomically: a run is done when its result.json
+is), then the tables and the plots, written from the result files once the runs are done.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import yaml
+
+from swarm.io import lifecycle, readfile, results
+from swarm.io.rundir import RunDirError
+from swarm.study import expand, table
+from swarm.study.loader import Engine, Study
+
+PLAN_FILE = "study.json"
+RUNS_DIR = "runs"
+RESULT_BYTES = 64 * 1024 * 1024
+PROGRESS_EVERY_S = 5.0  # a progress line this often when the output is not a terminal
+
+
+@dataclass(frozen=True)
+class Job:
+    """What a worker needs for one run (plain values: it crosses to another process)."""
+
+    run_id: str
+    data: dict[str, Any]  # the mission tree the run flies
+    mission_file: str  # the base mission's path: a `secrets:` in it is relative to it
+    out: str  # the run's directory
+
+
+def plan(study: Study) -> dict[str, Any]:
+    """What the study expands to, as ``study.json`` holds it: the same study, the same plan."""
+    return {
+        "type": "valley-sweep-study-plan",
+        "name": study.name,
+        "engine": study.engine.value,
+        "mission_sha256": hashlib.sha256(study.mission_text.encode()).hexdigest(),
+        "seeds": list(study.seeds),
+        "jitter_m": study.jitter_m,
+        "jitter_rad": study.jitter_rad,
+        "varied": list(study.design.varied),
+        "figures": list(study.figures),
+        "cells": [
+            {"id": c.id, "values": dict(c.values), "overrides": [[k, v] for k, v in c.overrides]} for c in study.cells
+        ],
+    }
+
+
+def _same(a: Any, b: Any) -> bool:
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def prepare(study: Study, out: Path, resume: bool) -> None:
+    """The output directory, new or empty, or (``--resume``) one this same study wrote."""
+    mine = plan(study)
+    plan_file = out / PLAN_FILE
+    if out.exists() and not out.is_dir():
+        raise RunDirError(f"--out {out}: not a directory")
+    if out.is_dir() and any(out.iterdir()):
+        if not resume:
+            raise RunDirError(f"--out {out}: not empty (--resume goes on with the study it holds)")
+        try:
+            theirs = json.loads(readfile.read_text(plan_file, RESULT_BYTES))
+        except (OSError, ValueError, readfile.ReadError):
+            raise RunDirError(f"--out {out}: no readable {PLAN_FILE}: not a study's directory") from None
+        if not _same(theirs, mine):
+            differs = sorted(k for k in set(mine) | set(theirs) if not _same(mine.get(k), theirs.get(k)))
+            raise RunDirError(f"--out {out}: holds another study (differs in {', '.join(differs)}); use a new --out")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    results.write_atomic(out / "study.yaml", readfile.read_text(study.path, 8 * 1024 * 1024))
+    results.write_atomic(out / "mission.yaml", study.mission_text)
+    results.write_json(plan_file, mine)
+
+
+def done_result(run_dir: Path) -> dict[str, Any] | None:
+    """A run's result.json if it is there and whole (it is written atomically, so whole if there)."""
+    try:
+        data = json.loads(readfile.read_text(run_dir / "result.json", RESULT_BYTES))
+    except (OSError, ValueError, readfile.ReadError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _copy_data(data: Mapping[str, Any], mission_file: str) -> dict[str, Any]:
+    """The run's mission as it is written beside its result: a `secrets:` path made absolute, so the copy names
+    the same file from where it is."""
+    out = dict(data)
+    if isinstance(out.get("secrets"), str):
+        out["secrets"] = str((Path(mission_file).parent / out["secrets"]).resolve())
+    return out
+
+
+def fly_sim(job: Job) -> tuple[str, str]:
+    """One run in the in-process engine, as `swarm sim` flies it (swarm.run.sim.outcome): its mission.yaml, then
+    its result.json. A run that fails is written as ``ended: failed: ...``, so that --resume does not fly it
+    again and again. Returns (run id, how it ended)."""
+    from swarm.mission import loader
+    from swarm.run import sim
+
+    out = Path(job.out)
+    text = yaml.safe_dump(_copy_data(job.data, job.mission_file), sort_keys=False)
+    results.write_atomic(out / "mission.yaml", text)
+    try:
+        m = loader.from_dict(job.data, job.mission_file)
+        flight = sim.run(m)
+        res, _ = sim.outcome(flight, m, str(out / "mission.yaml"))
+    except Exception as exc:  # a run that cannot fly is a row of the table, not the end of the study
+        res = {"engine": "sim", "ended": f"failed: {type(exc).__name__}: {exc}"}
+    results.write_json(out / "result.json", res)
+    return job.run_id, str(res["ended"])
+
+
+def _worker_start() -> None:
+    # A worker whose sweep is killed goes with it (its parent, the pool's server, ends with the sweep).
+    lifecycle.die_with_parent()
+
+
+@dataclass
+class Progress:
+    """Cells done, runs per second, time left: one line, redrawn."""
+
+    runs: int
+    cells: int
+    per_cell: int
+    already: int
+    start_s: float
+    done: int = 0
+    cell_done: int = 0
+
+    def line(self, now_s: float) -> str:
+        total = self.already + self.done
+        frac = total / self.runs if self.runs else 1.0
+        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+        rate = self.done / (now_s - self.start_s) if now_s > self.start_s and self.done else 0.0
+        left = (self.runs - total) / rate if rate > 0 else float("nan")
+        left_text = "-" if left != left else f"{int(left) // 60}:{int(left) % 60:02d}"
+        cells = f"{self.cell_done}/{self.cells} cells"
+        return f"[{bar}] {total}/{self.runs} runs  {cells}  {rate:.2f} runs/s  left {left_text}"
+
+
+def jobs(study: Study, out: Path) -> Iterator[tuple[expand.RunSpec, Job]]:
+    """Every run still to fly (no whole result.json yet), in the study's order."""
+    for run in study.runs:
+        run_dir = out / RUNS_DIR / run.id
+        if done_result(run_dir) is not None:
+            continue
+        data = expand.mission_data(study.base, run, study.jitter_m, study.jitter_rad)
+        yield run, Job(run.id, data, str(study.mission_path), str(run_dir))
+
+
+@dataclass(frozen=True)
+class Outcome:
+    flown: int  # runs flown now
+    already: int  # runs found done (--resume)
+    total: int
+    interrupted: bool
+    rows: list[table.Row]
+
+
+def sweep(
+    study: Study,
+    out: Path,
+    *,
+    workers: int,
+    resume: bool = False,
+    progress_out: TextIO = sys.stdout,
+    clock: Callable[[], float] = time.monotonic,
+) -> Outcome:
+    """Fly every run of the study still missing in ``out`` on ``workers`` processes, then write the tables and
+    the plots from every run's result.json."""
+    if study.engine is not Engine.SIM:
+        raise NotImplementedError("engine: run")
+    prepare(study, out, resume)
+    todo = list(jobs(study, out))
+    total = len(study.runs)
+    per_cell = len(study.seeds)
+    progress = Progress(total, len(study.cells), per_cell, total - len(todo), clock())
+    left_in_cell = {c.id: per_cell for c in study.cells}
+    missing = {r.id for r, _ in todo}
+    for run in study.runs:
+        if run.id not in missing:
+            left_in_cell[run.cell.id] -= 1
+    progress.cell_done = sum(v == 0 for v in left_in_cell.values())
+    tty = progress_out.isatty()
+    shown = [clock() - PROGRESS_EVERY_S]
+
+    def show(final: bool = False) -> None:
+        now = clock()
+        if not (tty or final or now - shown[0] >= PROGRESS_EVERY_S):
+            return
+        shown[0] = now
+        text = progress.line(now)
+        progress_out.write(("\r" + text + ("\n" if final else "")) if tty else text + "\n")
+        progress_out.flush()
+
+    def finished(run_id: str) -> None:
+        cell = run_id.split("/")[0]
+        left_in_cell[cell] -= 1
+        progress.done += 1
+        progress.cell_done += left_in_cell[cell] == 0
+        show()
+
+    interrupted = False
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for _, job in todo:
+                finished(fly_sim(job)[0])
+        else:
+            _pool(todo, workers, finished)
+    except KeyboardInterrupt:
+        interrupted = True
+    show(final=True)
+    rows = collect(study, out)
+    table.write_tables(out, rows, study.design.varied, study.figures)
+    if rows and not interrupted:
+        from swarm.study import plots
+
+        plots.draw_all(out / "plots", rows, study.design.varied, study.figures)
+    return Outcome(len(todo) if not interrupted else progress.done, total - len(todo), total, interrupted, rows)
+
+
+def _pool(todo: Sequence[tuple[expand.RunSpec, Job]], workers: int, finished: Callable[[str], None]) -> None:
+    # forkserver: workers forked from a clean server that has imported the engine once, not from this process
+    # and its threads (fork) and without importing everything again per worker (spawn).
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["swarm.run.sim", "swarm.study.execute"])
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start)
+    try:
+        pending = {pool.submit(fly_sim, job) for _, job in todo}
+        for fut in cf.as_completed(pending):
+            finished(fut.result()[0])
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def collect(study: Study, out: Path) -> list[table.Row]:
+    """The table's rows, from the result.json of every run that is done, in the study's order."""
+    rows = []
+    for run in study.runs:
+        res = done_result(out / RUNS_DIR / run.id)
+        if res is not None:
+            rows.append(table.run_row(run, res))
+    return rows
+
+
+def default_workers() -> int:
+    """Every core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
