@@ -13,6 +13,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -24,6 +25,7 @@ import yaml
 
 from swarm.io import lifecycle, readfile, results
 from swarm.io.rundir import RunDirError
+from swarm.run import sim
 from swarm.study import expand, table
 from swarm.study.loader import Engine, Study
 
@@ -111,7 +113,6 @@ def fly_sim(job: Job) -> tuple[str, str]:
     its result.json. A run that fails is written as ``ended: failed: ...``, so that --resume does not fly it
     again and again. Returns (run id, how it ended)."""
     from swarm.mission import loader
-    from swarm.run import sim
 
     out = Path(job.out)
     text = yaml.safe_dump(_copy_data(job.data, job.mission_file), sort_keys=False)
@@ -119,6 +120,8 @@ def fly_sim(job: Job) -> tuple[str, str]:
     try:
         m = loader.from_dict(job.data, job.mission_file)
         flight = sim.run(m)
+        if flight.ended.startswith("interrupted"):  # Ctrl-C in a sweep on one process: not a result
+            raise KeyboardInterrupt
         res, _ = sim.outcome(flight, m, str(out / "mission.yaml"))
     except Exception as exc:  # a run that cannot fly is a row of the table, not the end of the study
         res = {"engine": "sim", "ended": f"failed: {type(exc).__name__}: {exc}"}
@@ -126,9 +129,13 @@ def fly_sim(job: Job) -> tuple[str, str]:
     return job.run_id, str(res["ended"])
 
 
-def _worker_start() -> None:
-    # A worker whose sweep is killed goes with it (its parent, the pool's server, ends with the sweep).
-    lifecycle.die_with_parent()
+def _worker_start(sweep_pid: int) -> None:
+    # Ctrl-C reaches the whole process group: the sweep stops the pool, and a worker finishes the run it flies
+    # (an interrupted run written as a result would count as done). SIGTERM (the sweep killed) ends it at once,
+    # whatever handler it inherited; a run it leaves has no result.json, so --resume flies it again.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    lifecycle.die_with_parent(sweep_pid)
 
 
 @dataclass
@@ -236,11 +243,13 @@ def sweep(
 
 
 def _pool(todo: Sequence[tuple[expand.RunSpec, Job]], workers: int, finished: Callable[[str], None]) -> None:
-    # forkserver: workers forked from a clean server that has imported the engine once, not from this process
-    # and its threads (fork) and without importing everything again per worker (spawn).
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["swarm.run.sim", "swarm.study.execute"])
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start)
+    # fork: the workers are this process's own children, so each dies with it (a forkserver outlives a sweep
+    # killed with SIGKILL, and its workers with it), and they start with the engine imported. The pool forks them
+    # all at its first submit, before it starts a thread of its own; this process has no other threads.
+    ctx = multiprocessing.get_context("fork")
+    pool = cf.ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_worker_start, initargs=(os.getpid(),)
+    )
     try:
         pending = {pool.submit(fly_sim, job) for _, job in todo}
         for fut in cf.as_completed(pending):
