@@ -499,9 +499,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     workers = args.workers or execute.default_workers()
     for note in study_loader.notes(st):
         print(f"note: {note}", file=sys.stderr)
+    on = f"{workers} workers" if st.engine is study_loader.Engine.SIM else "one flight at a time"
     print(
         f"study           {st.name}: {len(st.cells)} cells x {len(st.seeds)} seeds = {len(st.runs)} runs,"
-        f" {st.engine.value} engine, {workers} workers"
+        f" {st.engine.value} engine, {on}"
     )
     with lifecycle.sigterm_as_sigint():  # SIGTERM stops as Ctrl-C does: what is done is kept, and tabled
         done = execute.sweep(st, Path(args.out), workers=workers, resume=args.resume)

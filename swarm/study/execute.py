@@ -13,10 +13,13 @@ import hashlib
 import json
 import multiprocessing
 import os
+import shutil
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -27,7 +30,7 @@ from swarm.io import lifecycle, readfile, results
 from swarm.io.rundir import RunDirError
 from swarm.run import sim
 from swarm.study import expand, table
-from swarm.study.loader import Engine, Study
+from swarm.study.loader import Engine, RunOptions, Study, run_options
 
 PLAN_FILE = "study.json"
 RUNS_DIR = "runs"
@@ -129,6 +132,79 @@ def fly_sim(job: Job) -> tuple[str, str]:
     return job.run_id, str(res["ended"])
 
 
+BUSY_LOOP = "import sys, time\nend = time.monotonic() + float(sys.argv[1])\nwhile time.monotonic() < end:\n    pass\n"
+
+
+@contextmanager
+def busy_cores(count: int, limit_s: float) -> Iterator[None]:
+    """``count`` processes spinning a core each while the block runs (``run.busy_cores``: a companion computer
+    busy with other work); each ends itself after ``limit_s`` should this process die first, and is killed when
+    the block ends, however it ends."""
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        for _ in range(count):
+            procs.append(subprocess.Popen([sys.executable, "-c", BUSY_LOOP, f"{limit_s:.0f}"]))
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(timeout=10)
+
+
+def run_timeout_s(duration_s: float, opts: RunOptions) -> float:
+    """A bound on one `swarm run` flight's wall time, unless the study gives one: the flight at its speed-up
+    three times over plus the bring-up; lockstep runs as fast as the machine, and a loaded one is slow."""
+    if opts.timeout_s is not None:
+        return opts.timeout_s
+    if opts.speedup is None:
+        return 600.0 + 2.0 * duration_s
+    return 120.0 + 3.0 * duration_s / opts.speedup
+
+
+def fly_run(job: Job, opts: RunOptions) -> tuple[str, str]:
+    """One run as `swarm run` flies it (swarm.run.runner: the stub and a controller per UAV over MAVLink), into
+    the run's ``flight/``; its result.json is copied up once the flight is over, so that a flight cut short
+    (the sweep killed) is flown again by --resume. An interrupted flight is not a result: KeyboardInterrupt."""
+    from swarm.mission import loader
+    from swarm.net import keys
+    from swarm.run import runner
+
+    out = Path(job.out)
+    mission_file = out / "mission.yaml"
+    results.write_atomic(mission_file, yaml.safe_dump(_copy_data(job.data, job.mission_file), sort_keys=False))
+    flight = out / "flight"
+    if flight.exists():
+        shutil.rmtree(flight)  # a flight the last sweep did not finish
+    try:
+        m = loader.load(mission_file)
+        given = keys.resolve(None, None, m.secrets_file)
+        options = runner.RunOptions(
+            lockstep=opts.speedup is None,
+            speedup=opts.speedup or 1.0,
+            figure=False,
+            recording=False,
+            timeout_s=run_timeout_s(m.duration_s, opts),
+            kill=opts.kill_controller,
+            link_cut=opts.cut_link,
+            mavlink_faults=m.mavlink_faults,
+            mavlink_fault_uavs=m.mavlink_fault_uavs,
+            fault_seed=m.fault_seed,
+            signing_key=given.signing_key,
+            peer_key=given.peer_key,
+        )
+        with busy_cores(opts.busy_cores, options.timeout_s or 600.0), open(os.devnull, "w") as quiet:
+            res, _ = runner.run(m, mission_file, flight, options, progress_out=quiet)
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # a run that cannot fly is a row of the table, not the end of the study
+        res = {"engine": "mavlink", "ended": f"failed: {type(exc).__name__}: {exc}"}
+    if str(res.get("ended")).startswith("interrupted"):
+        raise KeyboardInterrupt
+    results.write_json(out / "result.json", res)
+    return job.run_id, str(res["ended"])
+
+
 def _worker_start(sweep_pid: int) -> None:
     # Ctrl-C reaches the whole process group: the sweep stops the pool, and a worker finishes the run it flies
     # (an interrupted run written as a result would count as done). SIGTERM (the sweep killed) ends it at once,
@@ -191,8 +267,6 @@ def sweep(
 ) -> Outcome:
     """Fly every run of the study still missing in ``out`` on ``workers`` processes, then write the tables and
     the plots from every run's result.json."""
-    if study.engine is not Engine.SIM:
-        raise NotImplementedError("engine: run")
     prepare(study, out, resume)
     todo = list(jobs(study, out))
     total = len(study.runs)
@@ -206,13 +280,16 @@ def sweep(
     progress.cell_done = sum(v == 0 for v in left_in_cell.values())
     tty = progress_out.isatty()
     shown = [clock() - PROGRESS_EVERY_S]
+    last = [""]
 
     def show(final: bool = False) -> None:
         now = clock()
         if not (tty or final or now - shown[0] >= PROGRESS_EVERY_S):
             return
-        shown[0] = now
         text = progress.line(now)
+        if final and not tty and text == last[0]:
+            return
+        shown[0], last[0] = now, text
         progress_out.write(("\r" + text + ("\n" if final else "")) if tty else text + "\n")
         progress_out.flush()
 
@@ -225,7 +302,13 @@ def sweep(
 
     interrupted = False
     try:
-        if workers <= 1 or len(todo) <= 1:
+        if study.engine is Engine.RUN:
+            # One flight at a time: each is n + 1 processes already, and flights on the wall clock beside each
+            # other would distort each other's timing.
+            for run, job in todo:
+                opts = run_options(study.path, run.cell.id, run.cell.run_overrides)
+                finished(fly_run(job, opts)[0])
+        elif workers <= 1 or len(todo) <= 1:
             for _, job in todo:
                 finished(fly_sim(job)[0])
         else:

@@ -379,7 +379,7 @@ def _check(study: Study) -> None:
         _try(study, f"cases[{k}] ({case.name})", (*d.fixed, *case.overrides))
     for cell in study.cells:
         shown = ", ".join(f"{k}={v!r}" for k, v in cell.values) or "no varied values"
-        _try(study, f"{cell.id} ({shown})", cell.overrides)
+        _try(study, f"{cell.id} ({shown})", cell.overrides, whole=True)
     if study.engine is Engine.SIM:
         for cell in study.cells:
             if cell.run_overrides:
@@ -387,18 +387,28 @@ def _check(study: Study) -> None:
                 raise StudyError(f"{file}: run.{key}: run options need engine: run (the in-process engine has none)")
 
 
-def _try(study: Study, where: str, overrides: Overrides) -> None:
+def _try(study: Study, where: str, overrides: Overrides, whole: bool = False) -> None:
+    """The mission with these overrides must load; a whole cell must also be one its engine can fly."""
     mission_over = tuple((k, v) for k, v in overrides if not k.startswith(expand.RUN_PREFIX))
     run_over = {k[len(expand.RUN_PREFIX) :]: v for k, v in overrides if k.startswith(expand.RUN_PREFIX)}
-    run_options(study.path, where, run_over)
+    opts = run_options(study.path, where, run_over)
     try:
         data = expand.with_overrides(study.base, mission_over)
         data = expand.set_path(data, expand.SEED_PATH, study.seeds[0])
-        mission.from_dict(data, str(study.mission_path))
+        m = mission.from_dict(data, str(study.mission_path))
     except expand.OverrideError as exc:
         raise StudyError(f"{study.path}: {where}: {exc}") from None
     except mission.MissionError as exc:
         raise StudyError(f"{study.path}: {where}: the mission refuses it: {exc}") from None
+    if not whole or study.engine is not Engine.RUN:
+        return
+    if m.vehicles:
+        raise StudyError(f"{study.path}: {where}: a study flies the stub, not the vehicles: of its mission")
+    if m.mavlink_faults is not None and m.mavlink_faults.delays and not opts.wall_clock:
+        raise StudyError(
+            f"{study.path}: {where}: MAVLink delay, jitter and reordering need the wall clock (run.speedup):"
+            " in lockstep the autopilot's clock waits at every step for the step's answer"
+        )
 
 
 def notes(study: Study) -> list[str]:

@@ -167,3 +167,41 @@ def test_a_bad_study_is_refused_with_one_line_and_exit_2(tmp_path: Path) -> None
     assert not (tmp_path / "out").exists()
     proc = swarm("sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0")
     assert proc.returncode == 2 and "--workers: expected a number of processes >= 1" in proc.stderr
+
+
+def test_engine_run_flies_each_run_as_swarm_run_with_the_run_options_as_keys(tmp_path: Path) -> None:
+    path = study_file(
+        tmp_path,
+        "seeds: [2]\nset: {duration_s: 20}\ncases:\n  - {name: none}\n"
+        "  - {name: killed, set: {run.kill_controller: '3@5', faults.gps.sigma_m: 0.2}}\n",
+    )
+    path.write_text(path.read_text().replace("engine: sim", "engine: run"))
+    out = tmp_path / "out"
+    proc = swarm("sweep", str(path), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "run engine, one flight at a time" in proc.stdout
+    rows = table(out / "runs.csv", drop=())
+    assert [(r["case"], r["run.kill_controller"], r["faults.gps.sigma_m"]) for r in rows] == [
+        ("none", "", ""),
+        ("killed", "3@5", "0.2"),
+    ]
+    assert {r["engine"] for r in rows} == {"mavlink"} and {r["ended"] for r in rows} == {"completed"}
+    killed = json.loads((out / "runs" / "cell-0001" / "seed-2" / "result.json").read_text())
+    assert [e["uav"] for e in killed["injected"] if e["event"] == "killed"] == [3]
+    flown = yaml_mission(out / "runs" / "cell-0001" / "seed-2" / "mission.yaml")
+    assert flown["faults"] == {"gps": {"sigma_m": 0.2}, "seed": 2}
+    # In lockstep a flight is repeatable: the first row is what `swarm run` gives the same mission.
+    alone = tmp_path / "alone"
+    proc = swarm("run", str(out / "runs" / "cell-0000" / "seed-2" / "mission.yaml"), "--out", str(alone), "--no-figure")
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads((alone / "result.json").read_text())
+    for key in ("min_separation", "collisions", "coverage", "overlap_ratio", "steps"):
+        assert rows[0][key] == str(res[key]), key
+
+
+def yaml_mission(path: Path) -> dict[str, Any]:
+    import yaml
+
+    data = yaml.safe_load(path.read_text())
+    assert isinstance(data, dict)
+    return data

@@ -85,6 +85,10 @@ def test_seeds_from_count_and_list(tmp_path: Path) -> None:
         ("set: {run.speedup: 5}\n", "run.speedup: run options need engine: run"),
         ("engine: run\nset: {run.kill_controller: 3}\n", "set.run.kill_controller: run.kill_controller: expected I@T"),
         ("engine: run\nset: {run.fly: 3}\n", "run.fly: unknown run option"),
+        ("engine: run\nset: {run.cut_link: '3@100'}\n", "run.cut_link: expected I@T+D"),
+        ("engine: run\nset: {run.speedup: 0}\n", "run.speedup: expected a speed-up > 0"),
+        ("engine: run\nset: {faults.mavlink.delay_s: 0.1}\n", "need the wall clock (run.speedup)"),
+        ("engine: run\nset: {vehicles: [a, b, c, d, e, f]}\n", "a study flies the stub"),
     ],
 )
 def test_bad_study_files_are_refused_naming_the_key(tmp_path: Path, body: str, names: str) -> None:
@@ -210,3 +214,17 @@ def test_rows_and_summary() -> None:
         0.5,
     )
     assert table.csv_text(["seed", "x", "collisions"], rows) == "seed,x,collisions\n1,,0\n2,,3\n"
+
+
+def test_run_options_are_study_keys(tmp_path: Path) -> None:
+    s = load(
+        tmp_path,
+        "engine: run\nset: {faults.mavlink.delay_s: 0.1}\ncases:\n"
+        "  - {name: a, set: {run.speedup: 5, run.kill_controller: '3@100', run.busy_cores: 2}}\n"
+        "  - {name: b, set: {run.speedup: 2, run.cut_link: '3@100+5', run.timeout_s: 60}}\n",
+    )
+    a, b = (study.run_options(s.path, c.id, c.run_overrides) for c in s.cells)
+    assert a == study.RunOptions(speedup=5.0, kill_controller=(3, 100.0), busy_cores=2)
+    assert b == study.RunOptions(speedup=2.0, cut_link=(3, 100.0, 5.0), timeout_s=60.0)
+    assert a.wall_clock and not study.RunOptions().wall_clock
+    assert s.cells[0].mission_overrides == (("faults.mavlink.delay_s", 0.1),)
