@@ -66,6 +66,7 @@ nav:
   - Field trials: field.md
   - Safety in a real flight: safety.md
   - Faults and failsafes: faults.md
+  - Studies: studies.md
   - Benchmarks: benchmarks.md
   - Developing:
       - develop.md
@@ -78,3 +79,4 @@ nav:
           - The MAVLink edge: api/mavlink.md
           - One UAV: api/node.md
           - The run: api/run.md
+          - Studies: api/study.md
