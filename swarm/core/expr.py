@@ -13,7 +13,7 @@ from __future__ import annotations
 import ast
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -279,11 +279,11 @@ def _outer(d0: Callable[[FloatArray], FloatArray], a: _Node, name: str) -> _Node
 _SCALAR = {"sin": np.sin, "cos": np.cos, "exp": np.exp, "sqrt": np.sqrt}
 
 
-def _build(node: ast.AST, depth: int) -> _Node:
+def _build(node: ast.AST, depth: int, params: Mapping[str, float]) -> _Node:
     if depth > MAX_DEPTH:
         raise ExpressionError(f"nested deeper than {MAX_DEPTH} levels")
     if isinstance(node, ast.Expression):
-        return _build(node.body, depth + 1)
+        return _build(node.body, depth + 1, params)
     if isinstance(node, ast.Constant):
         if isinstance(node.value, bool) or not isinstance(node.value, int | float):
             raise ExpressionError(f"{node.value!r} is not a number")
@@ -299,12 +299,15 @@ def _build(node: ast.AST, depth: int) -> _Node:
             return _Var(_x)
         if node.id in CONSTANTS:
             return _Const(CONSTANTS[node.id])
-        raise ExpressionError(f"unknown name {node.id!r} (only x, pi and e)")
+        if node.id in params:  # a named parameter is a constant: folded as the number written in its place is
+            return _Const(float(params[node.id]))
+        named = "".join(f", {p}" for p in params)
+        raise ExpressionError(f"unknown name {node.id!r} (only x, pi, e{named})")
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
-        inner = _build(node.operand, depth + 1)
+        inner = _build(node.operand, depth + 1, params)
         return _mul(_Const(-1.0 if isinstance(node.op, ast.USub) else 1.0), inner)
     if isinstance(node, ast.BinOp):
-        left, right = _build(node.left, depth + 1), _build(node.right, depth + 1)
+        left, right = _build(node.left, depth + 1, params), _build(node.right, depth + 1, params)
         if isinstance(node.op, ast.Add):
             return _add(left, right, 1.0)
         if isinstance(node.op, ast.Sub):
@@ -322,7 +325,7 @@ def _build(node: ast.AST, depth: int) -> _Node:
         if len(node.args) != 1 or node.keywords:
             raise ExpressionError(f"{node.func.id}() takes exactly one argument")
         name = node.func.id
-        return _outer(_SCALAR[name], _build(node.args[0], depth + 1), name)
+        return _outer(_SCALAR[name], _build(node.args[0], depth + 1, params), name)
     raise ExpressionError(f"{type(node).__name__} is not allowed in a border expression")
 
 
@@ -351,8 +354,21 @@ class Expression:
             return self._fn(x)[0]
 
 
-def parse(text: str) -> Expression:
-    """Parse a border expression in x; raise :class:`ExpressionError` if it is not one."""
+RESERVED = frozenset({"x", *CONSTANTS, *FUNCTIONS})
+
+
+def parameter_problem(name: str, value: object) -> str | None:
+    """Why ``name = value`` cannot be a named parameter of a border expression (None if it can): a name of its
+    own (not x, a constant or a function) and a finite number."""
+    if not name.isidentifier() or name in RESERVED or name.startswith("_"):
+        return f"a name other than {', '.join(sorted(RESERVED))} (letters, digits, _)"
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    return None if ok else "a finite number"
+
+
+def parse(text: str, params: Mapping[str, float] | None = None) -> Expression:
+    """Parse a border expression in x, with ``params`` the named parameters it may use (``a*cos(k*x)``); raise
+    :class:`ExpressionError` if it is not one."""
     if not isinstance(text, str):
         raise ExpressionError("an expression must be a string")
     if len(text) > MAX_LENGTH:
@@ -366,7 +382,7 @@ def parse(text: str) -> Expression:
     except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
         raise ExpressionError(f"not a valid expression: {exc}") from None
     try:
-        node = _build(tree, 0)
+        node = _build(tree, 0, params or {})
     except RecursionError:
         raise ExpressionError("nested too deeply") from None
     return Expression(text, _lift(node))

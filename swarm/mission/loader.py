@@ -313,13 +313,14 @@ class _OffsetSpec:
     offset_m: float
 
 
-def _border(reader: Reader, key: str) -> Border | _OffsetSpec:
-    """A border spec: an expression string, a list of [x, y] points, or {offset_from, offset_m}."""
+def _border(reader: Reader, key: str, params: dict[str, float]) -> Border | _OffsetSpec:
+    """A border spec: an expression string (in x and ``valley.params``), a list of [x, y] points, or
+    {offset_from, offset_m}."""
     value = reader.raw(key)
     path = reader.sub(key)
     if isinstance(value, str):
         try:
-            return FunctionBorder(expr.parse(value))
+            return FunctionBorder(expr.parse(value, params))
         except expr.ExpressionError as exc:
             raise reader.error(path, f"an expression in x ({exc})", value) from None
     if isinstance(value, list):
@@ -341,7 +342,18 @@ def _border(reader: Reader, key: str) -> Border | _OffsetSpec:
 
 def _valley(reader: Reader) -> tuple[Valley, tuple[float, float] | None]:
     v = reader.section("valley")
-    specs = {key: _border(v, key) for key in ("upper", "lower")}
+    params: dict[str, float] = {}
+    if v.raw("params", None) is not None:
+        # Named parameters of the border expressions (a*cos(k*x)): a study varies valley.params.a, not the text.
+        pr = v.section("params")
+        for name in list(pr.data):
+            value = pr.raw(str(name))
+            problem = expr.parameter_problem(str(name), value)
+            if problem is not None or not finite_number(value):
+                raise pr.error(pr.sub(str(name)), problem or "a finite number", value)
+            params[str(name)] = float(value)
+        pr.done()
+    specs = {key: _border(v, key, params) for key in ("upper", "lower")}
     x_range: tuple[float, float] | None = None
     raw_range = v.raw("x_range", None)
     if raw_range is not None:
@@ -466,11 +478,57 @@ def _plan(top: Reader, law: LawParams, period_s: float) -> Plan:
     return Plan(heading=heading, virtual=virtual, law_start=start, border_guard_m=guard)
 
 
-def _uavs(reader: Reader) -> tuple[UavStart, ...]:
+class Layout(StrEnum):
+    """A generated start (``uavs: {count: N, layout: ...}``): ``zigzag``, every second UAV ``stagger_m`` behind (the
+    paper's start, which Assumption 8 forces), or ``line``, all abreast."""
+
+    ZIGZAG = "zigzag"
+    LINE = "line"
+
+
+def layout(
+    count: int, kind: Layout, x_m: float, upper_y_m: float, lower_y_m: float, margin_m: float, stagger_m: float
+) -> list[tuple[float, float]]:
+    """(x, y) of each UAV across the valley's entrance at ``x_m``, UAV 1 nearest the upper border: evenly spread
+    between the borders less ``margin_m`` on each side; in a zigzag UAVs 2, 4, ... ``stagger_m`` behind."""
+    top, bottom = upper_y_m - margin_m, lower_y_m + margin_m
+    step = (top - bottom) / (count - 1)
+    behind = stagger_m if kind is Layout.ZIGZAG else 0.0
+    return [(x_m - (behind if i % 2 else 0.0), top - i * step) for i in range(count)]
+
+
+def _generated_uavs(reader: Reader, valley: Valley, law: LawParams) -> tuple[UavStart, ...]:
+    """``uavs: {count, layout, x, margin_m, stagger_m, heading_rad, speed}``: a start across the entrance, margins
+    and stagger defaulting to r_m and R_m (the regular mission's start, within millimetres), at v_min."""
+    g = reader.section("uavs")
+    count = _whole(g, "count", 2, 2, MAX_UAVS)
+    kind = g.choice("layout", Layout, Layout.ZIGZAG)
+    x = g.number("x", 0.0)
+    margin = g.number("margin_m", law.repulsion_radius_m, check=lambda v: v >= 0, expected="metres >= 0")
+    stagger = g.number("stagger_m", law.spacing_m, check=lambda v: v >= 0, expected="metres >= 0")
+    heading = g.number("heading_rad", 0.0)
+    speed = g.number("speed", law.speed_min_m_s, check=lambda v: v >= 0, expected="a speed >= 0")
+    g.done()
+    up = float(valley.upper.y_at(np.array([x]))[0])
+    lo = float(valley.lower.y_at(np.array([x]))[0])
+    if not (math.isfinite(up) and math.isfinite(lo)):
+        raise g.error(g.sub("x"), "an x where both borders have a single y (else list the UAVs)", x)
+    if not up - lo > 2 * margin:
+        raise g.error(
+            g.sub("margin_m"), f"margins that leave room across the entrance (width {up - lo:g} m at x = {x:g})", margin
+        )
+    return tuple(UavStart(px, py, heading, speed) for px, py in layout(count, kind, x, up, lo, margin, stagger))
+
+
+def _uavs(reader: Reader, valley: Valley, law: LawParams) -> tuple[UavStart, ...]:
     value = reader.raw("uavs")
     path = reader.sub("uavs")
+    if isinstance(value, dict):
+        return _generated_uavs(reader, valley, law)
     if not isinstance(value, list) or not 2 <= len(value) <= MAX_UAVS:
-        raise reader.error(path, f"a list of 2 to {MAX_UAVS} UAVs (UAV 1, on the upper border, first)", value)
+        raise reader.error(
+            path, f"a list of 2 to {MAX_UAVS} UAVs (UAV 1, on the upper border, first) or {{count: N, ...}}", value
+        )
     out = []
     for k, item in enumerate(value):
         u = Reader(reader.file, f"{path}[{k}]", item)
@@ -846,7 +904,7 @@ def from_dict(data: object, file: str = "<mission>") -> Mission:
         )
         st.done()
 
-    uavs = _uavs(top)
+    uavs = _uavs(top, valley, params)
     vehicles = _strings(top, "vehicles", len(uavs), "a MAVLink URL (udpin:, udpout:, tcp:, or a serial device)")
     net = top.section("network", {})
     peers = _strings(net, "peers", len(uavs), "a peer address HOST:PORT")

@@ -370,8 +370,8 @@ def _check(study: Study) -> None:
     """Every value alone first, so that an error names the study key that set it; then every cell whole (values
     that are fine alone may not be together: r_m below R_s)."""
     file, d = study.path, study.design
-    for path, value in d.fixed:
-        _try(study, f"set.{path}", ((path, value),))
+    for k, (path, _) in enumerate(d.fixed):  # in the order written: a border may use a parameter set before it
+        _try(study, f"set.{path}", d.fixed[: k + 1])
     for path, values in d.grid:
         for k, value in enumerate(values):
             _try(study, f"grid.{path}[{k}]", (*d.fixed, (path, value)))

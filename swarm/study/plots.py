@@ -115,10 +115,13 @@ def heat_map(rows: Sequence[Mapping[str, Any]], keys: tuple[str, str], figure: s
     fig.colorbar(image, ax=ax, label=f"mean {figure}")
     ax.set_xticks(range(len(xs)), [str(v) for v in xs], fontsize="small")
     ax.set_yticks(range(len(ys)), [str(v) for v in ys], fontsize="small")
+    lo, hi = image.get_clim()
     for j in range(len(ys)):
         for i in range(len(xs)):
             if math.isfinite(grid[j, i]):
-                ax.text(i, j, f"{grid[j, i]:.3g}", ha="center", va="center", color="white", fontsize="x-small")
+                bright = hi > lo and (grid[j, i] - lo) / (hi - lo) > 0.6  # viridis is light at its top
+                color = "black" if bright else "white"
+                ax.text(i, j, f"{grid[j, i]:.3g}", ha="center", va="center", color=color, fontsize="x-small")
     ax.set_xlabel(kx)
     ax.set_ylabel(ky)
     ax.set_title(f"mean {figure}", fontsize="medium")
