@@ -92,6 +92,50 @@ def against(rows: Sequence[Mapping[str, Any]], key: str, figure: str, path: Path
     _save(fig, path)
 
 
+def collision_rate(rows: Sequence[Mapping[str, Any]], key: str, path: Path) -> None:
+    """The fraction of runs with a collision at each value of ``key``, with its 95 % Wilson interval (which says how
+    little 0 of 10 rules out)."""
+    xs_raw = [r.get(key) for r in rows]
+    numeric = _numeric(xs_raw)
+    order = sorted({v for v in xs_raw if v is not None}) if numeric else list(dict.fromkeys(map(str, xs_raw)))
+    counts: dict[Any, list[int]] = {v: [0, 0] for v in order}
+    for r in rows:
+        c = r.get("collisions")
+        x = r.get(key) if numeric else str(r.get(key))
+        if isinstance(c, bool) or not isinstance(c, int | float) or x not in counts:
+            continue
+        counts[x][0] += c > 0
+        counts[x][1] += 1
+    rates = [(i, v, stats.wilson(h, n)) for i, (v, (h, n)) in enumerate(counts.items())]
+    known = [(float(v) if numeric else float(i), rate) for i, v, rate in rates if rate is not None]
+    fig = Figure(figsize=(6.4, 4.0))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    if known:
+        px = np.array([p for p, _ in known])
+        frac = np.array([rate.fraction for _, rate in known])
+        lo = np.array([rate.lo for _, rate in known])
+        hi = np.array([rate.hi for _, rate in known])
+        ax.errorbar(px, 100 * frac, yerr=[100 * (frac - lo), 100 * (hi - frac)], fmt="-o", color="tab:red", capsize=3)
+        for p, rate in known:
+            ax.annotate(
+                f"{rate.hits}/{rate.runs}",
+                (p, 100 * rate.fraction),
+                textcoords="offset points",
+                xytext=(4, 4),
+                fontsize="x-small",
+            )
+    if not numeric:
+        ax.set_xticks(range(len(order)), [str(v) for v in order], rotation=20, ha="right", fontsize="small")
+    ax.set_ylim(-2, 102)
+    ax.set_xlabel(key)
+    ax.set_ylabel("runs with a collision (%)")
+    ax.set_title(f"collision rate against {key}, 95 % Wilson interval", fontsize="medium")
+    ax.grid(True, alpha=0.3)
+    fig.subplots_adjust(left=0.13, right=0.97, top=0.9, bottom=0.2 if not numeric else 0.13)
+    _save(fig, path)
+
+
 def heat_map(rows: Sequence[Mapping[str, Any]], keys: tuple[str, str], figure: str, path: Path) -> None:
     """The mean of ``figure`` over the runs of each pair of values of the two keys."""
     kx, ky = keys
@@ -130,10 +174,16 @@ def heat_map(rows: Sequence[Mapping[str, Any]], keys: tuple[str, str], figure: s
 
 
 def draw_all(out: Path, rows: Sequence[Mapping[str, Any]], varied: Sequence[str], figures: Sequence[str]) -> list[Path]:
-    """Every plot of a study into ``out``: ``FIGURE-vs-KEY.png`` and, for two varied keys, ``FIGURE-KEY1-KEY2.png``.
+    """Every plot of a study into ``out``: ``FIGURE-vs-KEY.png``, ``collision_rate-vs-KEY.png`` and, for two varied
+    keys, ``FIGURE-KEY1-KEY2.png``.
     A key that has one value only in the study (a case's key the others leave alone) is not drawn."""
     made = []
     keys = [k for k in varied if len({str(r.get(k)) for r in rows}) > 1]
+    if any(isinstance(r.get("collisions"), int | float) for r in rows):
+        for key in keys:
+            path = out / f"collision_rate-vs-{_slug(key)}.png"
+            collision_rate(rows, key, path)
+            made.append(path)
     for figure in figures:
         if not any(_figure_value(r.get(figure)) is not None for r in rows):
             continue

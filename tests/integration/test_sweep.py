@@ -90,6 +90,7 @@ def test_a_two_cell_studys_table_is_what_two_swarm_sim_runs_give(tmp_path: Path)
     assert s1["collision_rate"] == "0.0" and float(s1["collision_rate_hi"]) > 0.5  # one run says little
     plots = sorted(p.name for p in (out / "plots").iterdir())
     assert "min_separation-vs-law.repulsion_radius.png" in plots and "coverage-vs-law.repulsion_radius.png" in plots
+    assert "collision_rate-vs-law.repulsion_radius.png" in plots
     assert (out / "plots" / "coverage-vs-law.repulsion_radius.png").read_bytes()[:4] == b"\x89PNG"
 
 
