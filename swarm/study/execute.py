@@ -30,7 +30,7 @@ from swarm.io import lifecycle, readfile, results
 from swarm.io.rundir import RunDirError
 from swarm.run import sim
 from swarm.study import expand, table
-from swarm.study.loader import Engine, RunOptions, Study, run_options
+from swarm.study.loader import Engine, RunOptions, Study, listed_uavs, run_options
 
 PLAN_FILE = "study.json"
 RUNS_DIR = "runs"
@@ -239,11 +239,12 @@ class Progress:
 
 def jobs(study: Study, out: Path) -> Iterator[tuple[expand.RunSpec, Job]]:
     """Every run still to fly (no whole result.json yet), in the study's order."""
+    listed = listed_uavs(str(study.mission_path))
     for run in study.runs:
         run_dir = out / RUNS_DIR / run.id
         if done_result(run_dir) is not None:
             continue
-        data = expand.mission_data(study.base, run, study.jitter_m, study.jitter_rad)
+        data = expand.mission_data(study.base, run, study.jitter_m, study.jitter_rad, listed)
         yield run, Job(run.id, data, str(study.mission_path), str(run_dir))
 
 

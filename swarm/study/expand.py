@@ -11,7 +11,7 @@ from __future__ import annotations
 import copy
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -208,8 +208,18 @@ def jittered(data: Mapping[str, Any], seed: int, jitter_m: float, jitter_rad: fl
     return {**data, "uavs": moved}
 
 
-def mission_data(base: Mapping[str, Any], run: RunSpec, jitter_m: float, jitter_rad: float) -> dict[str, Any]:
-    """The mission tree a run flies: the cell's overrides, the run's seed as ``faults.seed``, the jitter."""
+def mission_data(
+    base: Mapping[str, Any],
+    run: RunSpec,
+    jitter_m: float,
+    jitter_rad: float,
+    listed: Callable[[Mapping[str, Any]], list[dict[str, Any]]] | None = None,
+) -> dict[str, Any]:
+    """The mission tree a run flies: the cell's overrides, the run's seed as ``faults.seed``, the jitter. A start
+    the mission generates (``uavs: {count: N}``) is jittered as the list ``listed`` makes of it (the mission
+    loader's: only it knows the borders the UAVs are placed between), and the run's mission lists it."""
     data = with_overrides(base, run.cell.mission_overrides)
     data = set_path(data, SEED_PATH, run.seed)
+    if (jitter_m or jitter_rad) and isinstance(data.get("uavs"), dict) and listed is not None:
+        data["uavs"] = listed(data)
     return jittered(data, run.seed, jitter_m, jitter_rad)

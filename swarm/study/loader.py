@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
@@ -425,3 +425,14 @@ def notes(study: Study) -> list[str]:
         f"{study.path}: {', '.join(link)}: the in-process engine (engine: sim) does not model link faults yet;"
         " engine: run flies them"
     ]
+
+
+def listed_uavs(mission_file: str) -> Callable[[Mapping[str, Any]], list[dict[str, Any]]]:
+    """The UAVs of a mission tree as a list of starts (a generated ``uavs: {count: N}`` placed by the mission
+    loader), so that a study can jitter them."""
+
+    def listed(data: Mapping[str, Any]) -> list[dict[str, Any]]:
+        m = mission.from_dict(dict(data), mission_file)
+        return [{"x": u.x_m, "y": u.y_m, "heading_rad": u.heading_rad, "speed": u.speed_m_s} for u in m.uavs]
+
+    return listed

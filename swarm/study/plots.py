@@ -80,7 +80,8 @@ def against(rows: Sequence[Mapping[str, Any]], key: str, figure: str, path: Path
         mean = np.array([s.mean for _, s in spreads])
         lo = np.array([s.ci95_lo for _, s in spreads])
         hi = np.array([s.ci95_hi for _, s in spreads])
-        ax.errorbar(px, mean, yerr=[mean - lo, hi - mean], fmt="-s", color="black", capsize=3, label="mean, 95 % CI")
+        err = np.maximum(0.0, [mean - lo, hi - mean])  # matplotlib refuses a rounding's -1e-16
+        ax.errorbar(px, mean, yerr=err, fmt="-s", color="black", capsize=3, label="mean, 95 % CI")
         ax.legend(loc="best", fontsize="small")
     if not numeric:
         ax.set_xticks([pos[v] for v in order], [str(v) for v in order], rotation=20, ha="right", fontsize="small")
@@ -116,7 +117,8 @@ def collision_rate(rows: Sequence[Mapping[str, Any]], key: str, path: Path) -> N
         frac = np.array([rate.fraction for _, rate in known])
         lo = np.array([rate.lo for _, rate in known])
         hi = np.array([rate.hi for _, rate in known])
-        ax.errorbar(px, 100 * frac, yerr=[100 * (frac - lo), 100 * (hi - frac)], fmt="-o", color="tab:red", capsize=3)
+        err = np.maximum(0.0, [100 * (frac - lo), 100 * (hi - frac)])
+        ax.errorbar(px, 100 * frac, yerr=err, fmt="-o", color="tab:red", capsize=3)
         for p, rate in known:
             ax.annotate(
                 f"{rate.hits}/{rate.runs}",

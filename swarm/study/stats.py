@@ -111,4 +111,5 @@ def wilson(hits: int, runs: int, z: float = Z_975) -> Rate | None:
     z2 = z * z
     centre = (p + z2 / (2 * runs)) / (1 + z2 / runs)
     half = z / (1 + z2 / runs) * math.sqrt(p * (1 - p) / runs + z2 / (4 * runs * runs))
-    return Rate(hits, runs, p, max(0.0, centre - half), min(1.0, centre + half))
+    # The interval holds p analytically; in floating point 5 of 5 gives a top of 0.9999999999999999.
+    return Rate(hits, runs, p, max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))

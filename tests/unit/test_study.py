@@ -179,6 +179,12 @@ def test_t_quantiles_and_the_wilson_interval() -> None:
     half = stats.wilson(5, 10)
     assert half is not None and half.lo == pytest.approx(0.2366, abs=1e-4) and half.lo + half.hi == pytest.approx(1)
     assert stats.wilson(0, 0) is None
+    for runs in range(1, 60):
+        for hits in (0, runs // 2, runs):
+            rate = stats.wilson(hits, runs)
+            assert rate is not None and 0.0 <= rate.lo <= rate.fraction <= rate.hi <= 1.0
+    full = stats.wilson(5, 5)
+    assert full is not None and full.hi == 1.0
 
 
 def test_spread_of_a_cell() -> None:
@@ -228,3 +234,14 @@ def test_run_options_are_study_keys(tmp_path: Path) -> None:
     assert b == study.RunOptions(speedup=2.0, cut_link=(3, 100.0, 5.0), timeout_s=60.0)
     assert a.wall_clock and not study.RunOptions().wall_clock
     assert s.cells[0].mission_overrides == (("faults.mavlink.delay_s", 0.1),)
+
+
+def test_a_generated_start_is_jittered_as_the_list_the_mission_makes_of_it(tmp_path: Path) -> None:
+    s = load(tmp_path, "seeds: [1, 2]\njitter_m: 0.3\nset: {uavs: {count: 5}}\n")
+    listed = study.listed_uavs(str(s.mission_path))
+    one, two = (expand.mission_data(s.base, run, s.jitter_m, s.jitter_rad, listed) for run in s.runs)
+    assert len(one["uavs"]) == len(two["uavs"]) == 5 and one["uavs"] != two["uavs"]
+    made = mission.from_dict(expand.with_overrides(s.base, (("uavs", {"count": 5}),)), str(s.mission_path)).uavs
+    for u, start in zip(one["uavs"], made, strict=True):
+        assert 0 < abs(u["x"] - start.x_m) <= 0.3 and abs(u["y"] - start.y_m) <= 0.3
+    assert mission.from_dict(one, str(s.mission_path)).n == 5
