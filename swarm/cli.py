@@ -500,12 +500,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for note in study_loader.notes(st):
         print(f"note: {note}", file=sys.stderr)
     on = f"{workers} workers" if st.engine is study_loader.Engine.SIM else "one flight at a time"
+    on = f"the cluster at {args.cluster}" if args.cluster else on
     print(
         f"study           {st.name}: {len(st.cells)} cells x {len(st.seeds)} seeds = {len(st.runs)} runs,"
         f" {st.engine.value} engine, {on}"
     )
     with lifecycle.sigterm_as_sigint():  # SIGTERM stops as Ctrl-C does: what is done is kept, and tabled
-        done = execute.sweep(st, Path(args.out), workers=workers, resume=args.resume)
+        try:
+            done = execute.sweep(st, Path(args.out), workers=workers, resume=args.resume, cluster=args.cluster)
+        except execute.ClusterError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     print(f"runs            {done.flown} flown now, {done.already} done before; {len(done.rows)} of {done.total} done")
     print(f"tables in       {args.out}/runs.csv, runs.parquet, summary.csv")
     if done.interrupted:
@@ -792,6 +797,11 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", required=True, help="output directory, new or empty (or the study's own, with --resume)")
     w.add_argument("--workers", type=WORKERS, help="processes to fly on (default: every core)")
     w.add_argument("--resume", action="store_true", help="go on with the study in --out: fly only what is missing")
+    w.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="fly on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT; --out shared by its workers)",
+    )
     w.set_defaults(func=cmd_sweep)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")

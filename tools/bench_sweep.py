@@ -1,11 +1,12 @@
 """Runs per second of `swarm sweep` on the regular mission in the in-process engine, metrics included.
 
-    python tools/bench_sweep.py [--runs 1000] [--workers 1,2] [--keep DIR]
+    python tools/bench_sweep.py [--runs 1000] [--workers 1,2] [--cluster ADDRESS] [--keep DIR]
 
 A study of ``--runs`` seeds of the regular mission with a 0.5 m start jitter (so that no two runs are alike) is
 swept once per worker count into a fresh directory, as `swarm sweep` does it (the pool, each run's mission.yaml
 and result.json, the tables and the plots). Printed per worker count: the wall time, runs per second, and the
-CPU seconds per run of the workers (which a loaded machine does not inflate as it does the wall time).
+CPU seconds per run of the workers (which a loaded machine does not inflate as it does the wall time). With
+``--cluster`` the same study is swept once more on that Dask cluster (its workers' CPU is not counted here).
 Issue 13's target: 1000 runs in under 2 minutes on a 2-core machine.
 """
 
@@ -43,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=1000, help="runs per sweep (default 1000)")
     p.add_argument("--workers", default="1,2", help="worker counts to time, comma-separated (default 1,2)")
+    p.add_argument("--cluster", metavar="ADDRESS", help="also sweep on the Dask scheduler at ADDRESS")
     p.add_argument("--keep", help="sweep into DIR/workers-N instead of a temporary directory")
     args = p.parse_args(argv)
     counts = [int(w) for w in args.workers.split(",") if w.strip()]
@@ -65,6 +67,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"workers {workers}: {done.flown} runs in {wall:.1f} s = {done.flown / wall:.2f} runs/s;"
                 f" {cpu / max(done.flown, 1):.3f} CPU s per run (tables and plots included)"
             )
+        if args.cluster:
+            t0 = time.perf_counter()
+            with open("/dev/null", "w") as quiet:
+                done = execute.sweep(st, base / "cluster", workers=1, cluster=args.cluster, progress_out=quiet)
+            wall = time.perf_counter() - t0
+            print(f"cluster {args.cluster}: {done.flown} runs in {wall:.1f} s = {done.flown / wall:.2f} runs/s")
     return 0
 
 

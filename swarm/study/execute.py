@@ -263,11 +263,15 @@ def sweep(
     *,
     workers: int,
     resume: bool = False,
+    cluster: str | None = None,
     progress_out: TextIO = sys.stdout,
     clock: Callable[[], float] = time.monotonic,
 ) -> Outcome:
-    """Fly every run of the study still missing in ``out`` on ``workers`` processes, then write the tables and
-    the plots from every run's result.json."""
+    """Fly every run of the study still missing in ``out`` on ``workers`` processes (or on the Dask cluster whose
+    scheduler is at ``cluster``), then write the tables and the plots from every run's result.json."""
+    if cluster is not None and study.engine is not Engine.SIM:
+        raise ClusterError("--cluster: engine: run flies on this machine, one flight at a time (the wall clock)")
+    client = _connect(cluster) if cluster is not None else None
     prepare(study, out, resume)
     todo = list(jobs(study, out))
     total = len(study.runs)
@@ -309,6 +313,8 @@ def sweep(
             for run, job in todo:
                 opts = run_options(study.path, run.cell.id, run.cell.run_overrides)
                 finished(fly_run(job, opts)[0])
+        elif client is not None:
+            _on_cluster(client, todo, finished)
         elif workers <= 1 or len(todo) <= 1:
             for _, job in todo:
                 finished(fly_sim(job)[0])
@@ -316,6 +322,9 @@ def sweep(
             _pool(todo, workers, finished)
     except KeyboardInterrupt:
         interrupted = True
+    finally:
+        if client is not None:
+            client.close()
     show(final=True)
     rows = collect(study, out)
     table.write_tables(out, rows, study.design.varied, study.figures)
@@ -340,6 +349,38 @@ def _pool(todo: Sequence[tuple[expand.RunSpec, Job]], workers: int, finished: Ca
             finished(fut.result()[0])
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+class ClusterError(ValueError):
+    """A cluster that cannot be used: not installed, not reachable, or not for this study."""
+
+
+def _connect(address: str) -> Any:
+    """A Dask client of the scheduler at ``address`` (tcp://HOST:PORT), with at least one worker."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ClusterError("--cluster needs Dask distributed: pip install 'valley-swarm[cluster]'") from None
+    try:
+        client = Client(address, timeout="20s")  # type: ignore[no-untyped-call]  # distributed's, untyped
+        client.wait_for_workers(1, timeout=60)
+    except (OSError, TimeoutError) as exc:
+        raise ClusterError(f"--cluster {address}: no scheduler with a worker there ({exc})") from None
+    return client
+
+
+def _on_cluster(client: Any, todo: Sequence[tuple[expand.RunSpec, Job]], finished: Callable[[str], None]) -> None:
+    """Each run a task of the cluster, flown by ``fly_sim`` as on the pool: the workers write each run's files into
+    the study's directory themselves, so it must be one path on every worker's machine (a shared file system). A
+    task is pure=False: a run flown again after a resume is flown, not taken from a cache."""
+    from distributed import as_completed
+
+    futures = [client.submit(fly_sim, job, key=f"valley-sweep-{job.out}", pure=False) for _, job in todo]
+    try:
+        for fut in as_completed(futures):  # type: ignore[no-untyped-call]
+            finished(fut.result()[0])
+    finally:
+        client.cancel(futures)
 
 
 def collect(study: Study, out: Path) -> list[table.Row]:

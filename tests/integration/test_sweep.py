@@ -206,3 +206,60 @@ def yaml_mission(path: Path) -> dict[str, Any]:
     data = yaml.safe_load(path.read_text())
     assert isinstance(data, dict)
     return data
+
+
+def test_a_study_on_a_real_local_dask_cluster_gives_the_pools_table(tmp_path: Path) -> None:
+    """A scheduler and two workers in processes of their own, as a lab starts them; the study's table is the one the
+    process pool gives."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    path = study_file(
+        tmp_path, "seeds: [1, 2]\njitter_m: 0.3\nset: {duration_s: 30}\ngrid:\n  law.repulsion_radius: [3.45, 3.55]\n"
+    )
+    pool = tmp_path / "pool"
+    proc = swarm("sweep", str(path), "--out", str(pool), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    started: list[subprocess.Popen[bytes]] = []
+    quiet = subprocess.DEVNULL
+    try:
+        scheduler_file = tmp_path / "scheduler.json"
+        scheduler = [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
+        started.append(
+            subprocess.Popen([*scheduler, "--scheduler-file", str(scheduler_file)], stdout=quiet, stderr=quiet)
+        )
+        deadline = time.monotonic() + 60
+        while not scheduler_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
+        for _ in range(2):
+            started.append(
+                subprocess.Popen(
+                    [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                    stdout=quiet,
+                    stderr=quiet,
+                )
+            )
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=90)
+        out = tmp_path / "cluster"
+        proc = swarm("sweep", str(path), "--out", str(out), "--cluster", address)
+        assert proc.returncode == 0, proc.stderr
+        assert f"the cluster at {address}" in proc.stdout
+        assert table(out / "runs.csv") == table(pool / "runs.csv") and len(table(out / "runs.csv")) == 4
+        # engine: run flies on this machine only.
+        run_study = study_file(tmp_path, "seeds: [1]\n", "run.yaml")
+        run_study.write_text(run_study.read_text().replace("engine: sim", "engine: run"))
+        proc = swarm("sweep", str(run_study), "--out", str(tmp_path / "run"), "--cluster", address)
+        assert proc.returncode == 2 and "engine: run flies on this machine" in proc.stderr
+    finally:
+        for p in reversed(started):
+            p.terminate()
+        for p in reversed(started):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+    proc = swarm("sweep", str(path), "--out", str(tmp_path / "gone"), "--cluster", address)
+    assert proc.returncode == 2 and proc.stderr.startswith(f"error: --cluster {address}: no scheduler")
