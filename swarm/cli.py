@@ -1,4 +1,4 @@
-"""`swarm` command line: sim, check (run, view and controller come with the MAVLink engine), keys."""
+"""`swarm` command line: sim, run, sweep, check, view, plot, controller, keys."""
 
 from __future__ import annotations
 
@@ -11,8 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from swarm.core import metrics, safety
-from swarm.core.plan import LawStart
+from swarm.core import metrics
 from swarm.io import lifecycle, readfile, results, rundir
 from swarm.mission import loader as mission
 from swarm.net import keys, signing
@@ -58,6 +57,7 @@ SEED = _number(int, "a whole number >= 0", lambda v: v >= 0)
 STEP = _number(int, "a step number >= 0", lambda v: v >= 0)
 BAUD = _number(int, "a baud rate > 0", lambda v: v > 0)
 UAV = _number(int, "a UAV number >= 1", lambda v: v >= 1)
+WORKERS = _number(int, "a number of processes >= 1", lambda v: v >= 1)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -146,18 +146,7 @@ def _sim(args: argparse.Namespace) -> int:
     m = mission.loads(text, str(args.mission))
     out = _out_dir(args, m)
     flight = sim.run(m)
-    res: dict[str, Any] = {"engine": "sim", "ended": flight.ended, "wall_time_s": flight.wall_time_s}
-    start = flight.plan_log.law_start_step if flight.plan_log is not None else None
-    res |= metrics.evaluate(
-        flight.trajectory, m.task, law_start_step=start if m.plan.law_start is not LawStart.AT_ONCE else None
-    )
-    res["mission_file"] = str(args.mission)
-    if flight.safety is not None:
-        res["safety"] = safety.summary(flight.safety, True)
-    plan_info = _plan_info(flight, m)
-    if plan_info:
-        res["main_heading_changes"] = len(plan_info["main_heading_changes"])
-        res["guard_corrections"] = plan_info["guard_corrections"]
+    res, plan_info = sim.outcome(flight, m, str(args.mission))
     with lifecycle.signals_held():  # a second Ctrl-C now would leave the run half written; it waits
         if plan_info:
             results.write_json(out / "plan.json", plan_info)
@@ -175,11 +164,6 @@ def _sim(args: argparse.Namespace) -> int:
     print(_summary(res))
     print(f"results in      {out}/")
     return EXIT_OK if flight.ended == "completed" else EXIT_FAILED
-
-
-def _plan_info(flight: sim.SimRun, m: mission.Mission) -> dict[str, Any]:
-    """plan.json: what the plan did (main-heading changes, law start, guard, virtual borders)."""
-    return sim.plan_summary(flight, sim.surroundings_m(flight.trajectory, m))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -506,6 +490,36 @@ def cmd_controller(args: argparse.Namespace) -> int:
         peer_io.close()
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """`swarm sweep STUDY --out DIR`: every run of a study (swarm.study), then its tables and plots."""
+    from swarm.study import execute
+    from swarm.study import loader as study_loader
+
+    st = study_loader.load(args.study)
+    workers = args.workers or execute.default_workers()
+    for note in study_loader.notes(st):
+        print(f"note: {note}", file=sys.stderr)
+    on = f"{workers} workers" if st.engine is study_loader.Engine.SIM else "one flight at a time"
+    on = f"the cluster at {args.cluster}" if args.cluster else on
+    print(
+        f"study           {st.name}: {len(st.cells)} cells x {len(st.seeds)} seeds = {len(st.runs)} runs,"
+        f" {st.engine.value} engine, {on}"
+    )
+    with lifecycle.sigterm_as_sigint():  # SIGTERM stops as Ctrl-C does: what is done is kept, and tabled
+        try:
+            done = execute.sweep(st, Path(args.out), workers=workers, resume=args.resume, cluster=args.cluster)
+        except execute.ClusterError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    print(f"runs            {done.flown} flown now, {done.already} done before; {len(done.rows)} of {done.total} done")
+    print(f"tables in       {args.out}/runs.csv, runs.parquet, summary.csv")
+    if done.interrupted:
+        print("interrupted     swarm sweep --resume flies what is missing", file=sys.stderr)
+        return 130
+    print(f"plots in        {args.out}/plots/")
+    return EXIT_OK
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     m = mission.load(args.mission)
     print(
@@ -778,6 +792,17 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run", help="run directory written by swarm sim or swarm run")
     pl.add_argument("--out", help="where to write the PNG (default: RUN/figure.png)")
     pl.set_defaults(func=cmd_plot)
+    w = sub.add_parser("sweep", help="fly a study: every cell and seed of a study file, then its tables and plots")
+    w.add_argument("study", help="study YAML file (type: valley-sweep-study)")
+    w.add_argument("--out", required=True, help="output directory, new or empty (or the study's own, with --resume)")
+    w.add_argument("--workers", type=WORKERS, help="processes to fly on (default: every core)")
+    w.add_argument("--resume", action="store_true", help="go on with the study in --out: fly only what is missing")
+    w.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="fly on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT; --out shared by its workers)",
+    )
+    w.set_defaults(func=cmd_sweep)
     c = sub.add_parser("check", help="validate a mission and report the paper's assumptions 2, 6, 9, 10")
     c.add_argument("mission", help="mission YAML file")
     c.add_argument(
