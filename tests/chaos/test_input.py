@@ -111,6 +111,7 @@ def mission_with(tmp_path: Path, name: str, **changes: object) -> Path:
     return path
 
 
+@pytest.mark.wall_clock
 @pytest.mark.parametrize("command", ["check", "sim", "run"])
 def test_a_device_and_a_fifo_are_refused_within_2_s_and_100_mb(command: str, tmp_path: Path) -> None:
     fifo = tmp_path / "mission.fifo"
@@ -124,6 +125,7 @@ def test_a_device_and_a_fifo_are_refused_within_2_s_and_100_mb(command: str, tmp
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.wall_clock
 def test_plot_of_a_run_whose_result_is_a_device_or_a_fifo_is_refused(tmp_path: Path) -> None:
     """`swarm plot` and `swarm view` read the result.json of a run directory someone hands them."""
     dev, fifo = tmp_path / "dev", tmp_path / "fifo"
@@ -137,12 +139,14 @@ def test_plot_of_a_run_whose_result_is_a_device_or_a_fifo_is_refused(tmp_path: P
         assert p.elapsed_s < 2.0 and p.max_rss_mb < MAX_MB, (p.elapsed_s, p.max_rss_mb)
 
 
+@pytest.mark.wall_clock
 def test_a_key_file_that_is_a_device_is_refused(tmp_path: Path) -> None:
     p = probe("keys", "setup", "--vehicle", "udpout:127.0.0.1:9", "--key-file", "/dev/zero", "--timeout", "1")
     assert_input_error(p, "/dev/zero", "a character device", "signing key file")
     assert p.elapsed_s < 2.0
 
 
+@pytest.mark.wall_clock
 def test_check_of_a_600000_s_mission_stays_small(tmp_path: Path) -> None:
     """720 km of valley: its widths were sampled every 1 cm at once (4 GB); now in chunks, at most 2 million."""
     path = mission_with(tmp_path, "long", duration_s=600000)

@@ -131,6 +131,7 @@ def cleanup() -> Any:
             os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.wall_clock
 def test_sigkill_of_the_runner_leaves_no_process_and_the_next_plot_says_killed(tmp_path: Path, cleanup: Any) -> None:
     out = tmp_path / "run"
     proc, pids = started(tmp_path, out, cleanup)
@@ -147,6 +148,7 @@ def test_sigkill_of_the_runner_leaves_no_process_and_the_next_plot_says_killed(t
     assert lifecycle.reconcile(out) is None  # said once, and result.json says it from now on
 
 
+@pytest.mark.wall_clock
 @pytest.mark.parametrize(
     ("signals", "code"),
     [((signal.SIGTERM,), 1), ((signal.SIGINT,) * 2, 1), ((signal.SIGINT,) * 3, 130)],
@@ -193,6 +195,7 @@ def test_interrupts_count_up_to_kill_and_exit() -> None:
     assert calls == ["kill", "kill", "exit"]
 
 
+@pytest.mark.wall_clock
 def test_a_stalled_runner_is_left_by_its_children_after_the_watchdog(tmp_path: Path, cleanup: Any) -> None:
     out = tmp_path / "run"
     proc, pids = started(tmp_path, out, cleanup)

@@ -8,6 +8,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 
@@ -18,6 +20,7 @@ from swarm.mission import loader as mission  # noqa: E402
 REGULAR = ROOT / "missions" / "regular.yaml"
 
 
+@pytest.mark.wall_clock
 def test_the_field_day_flies_the_regular_mission_without_a_collision(tmp_path: Path) -> None:
     (row,) = faults.select_rows(faults.ROWS, ["field day"])
     run = faults.fly(row, REGULAR, seed=1, work=tmp_path, keep=None)

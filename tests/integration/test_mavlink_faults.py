@@ -69,6 +69,7 @@ def test_lockstep_mavlink_loss_completes_repeats_and_never_waits_out_the_lockste
     assert sum(c.get("answered_last", 0) for c in relays(again).values()) > 0
 
 
+@pytest.mark.wall_clock
 def test_wall_clock_mavlink_delay_on_one_uav(tmp_path: Path) -> None:
     path = short_regular(tmp_path, 10)
     proc, res = run(

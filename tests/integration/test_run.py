@@ -211,6 +211,7 @@ def test_a_run_stopped_with_sigterm_still_leaves_its_results(tmp_path: Path) -> 
     assert leftovers.stdout == b""
 
 
+@pytest.mark.wall_clock
 def test_a_vehicles_mission_flies_given_endpoints_on_the_wall_clock(tmp_path: Path) -> None:
     """Real vehicles are MAVLink URLs in the mission; the runner starts no stub and judges the flight on
     the vehicles' own telemetry. Here the 'real vehicles' are a stub started on its own, at real time."""
@@ -422,6 +423,7 @@ def test_in_lockstep_prediction_changes_nothing_and_without_the_filter_the_engin
     assert abs(float(res["min_separation"]) - engine["min_separation"]) <= 0.1
 
 
+@pytest.mark.wall_clock
 def test_a_wall_clock_run_reports_each_uavs_timing(tmp_path: Path) -> None:
     """On the wall clock every controller measures its telemetry's age, the latency until its setpoint acts
     and its peers' ages (the stub answers TIMESYNC and sends GPS time in SYSTEM_TIME), and reports them."""

@@ -133,6 +133,7 @@ def datagrams(n: int, seed: int) -> list[bytes]:
     return out
 
 
+@pytest.mark.wall_clock
 def test_the_stub_takes_100k_fuzzed_datagrams_and_still_answers(tmp_path: Path) -> None:
     inputs = datagrams(N, seed=2026)
     probe_mav = M.MAVLink(None, srcSystem=255, srcComponent=190)

@@ -13,7 +13,7 @@ from swarm.run.runner import free_udp_ports
 from tests.integration import one_vehicle
 
 
-@pytest.mark.parametrize("clock", ["lockstep", "realtime-x5"])
+@pytest.mark.parametrize("clock", ["lockstep", pytest.param("realtime-x5", marks=pytest.mark.wall_clock)])
 def test_our_controller_brings_up_and_flies_a_px4_vehicle(tmp_path: Path, clock: str) -> None:
     timing = ["--lockstep"] if clock == "lockstep" else ["--speedup", "5"]
     path = one_vehicle.short_mission(tmp_path)
