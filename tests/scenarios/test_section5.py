@@ -22,7 +22,8 @@ from swarm.mission import loader as mission
 from swarm.run import sim
 from tests.conftest import MISSIONS
 
-pytestmark = pytest.mark.scenario
+# One worker for the module: flown() keeps each mission's flight for the tests after it.
+pytestmark = [pytest.mark.scenario, pytest.mark.xdist_group(__name__)]
 
 
 @dataclass(frozen=True)
