@@ -22,9 +22,9 @@ from tests.conftest import MISSIONS
 pytestmark = pytest.mark.scenario
 
 
-def swarm_sim(mission_path: Path, out: Path) -> dict[str, object]:
+def swarm_sim(mission_path: Path, out: Path, *flags: str) -> dict[str, object]:
     proc = subprocess.run(
-        [sys.executable, "-m", "swarm.cli", "sim", str(mission_path), "--out", str(out)],
+        [sys.executable, "-m", "swarm.cli", "sim", str(mission_path), "--out", str(out), *flags],
         capture_output=True,
         text=True,
         timeout=300,
@@ -69,7 +69,8 @@ def test_regular_run_writes_its_files(regular_run: tuple[dict[str, object], Path
 
 
 def test_extreme_simulation_recovers_as_the_paper_says(tmp_path: Path) -> None:
-    res = swarm_sim(MISSIONS / "extreme.yaml", tmp_path)
+    # result.json is all this reads: the 1,600 steps' figure and recording are not made (the regular run's are).
+    res = swarm_sim(MISSIONS / "extreme.yaml", tmp_path, "--no-figure", "--no-recording")
     episodes = res["collision_episodes"]
     assert isinstance(episodes, list) and res["collisions"] == len(episodes) > 0
     # Collisions only while the UAVs enter the valley...
@@ -121,9 +122,15 @@ def test_literal_own_border_term_drives_the_uavs_out_of_the_valley() -> None:
     assert outside, "the literal reading pushes UAVs through their borders"
 
 
+@pytest.fixture(scope="module")
+def regular_evaluated(regular: mission.Mission) -> dict[str, object]:
+    """The regular mission as shipped, flown once for the comparisons below."""
+    return evaluate(regular)
+
+
 @pytest.mark.parametrize("factor", [1.0, 1.4142135623730951, 0.5])
-def test_other_spacing_factors_separate_worse(factor: float, regular: mission.Mission) -> None:
-    best = evaluate(regular)["min_separation"]
+def test_other_spacing_factors_separate_worse(factor: float, regular_evaluated: dict[str, object]) -> None:
+    best = regular_evaluated["min_separation"]
     other = evaluate(regular_with(spacing_factor=factor))["min_separation"]
     assert float(other) < float(best)
 
