@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, TextIO
+from typing import IO, TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 import numpy.typing as npt
@@ -37,11 +37,15 @@ from swarm.core import metrics, safety
 from swarm.core.metrics import Trajectory
 from swarm.core.plan import LawStart
 from swarm.io import lifecycle, results
-from swarm.mavlink.relay import Cut, FaultyLink, Relay
 from swarm.mission.loader import Mission
 from swarm.net.faults import LinkFaults
 from swarm.node import events
 from swarm.run import sim
+
+if TYPE_CHECKING:
+    # Imported where a relay is made: it brings pymavlink (a fifth of the runner's start-up), which a run
+    # without MAVLink faults or a link cut does not use (the controllers speak MAVLink, not the runner).
+    from swarm.mavlink.relay import Relay
 
 STUB_START_TIMEOUT_S = 30.0
 # Nobody in by default: the keys a run makes for itself, and how to join it (a ground station, a test).
@@ -257,6 +261,8 @@ class Runner:
             url = urls[i - 1]
             faulted = self.opt.mavlink_faults is not None and i in (self.opt.mavlink_fault_uavs or (i,))
             if faulted or (self.opt.link_cut is not None and self.opt.link_cut[0] == i):
+                from swarm.mavlink.relay import FaultyLink, Relay
+
                 host, _, port = url.partition(":")[2].rpartition(":")
                 if not url.startswith("udpout:") or not port.isdigit():
                     raise RuntimeError(f"a relay (link cut, MAVLink faults) needs a udpout: vehicle URL, got {url}")
@@ -344,6 +350,8 @@ class Runner:
         self.law_start[uav] = ev.step
         cut = self.opt.link_cut
         if cut is not None and uav == cut[0] and uav in self.relays:
+            from swarm.mavlink.relay import Cut
+
             self.relays[uav].cut = Cut(ev.time_ms + round(cut[1] * 1000), round(cut[2] * 1000))
             self.events.append({"event": "link_cut", "uav": uav, "law_time_s": cut[1], "for_s": cut[2]})
         self.law_start_wall[uav] = ev.wall_time
@@ -409,7 +417,7 @@ class Runner:
                 # A relay holding delayed datagrams (the wall clock's MAVLink faults) wakes us when one is due.
                 waits = [w for r in self.relays.values() if (w := r.wait_s()) is not None]
                 for key, _ in sel.select(min([0.2, *waits])):
-                    if isinstance(key.data, Relay):
+                    if not isinstance(key.data, Proc):  # a relay's socket
                         key.data.pump()
                         continue
                     proc: Proc = key.data
