@@ -79,11 +79,18 @@ class RunOptions:
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False) -> list[int]:
-    """Ports nobody listens on now (UDP and TCP), optionally a run of consecutive ones."""
+    """Ports nobody listens on now (UDP and TCP), optionally a run of consecutive ones.
+
+    A run of consecutive ones is drawn below the kernel's ephemeral range: between this check and the bind
+    of the process it is for (the stub's, seconds later under load) a socket bound to port 0 anywhere on the
+    machine (a pymavlink client, another run's peers, a test running beside this one) could take a port of
+    it there, never here."""
     rng = np.random.default_rng()
+    low = _ephemeral_low()
+    lo, hi = (10000, low) if low >= 11000 + count else (20000, 60000)  # a kernel giving out nearly every port
     for _ in range(200):
         if contiguous:
-            base = int(rng.integers(20000, 60000 - count))
+            base = int(rng.integers(lo, hi - count))
             cand = list(range(base, base + count))
         else:
             cand = []
@@ -94,6 +101,14 @@ def free_udp_ports(count: int, host: str = "127.0.0.1", contiguous: bool = False
         if len(set(cand)) == count and all(_port_free(host, p) for p in cand):
             return cand
     raise RuntimeError(f"no {count} free ports found on {host}")
+
+
+def _ephemeral_low() -> int:
+    """The first port of the kernel's ephemeral range (Linux; 32768 elsewhere, Linux's default)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
 
 
 def _port_free(host: str, port: int) -> bool:

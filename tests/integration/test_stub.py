@@ -34,6 +34,7 @@ from swarm.core import dynamics, frames
 from swarm.io import results
 from swarm.mission import loader as mission
 from swarm.run import sim
+from swarm.run.runner import free_udp_ports
 from tests.conftest import MISSIONS
 
 M = mavlink
@@ -60,10 +61,9 @@ class StubProcess:
         return [json.loads(line) for line in self.events.read_text().splitlines()]
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def free_port(count: int = 1) -> int:
+    """The first of ``count`` consecutive free ports, below the ephemeral range: tests run beside each other."""
+    return free_udp_ports(count, contiguous=True)[0]
 
 
 @contextmanager
@@ -329,7 +329,7 @@ def test_malformed_input_is_counted_and_dropped(tmp_path: Path) -> None:
 
 
 def test_tcp_endpoints_and_a_ground_station_output(tmp_path: Path) -> None:
-    gcs = free_port()
+    gcs = free_port(2)
     with stub(tmp_path, "--tcp", "--speedup", "20", "--vehicles", "2", "--gcs-base-port", str(gcs)) as s:
         assert s.urls[1]["url"].startswith("tcp:127.0.0.1:") and s.urls[1]["gcs"] == f"udpin:127.0.0.1:{gcs}"
         # The ground station listens; the vehicle sends to it first.
