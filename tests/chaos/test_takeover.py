@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 
 from swarm.io import results
@@ -128,6 +129,7 @@ def check_lost(code: int, res: dict[str, Any], out: Path, reason: str) -> dict[s
     return lost
 
 
+@pytest.mark.wall_clock
 def test_a_ground_station_disarms_a_vehicle_in_flight(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = swarm_run(tmp_path)
@@ -149,6 +151,7 @@ def test_a_ground_station_disarms_a_vehicle_in_flight(tmp_path: Path) -> None:
     assert counters.get("setpoint_on_ground", 0) <= 1 and counters.get("setpoint_not_guided", 0) == 0
 
 
+@pytest.mark.wall_clock
 def test_a_ground_station_switches_a_vehicle_to_land(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = swarm_run(tmp_path)
@@ -171,6 +174,7 @@ def test_a_ground_station_switches_a_vehicle_to_land(tmp_path: Path) -> None:
     assert not any(e["event"] == "mode" and e["uav"] == LOST_UAV for e in stub_events[landed + 1 :])
 
 
+@pytest.mark.wall_clock
 def test_the_rc_stand_in_switches_a_vehicle_to_loiter(tmp_path: Path) -> None:
     out = tmp_path / "run"
     code, res = finish(swarm_run(tmp_path, "--rc-switch", f"{LOST_UAV}@12:LOITER"), out)
