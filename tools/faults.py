@@ -28,11 +28,9 @@ import math
 import re
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,6 +46,7 @@ from swarm.io import results  # noqa: E402
 from swarm.mission import loader as mission  # noqa: E402
 from swarm.net import keys  # noqa: E402
 from swarm.run import runner  # noqa: E402
+from swarm.study.execute import busy_cores  # noqa: E402
 
 DEFAULT_MISSIONS = ("regular", "u_valley")
 MIN_COVERAGE = 0.99  # issue 10's coverage target over the window
@@ -418,24 +417,6 @@ def slug(text: str) -> str:
 
 
 # -- I/O: one run -----------------------------------------------------------------------------------------------
-
-BUSY_LOOP = "import sys, time\nend = time.monotonic() + float(sys.argv[1])\nwhile time.monotonic() < end:\n    pass\n"
-
-
-@contextmanager
-def busy_cores(count: int, limit_s: float) -> Iterator[None]:
-    """``count`` processes spinning a core each while the block runs; each ends itself after ``limit_s``
-    in case this one dies first, and is killed when the block ends, however it ends."""
-    procs: list[subprocess.Popen[bytes]] = []
-    try:
-        for _ in range(count):
-            procs.append(subprocess.Popen([sys.executable, "-c", BUSY_LOOP, f"{limit_s:.0f}"]))
-        yield
-    finally:
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.wait(timeout=10)
 
 
 def timeout_s(m: mission.Mission, args: Sequence[str]) -> float:

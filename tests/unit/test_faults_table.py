@@ -16,6 +16,7 @@ import faults  # noqa: E402
 
 from swarm.core import frames  # noqa: E402
 from swarm.mission import loader as mission  # noqa: E402
+from swarm.study import execute  # noqa: E402
 
 
 def fake_run(seed: int = 1, row: str = "r", **kw: Any) -> dict[str, Any]:
@@ -283,14 +284,14 @@ def test_an_override_the_loader_refuses_names_the_mission(tmp_path: Path) -> Non
 
 def test_busy_processes_are_killed_when_the_block_ends(monkeypatch: pytest.MonkeyPatch) -> None:
     started: list[Any] = []
-    real_popen = faults.subprocess.Popen
+    real_popen = execute.subprocess.Popen
 
     def spy(*args: Any, **kw: Any) -> Any:
         p = real_popen(*args, **kw)
         started.append(p)
         return p
 
-    monkeypatch.setattr(faults.subprocess, "Popen", spy)
+    monkeypatch.setattr(execute.subprocess, "Popen", spy)
     with pytest.raises(RuntimeError), faults.busy_cores(2, 30.0):
         assert len(started) == 2 and all(p.poll() is None for p in started)
         raise RuntimeError("the run failed")
