@@ -49,9 +49,9 @@ def _same(a: Trajectory, b: Trajectory) -> bool:
     )
 
 
-def determinism(mission: Mission) -> Conformance:
-    """Two flights of the mission in the engine, identical."""
-    first = sim.run(mission).trajectory
+def determinism(mission: Mission, first: Trajectory | None = None) -> Conformance:
+    """Two flights of the mission in the engine, identical (``first``: one already flown)."""
+    first = sim.run(mission).trajectory if first is None else first
     second = sim.run(mission).trajectory
     same = _same(first, second)
     detail = f"2 flights of {first.steps - 1} steps: " + ("identical" if same else "they differ")
@@ -127,9 +127,12 @@ def _state_at(traj: Trajectory, k: int) -> sim.SwarmState:
     )
 
 
-def flight_observations(mission: Mission, samples: int = SAMPLED_STEPS) -> list[Observation]:
-    """What ideal sensors tell every UAV at ``samples`` steps spread over the mission's flight in the engine."""
-    traj = sim.run(mission).trajectory
+def flight_observations(
+    mission: Mission, samples: int = SAMPLED_STEPS, traj: Trajectory | None = None
+) -> list[Observation]:
+    """What ideal sensors tell every UAV at ``samples`` steps spread over the mission's flight in the engine
+    (``traj``: that flight, already flown)."""
+    traj = sim.run(mission).trajectory if traj is None else traj
     steps = np.unique(np.linspace(0, traj.steps - 1, min(samples, traj.steps)).astype(int))
     return [sim.observe(_state_at(traj, int(k)), mission) for k in steps]
 
@@ -193,10 +196,11 @@ def within_limits(observations: list[Observation], params: law.LawParams, rng: n
 
 def deep_checks(mission: Mission, seed: int = 0) -> list[Conformance]:
     """Every conformance check of the mission, the random observations drawn from ``seed``."""
-    observations = flight_observations(mission)
+    flight = sim.run(mission).trajectory
+    observations = flight_observations(mission, traj=flight)
     rng = np.random.default_rng(seed)
     return [
-        determinism(mission),
+        determinism(mission, flight),
         batch_equals_singles(observations, mission.law),
         within_limits(observations, mission.law, rng),
     ]
